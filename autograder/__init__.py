@@ -1,0 +1,1 @@
+"""autograder: grade learners' chapter notebooks against intersection cases and reference images."""

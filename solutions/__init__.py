@@ -1,0 +1,39 @@
+"""solutions: the reference ray tracer of the course, one module per idea.
+
+=============  ===========================================================
+``camera``     pinhole camera, primary rays, anti-aliasing patterns
+``sphere``     ray-sphere: textbook quadratic and robust form
+``triangle``   ray-triangle: Moller-Trumbore and watertight
+``mesh``       meshes through trimesh, and meshes made here
+``shading``    Phong: ambient, diffuse, specular
+``offset``     where secondary rays start (shadow acne and leaks)
+``optics``     reflection, refraction, Fresnel, Schlick
+``aabb``       ray-box slab tests
+``bvh``        bounding volume hierarchy: build and traversal
+``accel``      brute force or BVH, whichever a mesh needs
+``scene``      scene files
+``render``     Whitted tracing of a scene
+``image``      PNG in and out, image comparison
+=============  ===========================================================
+
+Quick start::
+
+    import solutions as rt
+    scene = rt.load_scene("assets/scenes/article.json")
+    image, stats = rt.render(scene)
+    rt.save_png("article.png", image)
+"""
+from .camera import Camera, from_basis, look_at, pixel_samples, primary_rays
+from .image import compare_images, load_png, save_png, to_uint8
+from .mesh import Mesh, load_mesh, make_mesh
+from .render import RenderStats, render, trace
+from .scene import Scene, load_scene, parse_scene
+
+__all__ = [
+    "Camera", "from_basis", "look_at", "pixel_samples", "primary_rays",
+    "compare_images", "load_png", "save_png", "to_uint8",
+    "Mesh", "load_mesh", "make_mesh",
+    "RenderStats", "render", "trace",
+    "Scene", "load_scene", "parse_scene",
+]
+__version__ = "0.1.0"
