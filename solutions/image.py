@@ -10,6 +10,12 @@ def to_uint8(image: NDArray) -> NDArray[np.uint8]:
     raise NotImplementedError
 
 
+def encode_png(image: NDArray) -> bytes:
+    """PNG file bytes of an (H, W, 3) uint8 image (or float, via :func:`to_uint8`); fast
+    enough for live previews (low zlib level)."""
+    raise NotImplementedError
+
+
 def save_png(path: str, image: NDArray) -> None:
     """Write an (H, W, 3) uint8 image (or float, via :func:`to_uint8`) as PNG."""
     raise NotImplementedError
