@@ -63,7 +63,7 @@ def as_scalars(name: str, a: ArrayLike, dtype: np.dtype | type | None = None,
 def as_directions(name: str, a: ArrayLike, dtype: np.dtype | type | None = None) -> NDArray[np.floating]:
     """Like :func:`as_vectors`, and also reject zero-length vectors (a ray needs a direction)."""
     arr = as_vectors(name, a, dtype)
-    zero = ~np.any(arr != 0, axis=-1)
+    zero = (arr[..., 0] == 0) & (arr[..., 1] == 0) & (arr[..., 2] == 0)
     if np.any(zero):
         first = tuple(int(i) for i in np.argwhere(zero)[0])
         raise ValueError(f"{name}: zero-length direction (first at index {first})")

@@ -13,7 +13,7 @@ Array = NDArray[np.floating]
 
 def dot(a: Array, b: Array) -> Array:
     """Dot product over the last axis: ``(..., 3), (..., 3) -> (...)``."""
-    return np.einsum("...i,...i->...", a, b) if a.shape == b.shape else np.sum(a * b, axis=-1)
+    return a[..., 0] * b[..., 0] + a[..., 1] * b[..., 1] + a[..., 2] * b[..., 2]
 
 
 def norm(a: Array) -> Array:

@@ -1,0 +1,159 @@
+"""Reflection, refraction and Fresnel: closed forms, Snell's law in mpmath, and where Schlick breaks."""
+import mpmath as mp
+import numpy as np
+import pytest
+
+from solutions.optics import fresnel_dielectric, reflect, refract, schlick, schlick_naive
+
+DTYPES = [np.float32, np.float64]
+UP = np.array([0.0, 1.0, 0.0])
+
+
+def incoming(theta):
+    """Unit directions hitting the plane y = 0 from above at angles ``theta`` to the normal."""
+    theta = np.asarray(theta, dtype=np.float64)
+    return np.stack([np.sin(theta), -np.cos(theta), np.zeros_like(theta)], -1)
+
+
+def random_incoming(n, seed=0):
+    rng = np.random.default_rng(seed)
+    d = rng.normal(size=(n, 3))
+    d[:, 1] = -np.abs(d[:, 1])
+    return d / np.linalg.norm(d, axis=1, keepdims=True)
+
+
+@pytest.mark.parametrize("dtype", DTYPES)
+def test_reflect(dtype):
+    r = reflect(np.array([1, -1, 0], dtype), UP)
+    assert r.dtype == dtype
+    np.testing.assert_array_equal(r, [1, 1, 0])
+    d = random_incoming(100).astype(dtype)
+    r = reflect(d, UP)
+    np.testing.assert_allclose(r[:, 1], -d[:, 1], rtol=1e-6)
+    np.testing.assert_allclose(r[:, [0, 2]], d[:, [0, 2]])
+
+
+@pytest.mark.parametrize("dtype, tol", [(np.float64, 1e-13), (np.float32, 1e-6)])
+@pytest.mark.parametrize("n1, n2", [(1.0, 1.5), (1.5, 1.0), (1.33, 2.4)])
+def test_snell_by_sine_ratio_in_mpmath(dtype, tol, n1, n2):
+    d = random_incoming(300, seed=1).astype(dtype)
+    n = np.broadcast_to(UP, d.shape).astype(dtype)
+    t, tir = refract(d, n, n1 / n2)
+    assert t.dtype == dtype
+    mp.mp.dps = 50
+    for di, ti, flag in zip(d, t, tir):
+        cos_i = -mp.mpf(float(di[1]))
+        sin_i = mp.sqrt(1 - cos_i ** 2)
+        assert flag == (n1 * sin_i >= n2)
+        if flag:
+            continue
+        tm = [mp.mpf(float(x)) for x in ti]
+        sin_t = mp.sqrt(tm[0] ** 2 + tm[2] ** 2) / mp.sqrt(mp.fsum(x * x for x in tm))
+        assert abs(n1 * sin_i - n2 * sin_t) < tol * 4                   # Snell
+        assert tm[1] < 0 and abs(mp.fsum(x * x for x in tm) - 1) < tol   # through, unit length
+        assert abs(tm[0] * mp.mpf(float(di[2])) - tm[2] * mp.mpf(float(di[0]))) < tol  # in plane of incidence
+
+
+def test_tir_at_and_beyond_the_critical_angle():
+    n1, n2 = 1.5, 1.0
+    crit = np.arcsin(n2 / n1)
+    d = incoming([crit * (1 - 1e-6), crit, crit * (1 + 1e-9), 1.2, np.pi / 2 - 1e-9])
+    t, tir = refract(d, UP, n1 / n2)
+    np.testing.assert_array_equal(tir[2:], True)
+    assert not tir[0]
+    # exactly at the critical angle (as rounded) the transmitted ray grazes the surface or is TIR
+    assert tir[1] or abs(t[1, 1]) < 1e-7
+    np.testing.assert_allclose(t[2:], reflect(d[2:], UP), atol=1e-15)   # TIR gives the mirror ray
+    cos_i = -d[:, 1]
+    r = fresnel_dielectric(cos_i, n1, n2)
+    np.testing.assert_array_equal(r[2:], 1)
+    assert r[1] > 1 - 1e-6 and r[0] < 1
+    np.testing.assert_array_equal(schlick(cos_i, n1, n2)[2:], 1)
+
+
+def test_tir_mask_and_fresnel_agree_ray_by_ray():
+    theta = np.linspace(0, np.pi / 2, 20001)
+    for eta in (1.5, 1.33, 2.4, 1 / 1.5):
+        _, tir = refract(incoming(theta), UP, eta)
+        np.testing.assert_array_equal(tir, fresnel_dielectric(np.cos(theta), eta, 1.0) == 1)
+
+
+@pytest.mark.parametrize("dtype", DTYPES)
+@pytest.mark.parametrize("n1, n2", [(1.0, 1.5), (1.5, 1.0), (1.0, 2.4)])
+def test_fresnel_closed_forms(dtype, n1, n2):
+    tol = 10 * np.finfo(dtype).eps
+    r = fresnel_dielectric(np.array([1.0], dtype), n1, n2)
+    assert r.dtype == dtype
+    np.testing.assert_allclose(r, ((n1 - n2) / (n1 + n2)) ** 2, rtol=tol)   # normal incidence
+    mp.mp.dps = 50
+    brewster = mp.atan(mp.mpf(n2) / n1)           # there R_p = 0, so R = R_s / 2
+    theta_t = mp.asin(n1 * mp.sin(brewster) / n2)
+    rs = (mp.sin(brewster - theta_t) / mp.sin(brewster + theta_t)) ** 2
+    r = fresnel_dielectric(np.array([float(mp.cos(brewster))], dtype), n1, n2)
+    np.testing.assert_allclose(r, float(rs / 2), rtol=100 * tol)
+    np.testing.assert_array_equal(fresnel_dielectric(np.array([0.0], dtype), n1, n2), 1)  # grazing
+    assert fresnel_dielectric(np.array([1e-4], dtype), n1, n2) > 0.999
+
+
+@pytest.mark.parametrize("n1, n2", [(1.0, 1.5), (1.5, 1.0), (1.33, 1.0)])
+def test_fresnel_against_mpmath_angle_form(n1, n2):
+    cos_i = np.random.default_rng(2).random(300)
+    r = fresnel_dielectric(cos_i, n1, n2)
+    mp.mp.dps = 50
+    for c, ri in zip(cos_i, r):
+        ti = mp.acos(mp.mpf(float(c)))
+        s = n1 * mp.sin(ti) / n2
+        if s >= 1:
+            assert ri == 1
+            continue
+        tt = mp.asin(s)   # Fresnel's sine and tangent laws, independent of the cosine form
+        ref = ((mp.sin(ti - tt) / mp.sin(ti + tt)) ** 2 + (mp.tan(ti - tt) / mp.tan(ti + tt)) ** 2) / 2
+        assert abs(ri - float(ref)) < 1e-13
+
+
+@pytest.mark.parametrize("n1, n2, measured", [(1.0, 1.5, 0.0357), (1.5, 1.0, 0.0357),
+                                              (1.0, 1.33, 0.0600), (2.4, 1.0, 0.0741)])
+def test_schlick_max_error_against_exact(n1, n2, measured):
+    cos_i = np.linspace(0, 1, 100001)
+    err = np.abs(schlick(cos_i, n1, n2) - fresnel_dielectric(cos_i, n1, n2))
+    assert measured - 0.001 < err.max() < measured + 0.001
+    r0 = ((n1 - n2) / (n1 + n2)) ** 2
+    np.testing.assert_allclose(schlick(np.array([1.0]), n1, n2), r0)
+
+
+def test_naive_schlick_stays_below_one_inside_glass_beyond_critical():
+    crit_cos = np.sqrt(1 - (1 / 1.5) ** 2)
+    cos_i = np.linspace(0.01, crit_cos * 0.999, 1000)        # past the critical angle
+    exact = fresnel_dielectric(cos_i, 1.5, 1.0)
+    naive = schlick_naive(cos_i, 1.5, 1.0)
+    np.testing.assert_array_equal(exact, 1)
+    assert naive.max() < 1 and naive.min() < 0.05          # the article lets 96% of the light through
+    assert np.abs(naive - exact).max() > 0.95
+    np.testing.assert_array_equal(schlick(cos_i, 1.5, 1.0), 1)
+    # going into glass the two Schlicks agree
+    c = np.linspace(0, 1, 101)
+    np.testing.assert_array_equal(schlick(c, 1.0, 1.5), schlick_naive(c, 1.0, 1.5))
+
+
+def test_float32_stays_float32():
+    c = np.linspace(0, 1, 5, dtype=np.float32)
+    for fn in (fresnel_dielectric, schlick, schlick_naive):
+        assert fn(c, 1.0, 1.5).dtype == np.float32
+    t, tir = refract(incoming([0.3]).astype(np.float32), UP, 1 / 1.5)
+    assert t.dtype == np.float32 and tir.dtype == bool and tir.shape == (1,)
+
+
+@pytest.mark.parametrize("call, name", [
+    (lambda: reflect([0, 0, 0], UP), "d"),
+    (lambda: reflect([1, -1, 0], [0, 1]), "n"),
+    (lambda: refract([1, -1, np.nan], UP, 1.5), "d"),
+    (lambda: refract([1, -1, 0], [0, 0, 0], 1.5), "n"),
+    (lambda: refract([1, -1, 0], UP, -1.5), "eta"),
+    (lambda: fresnel_dielectric([np.nan], 1, 1.5), "cos_i"),
+    (lambda: fresnel_dielectric([0.5], 0, 1.5), "n1"),
+    (lambda: schlick([0.5], 1, np.inf), "n2"),
+    (lambda: schlick_naive([0.5], 1, -2), "n2"),
+])
+def test_bad_input_names_the_argument(call, name):
+    with pytest.raises(ValueError, match=rf"^{name}:"):
+        call()
