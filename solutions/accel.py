@@ -1,17 +1,27 @@
 """A mesh ready for tracing: brute force or a BVH, whichever the mesh size makes cheaper.
 
-The crossover (:data:`BRUTE_FORCE_MAX_TRIANGLES`) was measured with
-``python -m benchmarks crossover``; below it testing every triangle beats building and
-walking a tree.
+Below :data:`BRUTE_FORCE_MAX_TRIANGLES` testing every ray against every triangle beats
+building and walking a tree (see :func:`measure_crossover` for how it was measured).
 """
 from __future__ import annotations
+
+import time
 
 import numpy as np
 from numpy.typing import NDArray
 
+from .bvh import TraversalStats, any_hit, build_bvh, closest_hit
 from .mesh import Mesh
+from .triangle import intersect_triangle, intersect_triangle_mt
+from .validate import as_directions, as_vectors
 
-BRUTE_FORCE_MAX_TRIANGLES = 64  # placeholder until measured
+# Measured (2 shared cores, numpy 2.4, 320x240 primary rays at random triangle soups) with:
+#   python -c "from solutions.accel import measure_crossover; measure_crossover()"
+# The BVH won from 4 triangles on (one ray-triangle test costs ~0.4 us in numpy, a box
+# test ~0.1 us, and rays missing the root box test nothing); brute force only at 1-2.
+BRUTE_FORCE_MAX_TRIANGLES = 2
+
+_PAIRS_PER_CHUNK = 1 << 20  # brute force: rays x triangles tested per numpy call
 
 
 class MeshIntersector:
@@ -22,14 +32,112 @@ class MeshIntersector:
 
     def __init__(self, mesh: Mesh, accel: str = "auto", method: str = "watertight",
                  bvh_method: str = "sah", leaf_size: int = 4):
-        raise NotImplementedError
+        if accel not in ("auto", "bvh", "brute"):
+            raise ValueError(f"accel: expected 'auto', 'bvh' or 'brute', got {accel!r}")
+        if method not in ("watertight", "mt"):
+            raise ValueError(f"method: expected 'watertight' or 'mt', got {method!r}")
+        self.mesh = mesh
+        self.method = method
+        v0, v1, v2 = mesh.triangles()
+        self._corners = np.concatenate([v0, v1, v2], axis=1)  # (F, 9): one row per face
+        n_faces = len(self._corners)
+        if accel == "auto":
+            accel = "brute" if n_faces <= BRUTE_FORCE_MAX_TRIANGLES else "bvh"
+        self.accel = accel
+        self.bvh = None
+        if accel == "bvh":
+            self.bvh = build_bvh(np.minimum(np.minimum(v0, v1), v2), np.maximum(np.maximum(v0, v1), v2),
+                                 method=bvh_method, leaf_size=leaf_size)
+        self.last_stats: TraversalStats | None = None
+
+    def _test(self, origins, directions, corners, t_min, t_max=np.inf):
+        v0, v1, v2 = corners[..., 0:3], corners[..., 3:6], corners[..., 6:9]
+        if self.method == "mt":
+            return intersect_triangle_mt(origins, directions, v0, v1, v2, t_min=t_min, t_max=t_max)
+        return intersect_triangle(origins, directions, v0, v1, v2, t_min=t_min, t_max=t_max)
+
+    def _pair_intersector(self, origins, directions, t_min):
+        def intersect(ray, face):
+            return self._test(np.take(origins, ray, axis=0), np.take(directions, ray, axis=0),
+                              np.take(self._corners, face, axis=0), t_min)
+        return intersect
+
+    def _brute(self, origins, directions, t_min, t_max):
+        """Every ray against every face, in chunks of rays: ``(t, face, u, v)``."""
+        n_rays, n_faces = len(origins), len(self._corners)
+        t = np.full(n_rays, np.inf, dtype=origins.dtype)
+        face = np.full(n_rays, -1, dtype=np.intp)
+        u, v = np.zeros_like(t), np.zeros_like(t)
+        if n_faces:
+            step = max(1, _PAIRS_PER_CHUNK // n_faces)
+            intersect = self._pair_intersector(origins, directions, t_min)
+            for s in range(0, n_rays, step):
+                # Flat (ray, face) pairs: numpy is much faster on (K, 3) rows than on
+                # broadcast (n, 1, 3) x (1, F, 3) shapes.
+                rays = np.arange(s, min(n_rays, s + step))
+                tt, uu, vv = (a.reshape(len(rays), n_faces) for a in
+                              intersect(np.repeat(rays, n_faces), np.tile(np.arange(n_faces), len(rays))))
+                tt = np.where(tt < t_max[rays, None], tt, np.inf)
+                j = np.argmin(tt, axis=1)
+                k = np.arange(len(j))
+                t[rays] = tt[k, j]
+                face[rays] = np.where(np.isfinite(tt[k, j]), j, -1)
+                u[rays], v[rays] = uu[k, j], vv[k, j]
+        stats = TraversalStats(np.zeros(n_rays, dtype=np.int64), np.full(n_rays, n_faces, dtype=np.int64))
+        return t, face, u, v, stats
+
+    def _rays(self, origins, directions, t_max):
+        o = as_vectors("origins", origins).reshape(-1, 3)
+        d = as_directions("directions", directions, dtype=o.dtype).reshape(-1, 3)
+        t_max = np.array(np.broadcast_to(np.asarray(t_max, dtype=o.dtype), (len(o),)))
+        return o, d, t_max
 
     def closest(self, origins: NDArray, directions: NDArray, t_min: float = 0.0,
                 t_max: float | NDArray = np.inf):
         """``(t, face, u, v)`` for each ray, ``face = -1`` on a miss; work counters in ``self.last_stats``."""
-        raise NotImplementedError
+        o, d, t_max = self._rays(origins, directions, t_max)
+        if self.accel == "brute":
+            t, face, u, v, self.last_stats = self._brute(o, d, t_min, t_max)
+        else:
+            t, face, u, v, self.last_stats = closest_hit(self.bvh, o, d, self._pair_intersector(o, d, t_min),
+                                                         t_min, t_max)
+        return t, face, u, v
 
     def occluded(self, origins: NDArray, directions: NDArray, t_min: float = 0.0,
                  t_max: float | NDArray = np.inf) -> NDArray[np.bool_]:
         """Any hit in ``(t_min, t_max)`` for each ray."""
-        raise NotImplementedError
+        o, d, t_max = self._rays(origins, directions, t_max)
+        if self.accel == "brute":
+            t, _, _, _, self.last_stats = self._brute(o, d, t_min, t_max)
+            return np.isfinite(t)
+        hit, self.last_stats = any_hit(self.bvh, o, d, self._pair_intersector(o, d, t_min), t_min, t_max)
+        return hit
+
+
+def measure_crossover(sizes=(1, 2, 4, 8, 16, 32, 64, 128, 256, 512, 1024, 4096),
+                      width: int = 320, height: int = 240, repeat: int = 3, seed: int = 0) -> list[dict]:
+    """Time build + closest hit of a ``width x height`` batch of primary rays, brute force
+    against BVH, on random triangle soups of each size in front of a pinhole; prints a table."""
+    rng = np.random.default_rng(seed)
+    xs = (np.arange(width) + 0.5) / width * 2 - 1
+    ys = (np.arange(height) + 0.5) / height * 2 - 1
+    x, y = np.meshgrid(xs, ys)
+    directions = np.stack([x, y * height / width, -np.full_like(x, 1.5)], axis=-1).reshape(-1, 3)
+    origins = np.zeros_like(directions)
+    rows = []
+    for n in sizes:
+        centres = rng.uniform(-1, 1, (n, 3)) * [1, 0.75, 0.5] + [0, 0, -3]
+        size = 1.0 / np.sqrt(n)
+        vertices = (centres[:, None] + rng.normal(0, size, (n, 3, 3))).reshape(-1, 3)
+        mesh = Mesh(vertices, np.arange(3 * n).reshape(-1, 3))
+        row = {"triangles": n}
+        for accel in ("brute", "bvh"):
+            best = np.inf
+            for _ in range(repeat):
+                start = time.perf_counter()
+                MeshIntersector(mesh, accel=accel).closest(origins, directions)
+                best = min(best, time.perf_counter() - start)
+            row[accel] = best
+        rows.append(row)
+        print(f"{n:6d} triangles  brute {row['brute'] * 1e3:8.1f} ms  bvh {row['bvh'] * 1e3:8.1f} ms", flush=True)
+    return rows

@@ -1,0 +1,61 @@
+"""MeshIntersector: brute force, BVH and auto agree with an independent brute force."""
+import numpy as np
+import pytest
+
+from solutions import accel
+from solutions.accel import MeshIntersector
+from solutions.mesh import Mesh, make_mesh
+from solutions.triangle import intersect_triangle, intersect_triangle_mt
+
+
+def rays(n, seed=0):
+    rng = np.random.default_rng(seed)
+    o = rng.uniform(-3, 3, (n, 3))
+    return o, rng.uniform(-1, 1, (n, 3)) - o
+
+
+def reference(mesh, o, d, fn=intersect_triangle, t_min=0.0, t_max=np.inf):
+    v = mesh.vertices[mesh.faces]
+    t, u, w = fn(o[:, None], d[:, None], v[None, :, 0], v[None, :, 1], v[None, :, 2], t_min=t_min)
+    t = np.where(t < np.broadcast_to(np.asarray(t_max), (len(o),))[:, None], t, np.inf)
+    return t.min(axis=1), t
+
+
+@pytest.mark.parametrize("method,fn", [("watertight", intersect_triangle), ("mt", intersect_triangle_mt)])
+@pytest.mark.parametrize("kind", ["brute", "bvh", "auto"])
+def test_closest_and_occluded_match_reference(kind, method, fn):
+    mesh = make_mesh("icosphere", subdivisions=2)
+    o, d = rays(500)
+    t_max = np.random.default_rng(1).uniform(0.5, 5, len(o))
+    mi = MeshIntersector(mesh, accel=kind, method=method)
+    assert mi.accel == ("bvh" if kind == "auto" else kind)
+    t_ref, t_all = reference(mesh, o, d, fn, t_min=1e-3)
+    t, face, u, v = mi.closest(o, d, t_min=1e-3)
+    assert np.array_equal(t, t_ref)
+    hit = face >= 0
+    assert np.array_equal(hit, np.isfinite(t_ref))
+    assert np.array_equal(t_all[np.flatnonzero(hit), face[hit]], t[hit])
+    assert np.all((u[hit] >= 0) & (v[hit] >= 0) & (u[hit] + v[hit] <= 1 + 1e-12))
+    assert mi.last_stats is not None and len(mi.last_stats.prims_tested) == len(o)
+    t_ref_max, _ = reference(mesh, o, d, fn, t_min=1e-3, t_max=t_max)
+    assert np.array_equal(mi.occluded(o, d, t_min=1e-3, t_max=t_max), np.isfinite(t_ref_max))
+    t2, face2, _, _ = mi.closest(o, d, t_min=1e-3, t_max=t_max)
+    assert np.array_equal(t2, t_ref_max) and np.all(face2[~np.isfinite(t2)] == -1)
+
+
+def test_auto_uses_brute_force_for_tiny_meshes():
+    tiny = Mesh(np.array([[0.0, 0, 0], [1, 0, 0], [0, 1, 0]]), np.array([[0, 1, 2]]))
+    assert accel.BRUTE_FORCE_MAX_TRIANGLES >= 1
+    mi = MeshIntersector(tiny)
+    assert mi.accel == "brute" and mi.bvh is None
+    t, face, u, v = mi.closest(np.array([[0.2, 0.2, 1.0]]), np.array([[0.0, 0.0, -1.0]]))
+    assert t[0] == pytest.approx(1.0) and face[0] == 0 and u[0] == pytest.approx(0.2)
+    assert mi.last_stats.prims_tested[0] == 1
+
+
+def test_bad_arguments():
+    mesh = make_mesh("icosphere", subdivisions=1)
+    with pytest.raises(ValueError, match="accel"):
+        MeshIntersector(mesh, accel="kdtree")
+    with pytest.raises(ValueError, match="method"):
+        MeshIntersector(mesh, method="plucker")
