@@ -20,7 +20,7 @@ from numpy.typing import ArrayLike, NDArray
 from .validate import as_vectors
 from .vec import cross, normalize
 
-SAMPLING_PATTERNS = ("grid", "jittered", "random")
+SAMPLING_PATTERNS = ("grid", "jittered", "random")  # the values pixel_samples accepts
 
 
 @dataclass(frozen=True)
@@ -91,8 +91,8 @@ def pixel_samples(width: int, height: int, spp: int = 1, pattern: str = "grid",
         raise ValueError(f"width, height: must be positive integers, got {width}x{height}")
     if not isinstance(spp, (int, np.integer)) or spp < 1:
         raise ValueError(f"spp: must be a positive integer, got {spp}")
-    if pattern not in SAMPLING_PATTERNS:
-        raise ValueError(f"pattern: must be one of {SAMPLING_PATTERNS}, got {pattern!r}")
+    if pattern not in ("grid", "jittered", "random"):
+        raise ValueError(f"pattern: must be 'grid', 'jittered' or 'random', got {pattern!r}")
     rng = np.random.default_rng(seed)
     n = int(round(np.sqrt(spp)))
     if pattern == "random":

@@ -1,0 +1,360 @@
+# Chapter 03 source: built into chapters/03_triangles/03_triangles.ipynb by `python -m tools.notebooks build`.
+# %% [markdown]
+# # 03 · Triangles: Möller–Trumbore, watertight, and meshes
+#
+# **What you will build.** Ray-triangle intersection two ways, flat and smooth normals, and
+# a renderer for triangle meshes loaded from files through `trimesh`.
+#
+# **What you will learn.**
+# - Möller–Trumbore (1997): the hit distance and the barycentric coordinates $(u, v)$ of the
+#   hit from one small linear system.
+# - Why it *leaks*: a ray through the edge shared by two triangles can miss both, because each
+#   triangle rounds its own edge test. And the watertight test (Woop, Benthin, Wald 2013) that
+#   makes the two triangles agree.
+# - Which meshes need the watertight test, measured.
+#
+# **What you need.** Chapters 01–02; cross and dot products.
+#
+# | you write | in `solutions` |
+# |---|---|
+# | `intersect_triangle_mt`, `intersect_triangle`, `triangle_normals`, `interpolate_normals` | `triangle` |
+
+# %% [setup]
+import tempfile
+import time
+from pathlib import Path
+
+import matplotlib.pyplot as plt
+import trimesh
+import ipywidgets as W
+from IPython.display import display
+
+import solutions
+from solutions.camera import look_at, primary_rays
+from solutions.mesh import load_mesh, make_mesh, transform
+from solutions.widgets import live_preview
+from autograder.selfcheck import check, check_image
+
+ROOT = Path(solutions.__file__).resolve().parent.parent
+plt.rcParams.update({"figure.dpi": 72, "font.size": 9})
+
+# %% [markdown]
+# ## The maths in short
+#
+# A point of the triangle $(v_0, v_1, v_2)$ is $(1 - u - v)\,v_0 + u\,v_1 + v\,v_2$ with
+# $u, v \ge 0$ and $u + v \le 1$ (barycentric coordinates). Setting it equal to the ray
+# $o + t d$ gives three linear equations in $(t, u, v)$:
+#
+# $$ \begin{bmatrix} -d & e_1 & e_2 \end{bmatrix} \begin{bmatrix} t \\ u \\ v \end{bmatrix} = s,
+#    \qquad e_1 = v_1 - v_0,\; e_2 = v_2 - v_0,\; s = o - v_0 .$$
+#
+# Cramer's rule with triple products gives Möller–Trumbore: $h = d \times e_2$, determinant
+# $a = e_1 \cdot h$ (near 0: the ray is parallel to the plane), $u = (s\cdot h)/a$,
+# $q = s \times e_1$, $v = (d \cdot q)/a$, $t = (e_2 \cdot q)/a$.
+#
+# The watertight test instead moves the ray to the $z$ axis (translate by $o$, permute the
+# axes so $d$'s largest component is $z$, shear so $d = (0, 0, 1)$) and evaluates the three
+# 2D *edge functions* of the projected triangle. A shared edge gives the *same* edge function,
+# up to sign, to both of its triangles, computed from the same two vertices, so a point can't
+# be outside both; if one is exactly zero it is recomputed in float64.
+
+# %%
+fig, (a1, a2) = plt.subplots(1, 2, figsize=(10, 3.6))
+V = np.array([[0, 0], [1, 0], [0.3, 0.9]])
+for a in (a1, a2):
+    a.fill(*V.T, color="C0", alpha=0.15)
+    a.plot(*np.vstack([V, V[:1]]).T, "k")
+    a.set(aspect="equal", xticks=[], yticks=[])
+for (u, v) in [(0.2, 0.3), (0.6, 0.2), (0.1, 0.7)]:
+    p = (1 - u - v) * V[0] + u * V[1] + v * V[2]
+    a1.plot(*p, "o", color="C3")
+    a1.annotate(f"u={u}, v={v}", p, textcoords="offset points", xytext=(5, 3), fontsize=8)
+for i, name in enumerate(["$v_0$", "$v_1$", "$v_2$"]):
+    a1.annotate(name, V[i], textcoords="offset points", xytext=(-12 if i == 0 else 4, -10), fontsize=10)
+a1.set_title("barycentric coordinates")
+V2 = np.array([[1, 0], [1.2, 1.0], [0.3, 0.9]])
+a2.fill(*V2.T, color="C1", alpha=0.15)
+a2.plot(*np.vstack([V2, V2[:1]]).T, "k")
+a2.plot([1, 0.3], [0, 0.9], color="C3", lw=2.5)
+a2.plot(0.65, 0.45, "x", color="C3", ms=10, mew=2)
+a2.set_title("a ray through the shared edge must hit one of them")
+plt.tight_layout()
+plt.show()
+
+# %% [markdown]
+# ## Exercise 1: Möller–Trumbore
+#
+# Vectorise the article's `intersectTriangle`: rays `(..., 3)` against vertices that
+# broadcast with them; `t = inf` on a miss; `|det| < eps` counts as parallel. Both sides of
+# the triangle count.
+
+# %% [exercise] triangle.intersect_triangle_mt
+
+# %%
+# SELF-CHECK
+intersect_triangle_mt = check("intersect_triangle_mt", intersect_triangle_mt)
+
+# %% [markdown]
+# ## Exercise 2: the watertight test
+#
+# Follow Woop, Benthin and Wald (2013): choose $k_z$ = the axis of $d$'s largest magnitude,
+# $k_x, k_y$ the next two (swap them if $d_{k_z} < 0$ to keep the winding), shear constants
+# $S = (-d_{k_x}/d_{k_z}, -d_{k_y}/d_{k_z}, 1/d_{k_z})$; edge functions
+# $U = C_x B_y - C_y B_x$ etc. Hit if they all have the same sign and their sum is non-zero.
+
+# %% [exercise] triangle.intersect_triangle
+
+# %%
+# SELF-CHECK
+intersect_triangle = check("intersect_triangle", intersect_triangle)
+
+# %% [markdown]
+# ## Exercise 3 and 4: normals, flat and smooth
+#
+# Flat: the unit normal of the triangle's plane, zero for a degenerate triangle. Smooth: blend
+# the three vertex normals with the hit's barycentrics and normalise.
+
+# %% [exercise] triangle.triangle_normals
+
+# %%
+# SELF-CHECK
+triangle_normals = check("triangle_normals", triangle_normals)
+
+# %% [exercise] triangle.interpolate_normals
+
+# %%
+# SELF-CHECK
+interpolate_normals = check("interpolate_normals", interpolate_normals)
+
+# %% [markdown]
+# ## Meshes through trimesh
+#
+# A mesh is an array of vertices and one of faces (three vertex indices each). The project
+# makes its own (`make_mesh`); here one is written as an OBJ file and read back through
+# `trimesh`, as any mesh from disk would be.
+#
+# Testing every ray against every triangle is $W \cdot H \cdot F$ pair tests: 77 million for a
+# 1000-triangle mesh at 320 × 240. For *primary* rays we can do better without any tree: project
+# each triangle onto the screen; only the pixels inside its 2D bounding box can hit it. That
+# list of (pixel, triangle) pairs is what we test. Chapter 06 generalises this to any ray with
+# a bounding volume hierarchy.
+
+# %%
+def export_and_load(mesh, name):
+    """Write `mesh` as OBJ through trimesh and load it back with solutions.load_mesh."""
+    path = Path(tempfile.mkdtemp()) / f"{name}.obj"
+    trimesh.Trimesh(mesh.vertices, mesh.faces, process=False).export(path)
+    return load_mesh(str(path))
+
+
+MESHES = {
+    "torus": export_and_load(transform(make_mesh("torus", major_segments=24, minor_segments=12),
+                                       rotate_deg=(60, 0, 20)), "torus"),
+    "icosphere": export_and_load(make_mesh("icosphere", subdivisions=1), "icosphere"),
+    "box": export_and_load(transform(make_mesh("box", extents=(1.4, 1.4, 1.4)), rotate_deg=(30, 40, 0)), "box"),
+}
+for name, m in MESHES.items():
+    print(f"{name:10s} {len(m.vertices):5d} vertices {len(m.faces):5d} triangles")
+
+
+def candidate_pairs(camera, width, height, v0, v1, v2):
+    """(pixel, triangle) pairs whose projected bounding box covers the pixel (look_at cameras)."""
+    P = np.stack([v0, v1, v2], axis=1) - camera.position              # (F, 3, 3)
+    z = P @ camera.forward
+    sx = (P @ camera.right) / np.where(z > 1e-9, z, 1) / (camera.tan_half_fov * width / height)
+    sy = (P @ camera.up) / np.where(z > 1e-9, z, 1) / camera.tan_half_fov
+    px, py = (sx + 1) * width / 2, (1 - sy) * height / 2
+    front = np.all(z > 1e-9, axis=1)
+    # pixel x is a candidate if its centre x + 0.5 is inside the box (one pixel of slack for rounding)
+    x0 = np.where(front, np.floor(px.min(1) - 0.5) - 1, 0).clip(0, width).astype(int)
+    x1 = np.where(front, np.ceil(px.max(1) - 0.5) + 1, width).clip(0, width).astype(int)
+    y0 = np.where(front, np.floor(py.min(1) - 0.5) - 1, 0).clip(0, height).astype(int)
+    y1 = np.where(front, np.ceil(py.max(1) - 0.5) + 1, height).clip(0, height).astype(int)
+    w, h = x1 - x0, y1 - y0
+    count = w * h
+    tri = np.repeat(np.arange(len(v0)), count)
+    k = np.arange(count.sum()) - np.repeat(np.cumsum(count) - count, count)   # index inside the box
+    wt = np.repeat(np.maximum(w, 1), count)
+    pixel = (np.repeat(y0, count) + k // wt) * width + np.repeat(x0, count) + k % wt
+    return pixel, tri
+
+
+def render_mesh(mesh, camera, width, height, method="watertight", smooth=True, dtype=np.float64):
+    """Normals as colours (or background) for one ray per pixel."""
+    v0, v1, v2 = mesh.triangles()
+    o, d = primary_rays(camera, width, height, dtype=dtype)
+    pixel, tri = candidate_pairs(camera, width, height, v0, v1, v2)
+    intersect = intersect_triangle if method == "watertight" else intersect_triangle_mt
+    t, u, v = intersect(o[pixel], d[pixel], v0[tri].astype(dtype), v1[tri].astype(dtype), v2[tri].astype(dtype))
+    best = np.full(width * height, np.inf)
+    np.minimum.at(best, pixel, t)
+    win = np.isfinite(t) & (t == best[pixel])
+    face = np.full(width * height, -1)
+    bu, bv = np.zeros(width * height), np.zeros(width * height)
+    face[pixel[win]], bu[pixel[win]], bv[pixel[win]] = tri[win], u[win], v[win]
+    image = np.broadcast_to(np.array([0.05, 0.08, 0.13]), (width * height, 3)).copy()
+    hit = face >= 0
+    f = mesh.faces[face[hit]]
+    if smooth:
+        vn = mesh.vertex_normals
+        n = interpolate_normals(vn[f[:, 0]], vn[f[:, 1]], vn[f[:, 2]], bu[hit], bv[hit])
+    else:
+        n = triangle_normals(v0[face[hit]], v1[face[hit]], v2[face[hit]])
+    image[hit] = 0.5 + 0.5 * n
+    return image.reshape(height, width, 3), len(pixel)
+
+
+cam = look_at((0, 0.5, 3.2), (0, 0, 0), vfov_deg=45)
+fig, axs = plt.subplots(1, 2, figsize=(10, 3.8))
+for a, smooth in zip(axs, (False, True)):
+    img, pairs = render_mesh(MESHES["torus"], cam, 320, 240, smooth=smooth)
+    a.imshow(img)
+    a.set(title=f"torus, {'smooth' if smooth else 'flat'} normals", xticks=[], yticks=[])
+plt.tight_layout()
+plt.show()
+print(f"pair tests: {pairs} instead of {320 * 240 * len(MESHES['torus'].faces)} for all rays x all triangles")
+
+# %% [markdown]
+# ## Live: pick a mesh, orbit, flat or smooth, MT or watertight
+
+# %%
+def preview_mesh(width, height, mesh, orbit, fov, smooth, method):
+    a = np.radians(orbit)
+    camera = look_at((3.2 * np.sin(a), 0.5, 3.2 * np.cos(a)), (0, 0, 0), vfov_deg=fov)
+    return render_mesh(MESHES[mesh], camera, width, height, method, smooth, dtype=np.float32)[0]
+
+
+controls = {
+    "mesh": W.Dropdown(options=list(MESHES), value="torus", description="mesh"),
+    "orbit": W.FloatSlider(value=0, min=-180, max=180, step=5, description="orbit °"),
+    "fov": W.FloatSlider(value=45, min=15, max=90, step=5, description="fov °"),
+    "smooth": W.Checkbox(value=True, description="smooth normals"),
+    "method": W.Dropdown(options=["mt", "watertight"], value="mt", description="method"),
+}
+preview = live_preview(preview_mesh, controls)
+display(preview)
+
+# %%
+for mesh in MESHES:
+    controls["mesh"].value = mesh
+    ms = preview.measure("orbit", [10, 20, 30, 40])
+    print(f"{mesh:10s} median {np.median(ms):.0f} ms per update at 320 x 240")
+controls["mesh"].value = "torus"
+
+# %% [markdown]
+# ## Where it breaks: rays through shared edges
+#
+# Aim rays exactly at points on the edges of a closed mesh, from every side: each ray is a
+# segment that starts outside the torus, passes through a point of an edge (computed as
+# $v_a + s (v_b - v_a)$ in floating point, so on the edge up to rounding, just as a real ray
+# meets an edge) and ends inside the tube. It *must* cross the surface. A segment that hits
+# no triangle is a *leak*: a pixel of background inside a solid object, or a refracted ray
+# escaping a glass one.
+
+# %%
+def edge_rays(mesh, per_edge=3, per_point=2, seed=0, dtype=np.float32):
+    """Segments (origins, unit directions, lengths) from outside the torus through points on
+    its edges to points inside its tube, in random directions (seeded)."""
+    rng = np.random.default_rng(seed)
+    edges = np.unique(np.sort(mesh.faces[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2), axis=1), axis=0)
+    s = (np.arange(per_edge) + 0.5) / per_edge
+    a, b = mesh.vertices[edges[:, 0]], mesh.vertices[edges[:, 1]]
+    targets = np.repeat((a[:, None] + s[None, :, None] * (b - a)[:, None]).reshape(-1, 3), per_point, axis=0)
+    core = targets * [1, 0, 1]                        # nearest point of the tube's core circle
+    inside = core / np.linalg.norm(core, axis=1, keepdims=True) + rng.uniform(-0.05, 0.05, targets.shape)
+    d = normalize(inside - targets)
+    o = targets - 0.2 * d
+    length = 0.2 + np.linalg.norm(inside - targets, axis=1)
+    return o.astype(dtype), d.astype(dtype), length.astype(dtype), targets
+
+
+def leaks(mesh, o, d, length, method, chunk=512):
+    v0, v1, v2 = (x.astype(o.dtype) for x in mesh.triangles())
+    intersect = intersect_triangle if method == "watertight" else intersect_triangle_mt
+    missed = np.zeros(len(o), bool)
+    for i in range(0, len(o), chunk):
+        sl = slice(i, i + chunk)
+        t, _, _ = intersect(o[sl, None], d[sl, None], v0, v1, v2, t_min=0.0, t_max=length[sl, None])
+        missed[sl] = ~np.isfinite(t).any(axis=1)
+    return missed
+
+
+torus = make_mesh("torus", major_segments=24, minor_segments=12)   # axis along y, core radius 1
+stats = {}
+for dt in (np.float32, np.float64):
+    o, d, length, targets = edge_rays(torus, dtype=dt)
+    for method in ("mt", "watertight"):
+        t0 = time.perf_counter()
+        miss = leaks(torus, o, d, length, method)
+        ns = (time.perf_counter() - t0) / (len(o) * len(torus.faces)) * 1e9
+        stats[method, dt] = (ns, miss)
+
+fig, (a1, a2) = plt.subplots(1, 2, figsize=(11, 3.8))
+for (method, dt), (ns, miss) in stats.items():
+    a1.semilogy(ns, max(miss.mean(), 1e-5), "o" if method == "mt" else "s", ms=9,
+                label=f"{method} {np.dtype(dt).name}: {miss.sum()} leaks")
+a1.set(xlabel="time per ray-triangle test (ns)", ylabel="fraction of edge rays that leak",
+       title=f"{len(o)} rays through edges (1e-5 = none)")
+a1.legend(fontsize=8)
+a1.grid(True, which="both", alpha=0.3)
+_, miss = stats["mt", np.float32]
+a2.scatter(targets[:, 0], targets[:, 2], s=1, color="0.8")
+a2.scatter(targets[miss, 0], targets[miss, 2], s=12, color="C3", label="MT float32 leaks")
+wt_miss = stats["watertight", np.float32][1]
+a2.scatter(targets[wt_miss, 0], targets[wt_miss, 2], s=12, color="C2", label="watertight leaks")
+a2.set(title="edge points from above (grey), leaks in red", aspect="equal", xticks=[], yticks=[])
+a2.legend(fontsize=8, loc="lower right")
+plt.tight_layout()
+plt.show()
+
+# %%
+# NBVAL_CHECK_OUTPUT
+for (method, dt), (ns, miss) in stats.items():
+    print(f"{method:10s} {np.dtype(dt).name}: {'leaks' if miss.any() else 'no leaks'}")
+print("watertight leaks in total:", sum(int(stats['watertight', dt][1].sum()) for dt in (np.float32, np.float64)))
+# %% [output]
+# mt         float32: leaks
+# watertight float32: no leaks
+# mt         float64: leaks
+# watertight float64: no leaks
+# watertight leaks in total: 0
+
+# %% [markdown]
+# ## Model no more than the scene needs: which meshes need watertight?
+#
+# Edge rays are the worst case. An ordinary image hits edges only by chance: count leaks of
+# Möller–Trumbore for the primary rays of an actual 320 × 240 render of each mesh, against the
+# watertight test on the same rays, and what the watertight test costs.
+
+# %%
+for name, mesh in MESHES.items():
+    renders = {}
+    for method in ("mt", "watertight"):
+        t0 = time.perf_counter()
+        renders[method] = render_mesh(mesh, cam, 320, 240, method, smooth=False)[0]
+        renders[method + " ms"] = (time.perf_counter() - t0) * 1e3
+    diff = np.any(renders["mt"] != renders["watertight"], axis=2).sum()
+    print(f"{name:10s} pixels that differ MT vs watertight: {diff:3d}   "
+          f"time MT {renders['mt ms']:.0f} ms, watertight {renders['watertight ms']:.0f} ms")
+
+# %% [markdown]
+# For opaque meshes seen by primary rays, leaks are rare to absent (a pixel in a million is
+# a ray through an edge within rounding), so Möller–Trumbore is enough and is the cheaper test.
+# Where the ray must *not* escape, because it is inside a closed glass object (chapter 05) or
+# because the count of crossings decides inside from outside, use the watertight test.
+#
+# ## Closing render
+#
+# The torus, flat normals, 320 × 240. The reference `assets/reference/03_torus_flat.png` was
+# made by `tools/references.py` with trimesh's own ray casting (Embree when available) and
+# trimesh's face normals, on the same OBJ file: no `solutions` intersection code involved.
+
+# %%
+final, _ = render_mesh(MESHES["torus"], cam, 320, 240, "watertight", smooth=False)
+result = check_image(final, "03_torus_flat.png")
+
+# %%
+# NBVAL_CHECK_OUTPUT
+print(f"pixels within 1 level of the reference: {result['fraction_ok']:.1%}")
+# %% [output]
+# pixels within 1 level of the reference: 100.0%

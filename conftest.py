@@ -1,0 +1,28 @@
+"""Project-wide pytest setup: run the chapter notebooks with nbval, as shipped and solved.
+
+At configure time the solved copies are built into ``build/solved/`` (``tools.notebooks
+solve``), and both ``chapters/*/*.ipynb`` and ``build/solved/*/*.ipynb`` are added to the
+collection when pytest runs with its default paths. ``--nbval-lax`` (in ``pyproject.toml``)
+executes every cell and compares only cells marked ``# NBVAL_CHECK_OUTPUT``, after the
+timing sanitizer ``tests/nbval_sanitize.cfg``.
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent
+SOLVED = ROOT / "build" / "solved"
+
+
+def pytest_configure(config):
+    if not (getattr(config.option, "nbval", False) or getattr(config.option, "nbval_lax", False)):
+        return
+    from tools import notebooks
+
+    for src in notebooks.sources():
+        notebooks.write(src, SOLVED, solved=True)
+
+
+def pytest_collection_modifyitems(session, config, items):
+    # notebooks last: the quick unit tests report first
+    items.sort(key=lambda item: str(item.fspath).endswith(".ipynb"))

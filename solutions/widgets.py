@@ -1,0 +1,103 @@
+"""Live previews for the notebooks: sliders that re-render a small image in place.
+
+:func:`live_preview` wires ipywidgets controls to a render function. Every change of a
+control re-renders, encodes the image as PNG and swaps the bytes of one ``ipywidgets.Image``,
+so the picture updates in place instead of piling up outputs; a label shows how long the
+render took. The time of every update is kept in ``preview.times_ms``, so a notebook can
+measure its own latency by moving the sliders from code (:meth:`LivePreview.measure`).
+"""
+from __future__ import annotations
+
+import time
+import zlib
+from typing import Callable
+
+import numpy as np
+from numpy.typing import NDArray
+
+import ipywidgets as widgets
+
+from . import image as _image
+
+RenderFn = Callable[..., NDArray]
+
+
+def _png_fallback(img: NDArray[np.uint8]) -> bytes:
+    """Minimal PNG writer, used only while ``solutions.image.encode_png`` is a stub."""
+    h, w, _ = img.shape
+    raw = np.concatenate([np.zeros((h, 1), np.uint8), img.reshape(h, w * 3)], axis=1).tobytes()
+
+    def chunk(tag: bytes, data: bytes) -> bytes:
+        return (len(data).to_bytes(4, "big") + tag + data
+                + zlib.crc32(tag + data).to_bytes(4, "big"))
+
+    header = w.to_bytes(4, "big") + h.to_bytes(4, "big") + bytes([8, 2, 0, 0, 0])
+    return (b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", header)
+            + chunk(b"IDAT", zlib.compress(raw, 1)) + chunk(b"IEND", b""))
+
+
+def png_bytes(img: NDArray) -> bytes:
+    """PNG bytes of an (H, W, 3) float [0, 1] or uint8 image."""
+    try:
+        return _image.encode_png(img)
+    except NotImplementedError:
+        if img.dtype != np.uint8:
+            img = np.round(np.clip(img, 0.0, 1.0) * 255.0).astype(np.uint8)
+        return _png_fallback(np.ascontiguousarray(img))
+
+
+class LivePreview(widgets.VBox):
+    """Controls, the image and a timing label. Built by :func:`live_preview`."""
+
+    def __init__(self, render_fn: RenderFn, controls: dict[str, widgets.ValueWidget],
+                 width: int = 320, height: int = 240):
+        self.render_fn = render_fn
+        self.controls = dict(controls)
+        self.width, self.height = int(width), int(height)
+        self.times_ms: list[float] = []
+        self.image = widgets.Image(format="png", width=self.width, height=self.height)
+        self.label = widgets.Label()
+        for control in self.controls.values():
+            control.observe(self._on_change, names="value")
+        super().__init__([*self.controls.values(), self.image, self.label])
+        self.refresh()
+
+    def values(self) -> dict:
+        return {name: c.value for name, c in self.controls.items()}
+
+    def refresh(self) -> float:
+        """Render with the current control values; returns the time in ms (render + PNG)."""
+        t0 = time.perf_counter()
+        try:
+            img = self.render_fn(width=self.width, height=self.height, **self.values())
+            self.image.value = png_bytes(np.asarray(img))
+        except Exception as exc:  # show it under the picture instead of losing it in the log
+            self.label.value = f"render failed: {type(exc).__name__}: {exc}"
+            raise
+        ms = (time.perf_counter() - t0) * 1e3
+        self.times_ms.append(ms)
+        self.label.value = f"{self.width}x{self.height} rendered in {ms:.0f} ms"
+        return ms
+
+    def _on_change(self, change) -> None:
+        self.refresh()
+
+    def measure(self, name: str, values) -> list[float]:
+        """Set control ``name`` to each of ``values`` in turn (as a user dragging the slider
+        would) and return the time of every re-render in ms."""
+        start = len(self.times_ms)
+        control = self.controls[name]
+        for v in values:
+            if control.value == v:
+                self.refresh()
+            else:
+                control.value = v
+        return self.times_ms[start:]
+
+
+def live_preview(render_fn: RenderFn, controls: dict[str, widgets.ValueWidget],
+                 width: int = 320, height: int = 240) -> LivePreview:
+    """A widget that calls ``render_fn(width=..., height=..., **{name: control.value})``
+    whenever a control changes and shows the returned (H, W, 3) image (float in [0, 1] or
+    uint8) with its render time. Display it as the last expression of a cell."""
+    return LivePreview(render_fn, controls, width, height)

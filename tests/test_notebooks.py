@@ -1,0 +1,158 @@
+"""The chapter notebooks: in sync with their sources, and faithful to the exercise contract.
+
+The notebooks themselves run under nbval (see ``conftest.py``); these tests check their
+structure, which is quick and gives a readable failure.
+"""
+from __future__ import annotations
+
+import ast
+import builtins
+import importlib
+import inspect
+import re
+import textwrap
+from pathlib import Path
+
+import nbformat
+import pytest
+
+from tools import notebooks as nbt
+
+ROOT = Path(__file__).resolve().parent.parent
+PRELUDE_NAMES = {"np", "dot", "norm", "normalize", "cross", "as_vectors", "as_directions",
+                 "as_scalars", "Camera", "BVH", "TraversalStats"}
+
+
+def contract() -> list[tuple[str, str, str]]:
+    """``(chapter, module, function)`` from CONTRIBUTING.md's exercise table, in order."""
+    rows = []
+    for line in (ROOT / "CONTRIBUTING.md").read_text(encoding="utf-8").splitlines():
+        m = re.match(r"\|\s*(\d\d_\w+)\s*\|(.*)\|\s*$", line)
+        if not m:
+            continue
+        # "`a`, `b` (module), `c` (other)": each group of names ends with its module
+        for names, module in re.findall(r"((?:`\w+`(?:,\s*)?)+)\s*\((\w+)\)", m.group(2)):
+            rows += [(m.group(1), module, n) for n in re.findall(r"`(\w+)`", names)]
+    return rows
+
+
+CONTRACT = contract()
+CHAPTERS = sorted({c for c, _, _ in CONTRACT})
+
+
+def test_contract_table_is_read():
+    assert len(CHAPTERS) == 6 and len(CONTRACT) >= 20
+
+
+def test_built_notebooks_in_sync_with_sources():
+    assert nbt.stale() == []
+
+
+def _source(chapter: str) -> Path:
+    path = nbt.SOURCES / f"{chapter}.py"
+    if not path.exists():
+        pytest.skip(f"{chapter}: source not written yet")
+    return path
+
+
+@pytest.mark.parametrize("chapter", CHAPTERS)
+def test_every_exercise_has_a_cell_and_a_selfcheck(chapter):
+    nb = nbt.build_notebook(_source(chapter))
+    code = [c for c in nb.cells if c.cell_type == "code"]
+    assert "from solutions.vec import dot, norm, normalize, cross" in code[0].source, \
+        "the first code cell must be the setup cell with the exercise prelude"
+    for ch, module, name in (r for r in CONTRACT if r[0] == chapter):
+        idx = [i for i, c in enumerate(code) if c.source.startswith(f"# EXERCISE: {name}\n")]
+        assert len(idx) == 1, f"{name}: expected one exercise cell, found {len(idx)}"
+        cell = code[idx[0]]
+        assert "exercise" in cell.metadata.get("tags", [])
+        assert f'raise NotImplementedError("Exercise: write function {name}")' in cell.source \
+            or "def " + name in cell.source
+        later = [c for c in code[idx[0] + 1:] if "selfcheck" in c.metadata.get("tags", [])
+                 and c.source.startswith("# SELF-CHECK") and re.search(rf"check\(\s*[\"']{name}[\"']", c.source)]
+        assert later, f"{name}: no '# SELF-CHECK' cell calling check({name!r}, ...) after the exercise"
+
+
+@pytest.mark.parametrize("chapter", CHAPTERS)
+def test_exercise_cells_as_shipped_are_stubs_with_the_solution_signature(chapter):
+    for module, name in nbt.exercises(_source(chapter)):
+        stub = nbt.stub_source(module, name)
+        ns: dict = {}
+        exec(compile("from __future__ import annotations\nimport numpy as np\n" + stub, name, "exec"), ns)
+        fn = ns[name]
+        ref = nbt.solution_function(module, name)
+        assert inspect.signature(fn) == inspect.signature(ref) or \
+            str(inspect.signature(fn)) == str(inspect.signature(ref))
+        assert fn.__doc__ == ref.__doc__
+        with pytest.raises(NotImplementedError):
+            fn(*[None] * len([p for p in inspect.signature(fn).parameters.values()
+                              if p.default is inspect.Parameter.empty]))
+
+
+@pytest.mark.parametrize("chapter", CHAPTERS)
+def test_solved_copies_contain_the_solution_source(chapter, tmp_path):
+    src = _source(chapter)
+    path = nbt.write(src, tmp_path, solved=True)
+    nb = nbformat.read(path, as_version=4)
+    text = "\n".join(c.source for c in nb.cells if c.cell_type == "code")
+    for module, name in nbt.exercises(src):
+        solution = textwrap.dedent(inspect.getsource(nbt.solution_function(module, name))).rstrip()
+        assert f"# EXERCISE: {name}\n{solution}" in text
+        assert f'Exercise: write function {name}"' not in text
+
+
+def _free_names(fn) -> set[str]:
+    """Names a function reads that it does not bind itself (annotations excluded: they are
+    strings under ``from __future__ import annotations``)."""
+    func = ast.parse(textwrap.dedent(inspect.getsource(fn))).body[0]
+    in_annotations = set()
+    for node in ast.walk(func):
+        for ann in (getattr(node, "annotation", None), getattr(node, "returns", None)):
+            if ann is not None:
+                in_annotations |= {id(n) for n in ast.walk(ann)}
+    bound, used = set(), set()
+    for node in ast.walk(func):
+        if isinstance(node, ast.arg):
+            bound.add(node.arg)
+        elif isinstance(node, ast.Name) and id(node) not in in_annotations:
+            (used if isinstance(node.ctx, ast.Load) else bound).add(node.id)
+        elif isinstance(node, (ast.FunctionDef, ast.ClassDef)) and node is not func:
+            bound.add(node.name)
+        elif isinstance(node, ast.ExceptHandler) and node.name:
+            bound.add(node.name)
+        elif isinstance(node, (ast.Import, ast.ImportFrom)):
+            bound |= {(a.asname or a.name).split(".")[0] for a in node.names}
+    return used - bound - set(dir(builtins))
+
+
+@pytest.mark.parametrize("chapter,module,name", CONTRACT, ids=[r[2] for r in CONTRACT])
+def test_exercise_solution_is_self_contained(chapter, module, name):
+    """The solved notebook pastes the solution's source into a cell: it may use only the
+    prelude, its module's dataclasses and exercises of the same or earlier chapters."""
+    fn = nbt.solution_function(module, name)
+    earlier = {n for c, _, n in CONTRACT if c <= chapter}
+    free = _free_names(fn) - PRELUDE_NAMES - earlier
+    assert not free, f"solutions.{module}.{name} uses {sorted(free)}, which a notebook cell does not have"
+
+
+def test_source_format_errors_name_file_and_line(tmp_path):
+    bad = tmp_path / "09_bad.py"
+    bad.write_text("# %% [markdown]\n# fine\nnot a comment\n", encoding="utf-8")
+    with pytest.raises(nbt.SourceError, match=r"09_bad.py:3"):
+        nbt.parse_source(bad)
+    bad.write_text("# %% [exercise] nomodule\n", encoding="utf-8")
+    with pytest.raises(nbt.SourceError, match="module.function"):
+        nbt.parse_source(bad)
+    bad.write_text("# %%\nprint(1)\n# %% [output]\n# 1\n", encoding="utf-8")
+    with pytest.raises(nbt.SourceError, match="NBVAL_CHECK_OUTPUT"):
+        nbt.parse_source(bad)
+
+
+def test_output_blocks_become_stored_outputs(tmp_path):
+    src = tmp_path / "09_demo.py"
+    src.write_text("# %%\n# NBVAL_CHECK_OUTPUT\nprint('a')\n# %% [output]\n# a\n# %% tags=[\"x\"]\n"
+                   "# SELF-CHECK\nf = 1\n", encoding="utf-8")
+    nb = nbt.build_notebook(src)
+    assert [c.outputs for c in nb.cells][0] == [nbformat.v4.new_output("stream", name="stdout", text="a\n")]
+    assert nb.cells[1].metadata["tags"] == ["x", "selfcheck"]
+    assert nbt.dumps(nb) == nbt.dumps(nbt.build_notebook(src))   # reproducible

@@ -1,0 +1,1 @@
+"""Project tools: the notebook builder (``python -m tools.notebooks``)."""

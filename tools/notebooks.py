@@ -1,0 +1,394 @@
+"""Build the chapter notebooks from their sources.
+
+Usage (from the project root)::
+
+    python -m tools.notebooks build [NAME ...]     # chapters/sources/NN_name.py -> chapters/NN_name/NN_name.ipynb
+    python -m tools.notebooks solve OUTDIR [NAME ...]  # solved copies: OUTDIR/NN_name/NN_name.ipynb
+    python -m tools.notebooks check [NAME ...]     # exit 1 if a committed notebook differs from a fresh build
+    python -m tools.notebooks run NAME [--solved]  # execute once, print the time of every cell
+
+``NAME`` is a chapter name (``02_spheres``) or its number (``02``); none means every source.
+
+Source format
+=============
+
+A source is a jupytext-style "percent" Python file, ``chapters/sources/NN_name.py``. Lines
+before the first cell marker may only be comments or blank (a file header; dropped). Every
+cell starts with a marker line:
+
+``# %% [markdown]``
+    A markdown cell. Each line is ``# text`` (the ``# `` prefix is stripped; a bare ``#``
+    is an empty line). A line that is not a comment is an error.
+``# %%``
+    A code cell, emitted verbatim (leading and trailing blank lines dropped).
+``# %% tags=["a", "b"]``
+    Any marker may end with ``tags=[...]`` (a JSON list of strings): cell tags.
+``# %% [setup]``
+    The setup cell (first code cell of a notebook): the builder writes the exercise prelude
+    (:data:`PRELUDE`: numpy, ``dot norm normalize cross``, ``as_vectors as_directions
+    as_scalars``, the dataclasses ``Camera BVH TraversalStats``) and then the cell's own lines.
+    A plain ``# %%`` cell with the same imports written out works too.
+``# %% [exercise] module.function``
+    An exercise, e.g. ``# %% [exercise] sphere.intersect_sphere``. Emitted as a code cell with
+    tag ``exercise`` whose first line is ``# EXERCISE: function``. As shipped, the rest is the
+    signature and docstring of ``solutions.module.function`` (decorators included) followed by
+    ``raise NotImplementedError("Exercise: write function ...")``; if the source cell has body
+    lines, they replace the ``raise`` as a starter (indent them as function body; if they are
+    not indented at all the builder indents them). Solved (``solve``), the rest is
+    ``inspect.getsource`` of the solution. The signature and docstring therefore always come
+    from ``solutions``: one source of truth.
+``# %% [output]``
+    The expected standard output of the code cell just before it, which must contain the
+    line ``# NBVAL_CHECK_OUTPUT``. Lines as in markdown (``# `` stripped). The builder stores
+    it as that cell's output (with an execution count, so nbval treats it as run), and
+    ``pytest --nbval-lax`` compares it with what the cell prints
+    (after ``tests/nbval_sanitize.cfg``). No other cell ships with an output: built notebooks
+    are a pure function of the source and ``solutions``, and need no execution to build.
+
+A code cell whose first line starts with ``# SELF-CHECK`` gets the tag ``selfcheck``; a cell
+tagged ``selfcheck`` must start with that line. Self-checks call
+``autograder.selfcheck.check("function", function)``.
+
+Cell ids are derived from the notebook name and the cell's position, so a build is
+byte-for-byte reproducible.
+"""
+from __future__ import annotations
+
+import argparse
+import ast
+import importlib
+import inspect
+import json
+import re
+import sys
+import textwrap
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import nbformat
+
+ROOT = Path(__file__).resolve().parent.parent
+SOURCES = ROOT / "chapters" / "sources"
+CHAPTERS = ROOT / "chapters"
+
+PRELUDE = """\
+from __future__ import annotations
+
+import numpy as np
+from solutions.vec import dot, norm, normalize, cross
+from solutions.validate import as_vectors, as_directions, as_scalars
+from solutions.camera import Camera
+from solutions.bvh import BVH, TraversalStats"""
+
+KINDS = ("code", "markdown", "setup", "exercise", "output")
+_MARKER = re.compile(r"^# %%(?:\s+\[(?P<kind>[a-z]+)\])?(?P<rest>.*)$")
+_TAGS = re.compile(r"^tags\s*=\s*(?P<tags>\[.*\])$")
+_TARGET = re.compile(r"^(?P<module>[a-z_][a-z0-9_]*)\.(?P<func>[A-Za-z_][A-Za-z0-9_]*)$")
+
+
+class SourceError(ValueError):
+    """A malformed source file; the message names the file and line."""
+
+
+@dataclass
+class Cell:
+    kind: str                     # one of KINDS
+    lines: list[str]
+    tags: list[str] = field(default_factory=list)
+    target: tuple[str, str] | None = None   # (module, function) of an exercise
+    lineno: int = 0               # line of the marker in the source
+    output: str | None = None     # expected stdout (from a following [output] cell)
+
+
+def _comment_text(lines: list[str], where: str, start: int) -> list[str]:
+    out = []
+    for i, line in enumerate(lines):
+        if line == "#":
+            out.append("")
+        elif line.startswith("# "):
+            out.append(line[2:])
+        elif not line.strip():
+            out.append("")
+        else:
+            raise SourceError(f"{where}:{start + i + 1}: expected a '# ' comment line, got {line!r}")
+    return out
+
+
+def _trim(lines: list[str]) -> list[str]:
+    lo, hi = 0, len(lines)
+    while lo < hi and not lines[lo].strip():
+        lo += 1
+    while hi > lo and not lines[hi - 1].strip():
+        hi -= 1
+    return lines[lo:hi]
+
+
+def parse_source(path: str | Path) -> list[Cell]:
+    """Cells of a source file, ``[output]`` blocks already attached to their code cells."""
+    path = Path(path)
+    where = path.name
+    text = path.read_text(encoding="utf-8")
+    cells: list[Cell] = []
+    current: Cell | None = None
+    for n, line in enumerate(text.splitlines(), 1):
+        m = _MARKER.match(line)
+        if m and (line == "# %%" or line.startswith("# %% ")):
+            kind = m.group("kind") or "code"
+            if kind not in KINDS:
+                raise SourceError(f"{where}:{n}: unknown cell kind [{kind}] (one of {', '.join(KINDS[1:])})")
+            rest = m.group("rest").strip()
+            target = None
+            if kind == "exercise":
+                name, _, rest = rest.partition(" ")
+                t = _TARGET.match(name)
+                if not t:
+                    raise SourceError(f"{where}:{n}: [exercise] needs 'module.function', got {name!r}")
+                target = (t.group("module"), t.group("func"))
+                rest = rest.strip()
+            tags: list[str] = []
+            if rest:
+                t = _TAGS.match(rest)
+                if not t:
+                    raise SourceError(f"{where}:{n}: cannot read {rest!r} (expected tags=[\"...\"])")
+                try:
+                    tags = json.loads(t.group("tags"))
+                except json.JSONDecodeError as exc:
+                    raise SourceError(f"{where}:{n}: tags: {exc}") from None
+                if not all(isinstance(x, str) for x in tags):
+                    raise SourceError(f"{where}:{n}: tags must be strings")
+            current = Cell(kind, [], list(tags), target, n)
+            cells.append(current)
+        elif current is None:
+            if line.strip() and not line.startswith("#"):
+                raise SourceError(f"{where}:{n}: code before the first '# %%' marker")
+        else:
+            current.lines.append(line)
+
+    out: list[Cell] = []
+    for cell in cells:
+        if cell.kind in ("markdown", "output"):
+            cell.lines = _trim(_comment_text(cell.lines, where, cell.lineno))
+        else:
+            cell.lines = _trim(cell.lines)
+        if cell.kind == "output":
+            prev = out[-1] if out else None
+            if prev is None or prev.kind not in ("code", "setup") or prev.output is not None:
+                raise SourceError(f"{where}:{cell.lineno}: [output] must follow a code cell")
+            if not any(l.strip() == "# NBVAL_CHECK_OUTPUT" for l in prev.lines):
+                raise SourceError(f"{where}:{cell.lineno}: [output] follows a cell without '# NBVAL_CHECK_OUTPUT'")
+            prev.output = "\n".join(cell.lines) + "\n"
+            continue
+        if cell.kind in ("code", "setup"):
+            is_check = bool(cell.lines) and cell.lines[0].startswith("# SELF-CHECK")
+            if is_check and "selfcheck" not in cell.tags:
+                cell.tags.append("selfcheck")
+            if "selfcheck" in cell.tags and not is_check:
+                raise SourceError(f"{where}:{cell.lineno}: a selfcheck cell must start with '# SELF-CHECK'")
+        if cell.kind == "exercise" and "exercise" not in cell.tags:
+            cell.tags.insert(0, "exercise")
+        out.append(cell)
+    return out
+
+
+def solution_function(module: str, name: str):
+    """``solutions.module.name``; ``SourceError`` if it does not exist."""
+    try:
+        mod = importlib.import_module(f"solutions.{module}")
+    except ImportError as exc:
+        raise SourceError(f"exercise {module}.{name}: cannot import solutions.{module} ({exc})") from None
+    fn = getattr(mod, name, None)
+    if not inspect.isfunction(fn):
+        raise SourceError(f"exercise {module}.{name}: solutions.{module} has no function {name}")
+    return fn
+
+
+def solution_source(module: str, name: str) -> str:
+    """The full source of the solution, dedented, without a trailing newline."""
+    return textwrap.dedent(inspect.getsource(solution_function(module, name))).rstrip("\n")
+
+
+def stub_source(module: str, name: str, starter: list[str] | None = None) -> str:
+    """Signature and docstring of the solution, then ``starter`` or ``raise NotImplementedError``."""
+    src = solution_source(module, name)
+    node = ast.parse(src).body[0]
+    if not isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)):
+        raise SourceError(f"exercise {module}.{name}: not a plain function")
+    first = node.body[0]
+    has_doc = (isinstance(first, ast.Expr) and isinstance(first.value, ast.Constant)
+               and isinstance(first.value.value, str))
+    if not has_doc:
+        raise SourceError(f"exercise {module}.{name}: the solution needs a docstring (it is the exercise text)")
+    lines = src.splitlines()
+    head = lines[: first.end_lineno]
+    indent = " " * first.col_offset
+    if starter:
+        body = starter
+        if not any(l.startswith((" ", "\t")) for l in body if l.strip()):
+            body = [indent + l if l.strip() else l for l in body]
+    else:
+        body = [f'{indent}raise NotImplementedError("Exercise: write function {name}")']
+    text = "\n".join(head + body)
+    try:
+        ast.parse(text)
+    except SyntaxError as exc:
+        raise SourceError(f"exercise {module}.{name}: the starter does not parse ({exc.msg}, line {exc.lineno})") from None
+    return text
+
+
+def exercise_source(cell: Cell, solved: bool) -> str:
+    module, name = cell.target
+    body = solution_source(module, name) if solved else stub_source(module, name, cell.lines)
+    return f"# EXERCISE: {name}\n{body}"
+
+
+def build_notebook(source: str | Path, solved: bool = False) -> nbformat.NotebookNode:
+    """The notebook made from ``source`` (shipped, or with the solutions filled in)."""
+    source = Path(source)
+    stem = source.stem
+    nb = nbformat.v4.new_notebook()
+    nb.metadata = {
+        "kernelspec": {"display_name": "Python 3 (ipykernel)", "language": "python", "name": "python3"},
+        "language_info": {"name": "python"},
+        "course": {"source": f"chapters/sources/{source.name}", "solved": solved},
+    }
+    for i, cell in enumerate(parse_source(source)):
+        if cell.kind == "markdown":
+            nbc = nbformat.v4.new_markdown_cell("\n".join(cell.lines))
+        else:
+            if cell.kind == "exercise":
+                text = exercise_source(cell, solved)
+            elif cell.kind == "setup":
+                text = PRELUDE + ("\n" + "\n".join(cell.lines) if cell.lines else "")
+            else:
+                text = "\n".join(cell.lines)
+            nbc = nbformat.v4.new_code_cell(text)
+            if cell.output is not None:   # nbval compares only cells that count as run
+                nbc.outputs = [nbformat.v4.new_output("stream", name="stdout", text=cell.output)]
+                nbc.execution_count = 1 + sum(c.cell_type == "code" for c in nb.cells)
+        nbc.id = f"{stem[:2]}-{i:03d}"
+        if cell.tags:
+            nbc.metadata["tags"] = cell.tags
+        nb.cells.append(nbc)
+    nbformat.validate(nb)
+    return nb
+
+
+def dumps(nb: nbformat.NotebookNode) -> str:
+    return nbformat.writes(nb, version=4) + "\n"
+
+
+def sources(names: list[str] | None = None) -> list[Path]:
+    """Source files, all or those named (``02`` or ``02_spheres``)."""
+    found = sorted(p for p in SOURCES.glob("[0-9][0-9]_*.py"))
+    if not names:
+        return found
+    picked = []
+    for name in names:
+        hit = [p for p in found if p.stem == name or p.stem.split("_")[0] == name]
+        if not hit:
+            raise SystemExit(f"no source for {name!r} in {SOURCES}")
+        picked += hit
+    return picked
+
+
+def notebook_path(source: Path, outdir: Path = CHAPTERS) -> Path:
+    return Path(outdir) / source.stem / f"{source.stem}.ipynb"
+
+
+def exercises(source: str | Path) -> list[tuple[str, str]]:
+    """``(module, function)`` of every exercise in a source, in order."""
+    return [c.target for c in parse_source(source) if c.kind == "exercise"]
+
+
+def write(source: Path, outdir: Path = CHAPTERS, solved: bool = False) -> Path:
+    path = notebook_path(source, outdir)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    text = dumps(build_notebook(source, solved))
+    if not path.exists() or path.read_text(encoding="utf-8") != text:
+        path.write_text(text, encoding="utf-8")
+    return path
+
+
+def stale(names: list[str] | None = None) -> list[str]:
+    """Problems: notebooks missing or different from what ``build`` makes."""
+    problems = []
+    for src in sources(names):
+        path = notebook_path(src)
+        if not path.exists():
+            problems.append(f"{path.relative_to(ROOT)}: missing (run python -m tools.notebooks build)")
+        elif path.read_text(encoding="utf-8") != dumps(build_notebook(src)):
+            problems.append(f"{path.relative_to(ROOT)}: differs from {src.relative_to(ROOT)} "
+                            "(run python -m tools.notebooks build)")
+    return problems
+
+
+def run(path: Path, timeout: int = 300, save: Path | None = None) -> float:
+    """Execute a notebook in its folder; print each code cell's time and printed output
+    (``save``: write the executed notebook there). Returns the total time."""
+    from nbclient import NotebookClient
+
+    nb = nbformat.read(path, as_version=4)
+    client = NotebookClient(nb, timeout=timeout, kernel_name="python3",
+                            resources={"metadata": {"path": str(path.parent)}})
+    t_all = time.perf_counter()
+    with client.setup_kernel():
+        for i, cell in enumerate(nb.cells):
+            if cell.cell_type != "code":
+                continue
+            t0 = time.perf_counter()
+            client.execute_cell(cell, i)
+            first = cell.source.splitlines()[0] if cell.source else ""
+            print(f"{time.perf_counter() - t0:7.2f} s  [{i:3d}] {first[:70]}")
+            for out in cell.outputs:
+                if out.output_type == "stream":
+                    mark = "=" if "# NBVAL_CHECK_OUTPUT" in cell.source else "|"
+                    print(textwrap.indent(out.text.rstrip(), f"          {mark} "))
+    total = time.perf_counter() - t_all
+    print(f"{total:7.2f} s  total (kernel start included)")
+    if save is not None:
+        nbformat.write(nb, save)
+    return total
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m tools.notebooks", description=__doc__.split("\n\n")[0])
+    sub = ap.add_subparsers(dest="cmd", required=True)
+    b = sub.add_parser("build", help="write chapters/NN_name/NN_name.ipynb from the sources")
+    b.add_argument("names", nargs="*")
+    s = sub.add_parser("solve", help="write solved copies into OUTDIR")
+    s.add_argument("outdir", type=Path)
+    s.add_argument("names", nargs="*")
+    c = sub.add_parser("check", help="fail if a committed notebook is not what build makes")
+    c.add_argument("names", nargs="*")
+    r = sub.add_parser("run", help="execute a notebook once and time its cells")
+    r.add_argument("name")
+    r.add_argument("--solved", action="store_true", help="run a solved copy (made in build/solved)")
+    r.add_argument("--save", type=Path, help="write the executed notebook here")
+    args = ap.parse_args(argv)
+    try:
+        if args.cmd == "build":
+            for src in sources(args.names):
+                print(write(src).relative_to(ROOT))
+        elif args.cmd == "solve":
+            for src in sources(args.names):
+                print(write(src, args.outdir, solved=True))
+        elif args.cmd == "check":
+            problems = stale(args.names)
+            for p in problems:
+                print(p, file=sys.stderr)
+            if problems:
+                return 1
+            print(f"{len(sources(args.names))} notebooks in sync with their sources")
+        elif args.cmd == "run":
+            (src,) = sources([args.name])
+            path = write(src, ROOT / "build" / "solved", solved=True) if args.solved else notebook_path(src)
+            run(path, save=args.save)
+    except SourceError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
