@@ -1,1 +1,12 @@
-"""autograder: grade learners' chapter notebooks against intersection cases and reference images."""
+"""autograder: grade learners' chapter notebooks against intersection cases and reference images.
+
+    python -m autograder grade PATH... [--chapter NN] [--out DIR] [--jobs N] [--timeout S]
+                                       [--regrade] [--hidden-seed N | --config FILE] [--no-images]
+    python -m autograder cases build      # public cases -> assets/cases/NN_name.json
+    python -m autograder references       # image-check references -> assets/reference/grade_*.png
+
+Modules: ``config`` (exercises, points, limits: the one place to tune), ``truth`` (mpmath
+ground truth), ``cases`` (case generators, public and hidden), ``compare`` (one comparison for
+self-checks and grading), ``selfcheck`` (notebook self-checks), ``extract`` (exercise cells),
+``child`` (the sandboxed learner process), ``grade`` (orchestration and outputs).
+"""

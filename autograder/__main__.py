@@ -1,0 +1,67 @@
+"""``python -m autograder grade PATH... [--chapter NN] [--out DIR] [--jobs N] [--timeout S]
+[--regrade] [--hidden-seed N | --config FILE]``; ``python -m autograder cases build``."""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(prog="python -m autograder")
+    sub = p.add_subparsers(dest="cmd", required=True)
+    g = sub.add_parser("grade", help="grade notebooks, .py files or folders of submissions")
+    g.add_argument("paths", nargs="+", metavar="PATH")
+    g.add_argument("--chapter", default=None, help="01..06 (default: from the file name or its exercises)")
+    g.add_argument("--out", default="graded", help="output folder (default: ./graded)")
+    g.add_argument("--jobs", type=int, default=1)
+    g.add_argument("--timeout", type=float, default=None, help="seconds per exercise")
+    g.add_argument("--regrade", action="store_true", help="grade again what already has results.json")
+    g.add_argument("--hidden-seed", type=int, default=None, help="instructor seed of the hidden cases")
+    g.add_argument("--config", default=None, help="JSON file with {\"hidden_seed\": N}")
+    g.add_argument("--no-images", action="store_true", help="skip the image checks")
+    g.add_argument("--quiet", action="store_true")
+    r = sub.add_parser("references", help="render the image checks' references into assets/reference/")
+    r.add_argument("--out", default=None)
+    c = sub.add_parser("cases", help="build / count the public cases")
+    c.add_argument("rest", nargs=argparse.REMAINDER)
+    a = p.parse_args(argv)
+    if a.cmd == "cases":
+        from .cases import main as cases_main
+        return cases_main(a.rest)
+    if a.cmd == "references":
+        from .config import CHAPTERS, REFERENCE_DIR
+        from .grade import render_reference
+        from .selfcheck import _png
+        out = a.out or str(REFERENCE_DIR)
+        os.makedirs(out, exist_ok=True)
+        for ch in CHAPTERS.values():
+            for check in ch.images:
+                path = os.path.join(out, check.reference)
+                with open(path, "wb") as f:
+                    f.write(_png(render_reference(check)))
+                print(path)
+        return 0
+    from .grade import grade_batch, limits_with
+    seed = a.hidden_seed
+    if seed is None and a.config:
+        with open(a.config) as f:
+            seed = json.load(f).get("hidden_seed")
+    if seed is None and os.environ.get("AUTOGRADER_HIDDEN_SEED"):
+        seed = int(os.environ["AUTOGRADER_HIDDEN_SEED"])
+    t0 = time.monotonic()
+    rows = grade_batch(a.paths, a.out, a.chapter, a.jobs, seed, limits_with(a.timeout), a.regrade,
+                       progress=not a.quiet, images=not a.no_images)
+    el = time.monotonic() - t0
+    total = sum(r.get("score", 0) for r in rows)
+    if not a.quiet:
+        for r in rows:
+            print(f"{r['id']}: {r.get('score', 0):.1f} / {r.get('max_score', 0):.1f}  {r.get('status', '')}")
+        print(f"{len(rows)} submission(s) in {el:.1f} s; results in {a.out}/", file=sys.stderr)
+    return 0 if rows or total >= 0 else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,952 @@
+"""Intersection cases of every exercise, with expected values from :mod:`autograder.truth`.
+
+A case is a plain dict::
+
+    {"exercise": "intersect_sphere", "name": "tangent ray", "args": [...], "kwargs": {...},
+     "expect": [field, ...], "hint": "...", "weight": 1, "repeat": False}
+
+and a field (one per returned value, in order) is one of
+
+    {"field": "t", "kind": "close", "value": arr, "rtol": .., "atol": .., "either": mask,
+     "where": "t", "any_of": [arr, ...]}   # inf must match inf; either: a miss is also fine
+    {"field": "tir", "kind": "equal", "value": arr, "either": mask}
+    {"field": "bvh", "kind": "prop", "check": "bvh_valid", "params": {...}}
+    {"field": "stats", "kind": "ignore"}
+
+Special arguments are built where the function runs: ``{"__camera__": {...}}`` (a
+``Camera``), ``{"__bvh__": {...}}`` (a ``BVH``), ``{"__tri_intersector__": {"v0", "v1",
+"v2"}}`` (a pair intersector over triangles), ``{"__dtype__": "float32"}``.
+
+``python -m autograder.cases build`` writes the public cases to ``assets/cases/NN_name.json``;
+hidden cases come from :func:`hidden_cases` with the instructor's seed, at grading time.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import sys
+from functools import lru_cache
+
+import numpy as np
+
+from . import truth
+from .config import CASES_DIR, CHAPTERS, EXERCISES, LIMITS, PUBLIC_SEED
+
+F64, F32 = np.float64, np.float32
+INF = np.inf
+
+
+from .codec import decode, encode  # noqa: E402,F401
+
+
+# ---------------------------------------------------------------- helpers
+
+def _case(ex, name, args, expect, hint, kwargs=None, weight=1.0, repeat=False):
+    return {"exercise": ex, "name": name, "args": list(args), "kwargs": kwargs or {},
+            "expect": expect, "hint": hint, "weight": weight, "repeat": repeat}
+
+
+def close(field, value, rtol=1e-5, atol=1e-6, either=None, where=None, any_of=None, dtype=None):
+    f = {"field": field, "kind": "close", "value": np.asarray(value, F64), "rtol": rtol, "atol": atol}
+    if either is not None and np.any(either):
+        f["either"] = np.asarray(either, bool)
+    if where:
+        f["where"] = where
+    if any_of:
+        f["any_of"] = [np.asarray(a, F64) for a in any_of]
+    if dtype:
+        f["dtype"] = dtype
+    return f
+
+
+def equal(field, value, either=None):
+    f = {"field": field, "kind": "equal", "value": np.asarray(value)}
+    if either is not None and np.any(either):
+        f["either"] = np.asarray(either, bool)
+    return f
+
+
+def prop(field, check, **params):
+    return {"field": field, "kind": "prop", "check": check, "params": params}
+
+
+def ignore(field):
+    return {"field": field, "kind": "ignore"}
+
+
+def unit(rng, n):
+    v = rng.normal(size=(n, 3))
+    return v / np.linalg.norm(v, axis=1, keepdims=True)
+
+
+def arr(x, dtype=F64):
+    return np.asarray(x, dtype=dtype)
+
+
+# ---------------------------------------------------------------- 01 rays
+
+def _pixel_samples(rng, public):
+    ex = "pixel_samples"
+    out = []
+    sizes = [(4, 3, 1), (3, 2, 4), (2, 1, 9)] if public else [
+        (int(rng.integers(2, 7)), int(rng.integers(2, 6)), int(rng.choice([1, 4, 9]))) for _ in range(2)]
+    for w, h, spp in sizes:
+        exp = truth.pixel_centre_grid(w, h, spp)
+        f = close("samples", exp, 0, 1e-9) if spp == 1 else prop("samples", "per_pixel_set", value=exp, spp=spp)
+        out.append(_case(ex, f"grid {w}x{h}, spp={spp}", [w, h, spp, "grid"], [f],
+                         "Pixel (x, y) has its centre at (x + 0.5, y + 0.5); rows top to bottom, "
+                         "x varies fastest, and a pixel's spp samples sit on an n x n sub-grid."))
+    for w, h, spp, pattern in ([(3, 2, 4, "jittered"), (2, 2, 3, "random")] if public else
+                               [(int(rng.integers(2, 6)), 3, 4, "jittered"), (3, int(rng.integers(2, 5)), 5, "random")]):
+        seed = int(rng.integers(0, 1000))
+        out.append(_case(ex, f"{pattern} {w}x{h}, spp={spp}, seed={seed}", [w, h, spp, pattern, seed],
+                         [prop("samples", "samples_" + pattern, width=w, height=h, spp=spp)],
+                         "jittered: one sample in each cell of the n x n sub-grid of its pixel; random: "
+                         "uniform over the pixel; both seeded so the same call gives the same samples.",
+                         repeat=True))
+    return out
+
+
+def _camera(pos, fwd, right, up, thf, aspect=None):
+    f = arr(fwd) / np.linalg.norm(fwd)
+    return {"position": list(map(float, pos)), "forward": f.tolist(), "right": list(map(float, right)),
+            "up": list(map(float, up)), "tan_half_fov": float(thf), "aspect": aspect}
+
+
+def _primary_rays(rng, public):
+    ex = "primary_rays"
+    out = []
+    cams = [("article camera, 4x3", _camera((0, 1, 1), (0, -0.1, -1), (1, 0, 0), (0, 1, 0), 1.0), 4, 3, "float64"),
+            ("look-at camera, 5x2, aspect set", _camera((1, 2, 3), (-1, -2, -3),
+                                                        np.cross((-1, -2, -3), (0, 1, 0)) / np.linalg.norm(np.cross((-1, -2, -3), (0, 1, 0))),
+                                                        (0, 1, 0), 0.5, 2.0), 5, 2, "float64"),
+            ("article camera, float32", _camera((0, 1, 1), (0, -0.1, -1), (1, 0, 0), (0, 1, 0), 1.0), 3, 3, "float32")]
+    if not public:
+        cams = []
+        for i in range(2):
+            f = unit(rng, 1)[0]
+            r = np.cross(f, (0, 1, 0)); r /= np.linalg.norm(r)
+            cams.append((f"random camera {i}", _camera(rng.normal(size=3), f, r, np.cross(r, f),
+                                                       float(rng.uniform(0.3, 1.5))),
+                         int(rng.integers(2, 7)), int(rng.integers(2, 6)), ["float64", "float32"][i]))
+    for name, cam, w, h, dt in cams:
+        xy = truth.pixel_centre_grid(w, h, 1)
+        dirs = np.array([truth.camera_direction(cam, w, h, x, y) for x, y in xy])
+        org = np.broadcast_to(cam["position"], dirs.shape)
+        tol = 1e-6 if dt == "float64" else 2e-6
+        out.append(_case(ex, name, [{"__camera__": cam}, w, h], [
+            close("origins", org, 0, tol, dtype=dt), close("directions", dirs, 0, tol, dtype=dt)],
+            "s_x = (2x/W - 1) tan(fov/2) aspect, s_y = (1 - 2y/H) tan(fov/2) at pixel centres "
+            "(x + 0.5, y + 0.5); direction = normalize(s_x right + s_y up + forward); "
+            "y grows downwards; return the requested dtype.",
+            kwargs={"dtype": {"__dtype__": dt}}))
+    cam = cams[0][1]
+    w, h, spp = 2, 2, 4
+    xy = truth.pixel_centre_grid(w, h, spp)
+    dirs = np.array([truth.camera_direction(cam, w, h, x, y) for x, y in xy])
+    out.append(_case(ex, "grid spp=4", [{"__camera__": cam}, w, h, spp, "grid"], [
+        close("origins", np.broadcast_to(cam["position"], dirs.shape), 0, 1e-6),
+        prop("directions", "per_pixel_set", value=dirs, spp=spp)],
+        "Each pixel's spp rays go through its n x n sub-grid points, ordered pixel by pixel."))
+    return out
+
+
+# ---------------------------------------------------------------- 02 spheres
+
+def _sphere_batch(rng, n, scale=1.0, dtype=F64, t_min=1e-3):
+    o, d, c, r, t = [], [], [], [], []
+    while len(t) < n:
+        oo = rng.normal(size=3) * scale
+        rr = float(rng.uniform(0.2, 2.0)) * scale
+        cc = oo + unit(rng, 1)[0] * rng.uniform(0.5, 8) * scale
+        aim = cc + rng.normal(size=3) * rr * 0.9
+        dd = (aim - oo) * rng.uniform(0.3, 3)
+        if rng.random() < 0.2:
+            dd = -dd
+        vals = [arr(v, dtype) for v in (oo, dd, cc)]
+        rr = dtype(rr)
+        tt, margin = truth.sphere_hit(*vals, rr, t_min, INF)
+        if margin < 1e-4:
+            continue
+        for lst, v in zip((o, d, c, r, t), (*vals, rr, tt)):
+            lst.append(v)
+    return [arr(o, dtype), arr(d, dtype), arr(c, dtype), arr(r, dtype)], arr(t)
+
+
+SPHERE_EDGES = [
+    # name, origin, direction, centre, radius, kwargs, expected t, either, hint
+    ("head-on hit", (0, 0, 0), (0, 0, -1), (0, 0, -5), 1, {}, 4.0, False,
+     "The nearer root (-b - sqrt(D)) / 2a is the visible hit."),
+    ("clear miss", (0, 0, 0), (0, 0, -1), (0, 3, -5), 1, {}, INF, False,
+     "D < 0 means no intersection: return inf."),
+    ("tangent ray", (0, 0, 0), (0, 0, -1), (0, 1, -5), 1, {}, 5.0, True,
+     "D = 0 touches the sphere once (a miss is accepted too)."),
+    ("origin inside", (0, 0, -5), (0, 0, -1), (0, 0, -5), 1, {}, 1.0, False,
+     "Inside the sphere the near root is negative: the hit is the far root (the exit)."),
+    ("sphere behind the origin", (0, 0, 0), (0, 0, -1), (0, 0, 5), 1, {}, INF, False,
+     "Both roots negative: the sphere is behind the ray, a miss."),
+    ("unnormalised direction", (0, 0, 0), (0, 0, -2), (0, 0, -5), 1, {}, 2.0, False,
+     "Keep a = d.d; t is in units of the direction's length."),
+    ("starts on the surface", (0, 0, -4), (0, 0, -1), (0, 0, -5), 1, {}, 2.0, False,
+     "A root at t = 0 is the surface the ray leaves: only roots with t > t_min count."),
+    ("t_max before the sphere", (0, 0, 0), (0, 0, -1), (0, 0, -5), 1, {"t_max": 3.0}, INF, False,
+     "Roots beyond t_max are misses."),
+    ("oblique hit", (0.5, -0.25, 1), (0.1, 0.2, -1), (1, 1, -6), 1.5, {}, None, False,
+     "Solve |o + t d - c|^2 = r^2 for the smallest t > t_min."),
+]
+
+
+def _spheres_common(ex, rng, public, robust):
+    out = []
+    if public:
+        for name, o, d, c, r, kw, t, either, hint in SPHERE_EDGES:
+            if t is None:
+                t = truth.sphere_hit(o, d, c, r, 1e-3, INF)[0]
+            out.append(_case(ex, name, [arr([o]), arr([d]), arr([c]), arr([r])],
+                             [close("t", [t], either=[either])], hint, kwargs=kw, weight=2))
+        out.append(_case(ex, "one ray, shape (3,)", [arr((0, 0, 0)), arr((0, 0, -1)), arr((0, 0, -5)), arr(1.0)],
+                         [close("t", 4.0)], "Broadcast over leading axes: (3,) inputs give a scalar (shape ()) t."))
+        if robust:
+            o, d, c, r = arr([(0.8, 0, 0)], F32), arr([(0, 0, -1)], F32), arr([(0, 0, -1e4)], F32), arr([1.0], F32)
+            out.append(_case(ex, "far small sphere, float32", [o, d, c, r],
+                             [close("t", [truth.sphere_hit(o[0], d[0], c[0], r[0], 1e-3, INF)[0]], 1e-5, 1e-6, dtype="float32")],
+                             "b^2 and 4ac cancel for a far sphere: take the discriminant from the "
+                             "perpendicular distance and use the stable root pair; compute in float32.",
+                             weight=2))
+        # N rays x M spheres
+        args, _ = _sphere_batch(rng, 4)
+        o, d = args[0], args[1]
+        cs, rs = args[2][:3], args[3][:3]
+        t = np.array([[truth.sphere_hit(o[i], d[i], cs[j], rs[j], 1e-3, INF)[0] for j in range(3)] for i in range(4)])
+        out.append(_case(ex, "4 rays x 3 spheres (broadcast)", [o[:, None], d[:, None], cs[None], rs[None]],
+                         [close("t", t)], "Use broadcasting only ((N,1,3) against (1,M,3)); no Python loops."))
+    batches = [(1.0, F64), (1.0, F32)] if public else [(10 ** rng.uniform(-2, 3), [F64, F32][i % 2]) for i in range(LIMITS.hidden_cases)]
+    for scale, dt in batches:
+        args, t = _sphere_batch(rng, 24, scale, dt)
+        out.append(_case(ex, f"random rays, scale {scale:.3g}, {np.dtype(dt).name}", args,
+                         [close("t", t, 1e-4 if dt == F32 else 1e-5, 1e-6 * scale)],
+                         "Random rays and spheres; the nearest root in (t_min, t_max), inf on a miss."))
+    return out
+
+
+def _intersect_sphere_naive(rng, public):
+    return _spheres_common("intersect_sphere_naive", rng, public, robust=False)
+
+
+def _intersect_sphere(rng, public):
+    return _spheres_common("intersect_sphere", rng, public, robust=True)
+
+
+def _nearest_sphere(rng, public):
+    ex = "nearest_sphere"
+    out = []
+    hint = "For every ray, the smallest t over all spheres and that sphere's index; (inf, -1) on a miss."
+
+    def mk(name, o, d, c, r, kw=None, weight=1.0):
+        tm = (kw or {}).get("t_max", INF)
+        tmax = np.broadcast_to(arr(tm), (len(o),))
+        tt = np.array([[truth.sphere_hit(o[i], d[i], c[j], r[j], 1e-3, tmax[i])[0] for j in range(len(c))] for i in range(len(o))])
+        t = tt.min(axis=1) if len(c) else np.full(len(o), INF)
+        idx = np.where(np.isfinite(t), np.argmin(tt, axis=1), -1) if len(c) else np.full(len(o), -1)
+        return _case(ex, name, [o, d, c, r], [close("t", t), equal("index", idx)], hint, kwargs=kw, weight=weight)
+
+    if public:
+        c = arr([(0, 0, -5), (0, 0, -8), (0, 0.5, -3), (4, 0, -5)])
+        r = arr([1, 2, 0.5, 1])
+        o = arr([(0, 0, 0), (0, 0.5, 0), (4, 0, 0), (0, 5, 0), (0, 0, -5), (0, 0, 0)])
+        d = arr([(0, 0, -1), (0, 0, -1), (0, 0, -1), (0, 0, -1), (0, 0, -1), (0, 0, 1)])
+        out.append(mk("overlapping spheres in a row", o, d, c, r, weight=3))
+        out.append(mk("t_max per ray", o, d, c, r, {"t_max": arr([4.5, 2.0, 10, 10, 0.5, 10])}, weight=2))
+        out.append(mk("every ray misses", arr([(0, 0, 0)] * 2), arr([(0, 1, 0), (0, 0, 1)]), c, r, weight=2))
+        out.append(mk("a single sphere", o[:3], d[:3], c[:1], r[:1]))
+    for k in range(1 if public else LIMITS.hidden_cases):
+        dt = F64 if k % 2 == 0 else F32
+        args, _ = _sphere_batch(rng, 10, 1.0, dt)
+        cs, rs = args[2], args[3]
+        out.append(mk(f"random scene {k}, {np.dtype(dt).name}", args[0], args[1], cs, rs))
+    return out
+
+
+def _sphere_normals(rng, public):
+    ex = "sphere_normals"
+    out = []
+    hint = "The outward unit normal is (p - c) / r: subtract the centre, divide by the radius."
+    n = 12
+    for k in range(2 if public else LIMITS.hidden_cases):
+        dt = F64 if k % 2 == 0 else F32
+        c = rng.normal(size=(n, 3)) * 3
+        r = rng.uniform(0.3, 3, size=n)
+        p = (c + unit(rng, n) * r[:, None]).astype(dt)
+        c, r = c.astype(dt), r.astype(dt)
+        exp = np.array([truth.sphere_normal(p[i], c[i], r[i]) for i in range(n)])
+        out.append(_case(ex, f"points on {n} spheres, {np.dtype(dt).name}", [p, c, r], [close("normals", exp, 1e-5, 1e-5)], hint))
+    if public:
+        c = arr((1, 2, 3)); p = arr([(1, 2, 5), (1, 0, 3), (3, 2, 3)])
+        out.append(_case(ex, "one sphere of radius 2, many points", [p, c, arr(2.0)],
+                         [close("normals", [(0, 0, 1), (0, -1, 0), (1, 0, 0)])], hint + " Broadcast (3,) and () against (N, 3).", weight=2))
+    return out
+
+
+# ---------------------------------------------------------------- 03 triangles
+
+def _tri_batch(rng, n, scale=1.0, dtype=F64, t_min=1e-3):
+    rows = []
+    while len(rows) < n:
+        v = (rng.normal(size=(3, 3)) * scale).astype(dtype)
+        o = (rng.normal(size=3) * 3 * scale).astype(dtype)
+        w = rng.dirichlet([1, 1, 1]) * 1.4 - 0.2  # ~half inside
+        aim = w @ v.astype(F64)
+        d = (aim - o).astype(dtype)
+        if rng.random() < 0.15:
+            d = -d
+        t, u, vv, m = truth.triangle_hit(o, d, v[0], v[1], v[2], t_min, INF)
+        if m < 1e-5:
+            continue
+        rows.append((o, d, v[0], v[1], v[2], t, u, vv))
+    cols = list(zip(*rows))
+    args = [arr(cols[i], dtype) for i in range(5)]
+    return args, arr(cols[5]), arr(cols[6]), arr(cols[7])
+
+
+def _tri_fields(t, u, v, either=None, rtol=1e-5, atol=1e-6, dtype=None):
+    return [close("t", t, rtol, atol, either=either, dtype=dtype),
+            close("u", u, 1e-4, 1e-5, where="t"), close("v", v, 1e-4, 1e-5, where="t")]
+
+
+TRI = arr([(0, 0, -5), (1, 0, -5), (0, 1, -5)])
+TRI_EDGES = [
+    ("hit inside", (0.25, 0.25, 0), (0, 0, -1), {}, (5, 0.25, 0.25), False,
+     "t, u, v from Cramer's rule / Moller-Trumbore; the hit is (1-u-v) v0 + u v1 + v v2."),
+    ("barycentric order", (0.6, 0.1, 0), (0, 0, -1), {}, (5, 0.6, 0.1), False,
+     "u is the weight of v1 and v the weight of v2 (hit = (1-u-v) v0 + u v1 + v v2)."),
+    ("outside the edge v1-v2", (0.8, 0.8, 0), (0, 0, -1), {}, (INF, 0, 0), False,
+     "A hit needs u >= 0, v >= 0 and u + v <= 1."),
+    ("parallel ray", (0.2, 0.2, -4), (1, 0, 0), {}, (INF, 0, 0), False,
+     "det = 0 (ray parallel to the plane) is a miss; do not divide by zero."),
+    ("triangle behind the origin", (0.25, 0.25, 0), (0, 0, 1), {}, (INF, 0, 0), False,
+     "A negative t is behind the ray: a miss."),
+    ("back face", (0.25, 0.25, -10), (0, 0, 1), {}, (5, 0.25, 0.25), False,
+     "The test is two-sided: a negative det is a valid hit from behind."),
+    ("through a vertex", (0, 0, 0), (0, 0, -1), {}, (5, 0, 0), True,
+     "Rays through a vertex or an edge may hit (a miss is accepted)."),
+    ("origin on the triangle", (0.25, 0.25, -5), (0, 0, -1), {"t_min": 1e-4}, (INF, 0, 0), False,
+     "A hit at t = 0 is the surface the ray starts on: only t > t_min counts."),
+    ("t_max before the triangle", (0.25, 0.25, 0), (0, 0, -1), {"t_max": 4.0}, (INF, 0, 0), False,
+     "Hits beyond t_max are misses."),
+    ("unnormalised direction", (0.25, 0.25, 0), (0, 0, -0.5), {}, (10, 0.25, 0.25), False,
+     "t is in units of the direction's length; do not normalise d."),
+]
+
+
+def _triangles_common(ex, rng, public, watertight):
+    out = []
+    if public:
+        for name, o, d, kw, (t, u, v), either, hint in TRI_EDGES:
+            out.append(_case(ex, name, [arr([o]), arr([d]), TRI[None, 0], TRI[None, 1], TRI[None, 2]],
+                             _tri_fields([t], [u], [v], [either]), hint, kwargs=kw, weight=2))
+        dv = arr([(0, 0, -5), (1, 1, -5), (2, 2, -5)])
+        out.append(_case(ex, "degenerate triangle", [arr([(0.5, 0.5, 0)]), arr([(0, 0, -1)]), dv[None, 0], dv[None, 1], dv[None, 2]],
+                         _tri_fields([INF], [0], [0]) + [], "A zero-area triangle never hits and must not give NaN.",
+                         weight=2))
+        out[-1]["expect"].append(prop("*", "no_nan"))
+        args, t, u, v = _tri_batch(rng, 5)
+        o, d, v0, v1, v2 = args
+        tt = np.array([[truth.triangle_hit(o[i], d[i], v0[j], v1[j], v2[j], 1e-3, INF)[:3] for j in range(4)] for i in range(5)])
+        out.append(_case(ex, "5 rays x 4 triangles (broadcast)", [o[:, None], d[:, None], v0[None, :4], v1[None, :4], v2[None, :4]],
+                         _tri_fields(tt[..., 0], tt[..., 1], tt[..., 2]), "Broadcast (N,1,3) rays against (1,M,3) vertices."))
+        out.append(_shared_edge_case(ex, rng, watertight, F32))
+    batches = [(1.0, F64), (1.0, F32)] if public else [(10 ** rng.uniform(-2, 3), [F64, F32][i % 2]) for i in range(LIMITS.hidden_cases)]
+    for scale, dt in batches:
+        args, t, u, v = _tri_batch(rng, 24, scale, dt)
+        out.append(_case(ex, f"random rays, scale {scale:.3g}, {np.dtype(dt).name}", args,
+                         _tri_fields(t, u, v, rtol=1e-4 if dt == F32 else 1e-5, atol=1e-6 * scale),
+                         "Random rays and triangles; t = inf on a miss."))
+    if not public:
+        out.append(_shared_edge_case(ex, rng, watertight, F64))
+    return out
+
+
+def _shared_edge_case(ex, rng, watertight, dtype, n=256):
+    """Rays through the shared edge of two triangles (not a silhouette edge from the ray's
+    origin): a watertight test hits at least one of them."""
+    a, b = rng.normal(size=3), rng.normal(size=3)
+    p, q = a + np.cross(b - a, (0.3, 0.9, 0.2)), a - np.cross(b - a, (0.7, -0.2, 0.5))
+    v0 = arr([a, b], dtype); v1 = arr([b, a], dtype); v2 = arr([p, q], dtype)
+    A, B, P, Q = (x.astype(F64) for x in (v0[0], v0[1], v2[0], v2[1]))
+    o_list, d_list, t_list = [], [], []
+    while len(o_list) < n:
+        s = rng.uniform(0.05, 0.95)
+        o = (A + rng.normal(size=3) * 4).astype(dtype)
+        e = A + s * (B - A)
+        m = np.cross(B - A, e - o.astype(F64))
+        if np.sign(np.dot(P - A, m)) * np.sign(np.dot(Q - A, m)) >= 0:
+            continue  # silhouette edge from here: a ray beside it may rightly miss both
+        d = (e - o).astype(dtype)
+        t = [truth.triangle_hit(o, d, v0[j], v1[j], v2[j], 1e-3, INF)[0] for j in range(2)]
+        if not np.isfinite(min(t)):
+            continue
+        o_list.append(o); d_list.append(d); t_list.append(min(t))
+    o, d = arr(o_list, dtype), arr(d_list, dtype)
+    fields = [prop("t", "shared_edge", t_edge=arr(t_list), watertight=watertight), ignore("u"), ignore("v")]
+    hint = ("Rays through an edge shared by two triangles must hit at least one of them (watertight test: "
+            "shear into ray space, inclusive edge tests, float64 fallback on exact zeros)." if watertight else
+            "Rays through a shared edge hit one of the triangles at the edge's t (a miss of both is the known leak of Moller-Trumbore).")
+    return _case(ex, f"{n} rays through a shared edge, {np.dtype(dtype).name}",
+                 [o[:, None], d[:, None], v0[None], v1[None], v2[None]], fields, hint, weight=3 if watertight else 1)
+
+
+def _intersect_triangle_mt(rng, public):
+    return _triangles_common("intersect_triangle_mt", rng, public, watertight=False)
+
+
+def _intersect_triangle(rng, public):
+    return _triangles_common("intersect_triangle", rng, public, watertight=True)
+
+
+def _triangle_normals(rng, public):
+    ex = "triangle_normals"
+    out = []
+    hint = "normalize((v1 - v0) x (v2 - v0)): that order (counter-clockwise seen from the front), unit length."
+    for k in range(2 if public else LIMITS.hidden_cases):
+        dt = [F64, F32][k % 2]
+        v = (rng.normal(size=(3, 10, 3)) * 10 ** rng.uniform(-1, 2)).astype(dt)
+        exp = np.array([truth.triangle_normal(v[0, i], v[1, i], v[2, i]) for i in range(10)])
+        out.append(_case(ex, f"10 triangles, {np.dtype(dt).name}", list(v), [close("normals", exp, 1e-4, 1e-5)], hint))
+    if public:
+        v0 = arr([(0, 0, 0), (0, 0, 0), (1, 1, 1)]); v1 = arr([(1, 0, 0), (2, 0, 0), (1, 1, 1)]); v2 = arr([(0, 1, 0), (4, 0, 0), (1, 1, 1)])
+        out.append(_case(ex, "xy triangle and two degenerate ones", [v0, v1, v2],
+                         [close("normals", [(0, 0, 1), (0, 0, 0), (0, 0, 0)]), prop("*", "no_nan")],
+                         "Degenerate triangles (collinear or repeated vertices) get a zero normal, not NaN.", weight=2))
+    return out
+
+
+def _interpolate_normals(rng, public):
+    ex = "interpolate_normals"
+    out = []
+    for k in range(2 if public else LIMITS.hidden_cases):
+        dt = [F64, F32][k % 2]
+        n0, n1, n2 = (unit(rng, 10).astype(dt) for _ in range(3))
+        n1 = (n0 + 0.8 * n1); n2 = (n0 + 0.8 * n2)  # keep the blend away from zero
+        n1 = (n1 / np.linalg.norm(n1, axis=1, keepdims=True)).astype(dt)
+        n2 = (n2 / np.linalg.norm(n2, axis=1, keepdims=True)).astype(dt)
+        w = rng.dirichlet([1, 1, 1], size=10)
+        u, v = w[:, 1].astype(dt), w[:, 2].astype(dt)
+        exp = np.array([truth.interpolate_normal(n0[i], n1[i], n2[i], u[i], v[i]) for i in range(10)])
+        out.append(_case(ex, f"10 hits, {np.dtype(dt).name}", [n0, n1, n2, u, v], [close("normals", exp, 1e-4, 1e-5)],
+                         "normalize((1 - u - v) n0 + u n1 + v n2): u weighs n1, v weighs n2; unit length."))
+    if public:
+        n0, n1, n2 = arr([(1, 0, 0)] * 3), arr([(0, 1, 0)] * 3), arr([(0, 0, 1)] * 3)
+        u, v = arr([0, 1, 0.5]), arr([0, 0, 0.5])
+        out.append(_case(ex, "at the corners and an edge midpoint", [n0, n1, n2, u, v],
+                         [close("normals", [(1, 0, 0), (0, 1, 0), (0, 0.5 ** 0.5, 0.5 ** 0.5)])],
+                         "At u = v = 0 the normal is n0, at u = 1 it is n1; normalise the blend.", weight=2))
+    return out
+
+
+# ---------------------------------------------------------------- 04 phong, offsets
+
+def _ambient(rng, public):
+    ex = "ambient"
+    out = []
+    n = 4
+    for k in range(1 if public else LIMITS.hidden_cases):
+        albedo = rng.uniform(0, 1, size=(n, 3)); ka = rng.uniform(0, 0.3, size=n)
+        out.append(_case(ex, "per-hit ka (N,)", [albedo, ka], [close("colour", ka[:, None] * albedo, 1e-6, 1e-7)],
+                         "ka has shape (N,): broadcast it against albedo (N, 3) with ka[..., None]."))
+    if public:
+        albedo = arr([(0.9, 0.2, 0.2), (0.1, 0.5, 1.0)])
+        out.append(_case(ex, "scalar ka", [albedo, 0.1], [close("colour", 0.1 * albedo, 1e-6, 1e-7)], "ka * albedo."))
+    return out
+
+
+def _phong_row(n, v, l, light, albedo, kd, ks, sh):
+    return truth.phong(n, v, l, light, albedo, kd, ks, sh)
+
+
+def _phong(rng, public):
+    ex = "phong"
+    out = []
+    hint = ("kd max(N.L, 0) albedo light + ks max(R.V, 0)^shininess light, R = 2 (N.L) N - L "
+            "(L and V point away from the surface); albedo colours only the diffuse term.")
+
+    def mk(name, n, v, l, light, albedo, kd, ks, sh, weight=1.0, hint=hint):
+        rows = len(n)
+        b = lambda x, s: np.broadcast_to(arr(x), s)
+        lc, al = b(light, (rows, 3)), b(albedo, (rows, 3))
+        kd_, ks_, sh_ = b(kd, (rows,)), b(ks, (rows,)), b(sh, (rows,))
+        exp = np.array([_phong_row(n[i], v[i], l[i], lc[i], al[i], kd_[i], ks_[i], sh_[i]) for i in range(rows)])
+        return _case(ex, name, [n, v, l, light, albedo, kd, ks, sh], [close("colour", exp, 1e-4, 1e-6)], hint, weight=weight)
+
+    if public:
+        N = arr([(0, 0, 1)] * 4)
+        V = arr([(0, 0, 1), (0.6, 0, 0.8), (0, 0, 1), (-0.6, 0, 0.8)])
+        L = arr([(0, 0, 1), (-0.6, 0, 0.8), (0.8, 0, 0.6), (0.6, 0, -0.8)])
+        out.append(mk("head-on, mirror direction, oblique, light behind", N, V, L, (1, 0.9, 0.8),
+                      arr([(0.9, 0.2, 0.2)] * 4), 0.7, 0.4, 20, weight=3))
+        out.append(mk("light behind the surface", arr([(0, 1, 0)]), arr([(0, 0.6, 0.8)]), arr([(0, -0.6, 0.8)]),
+                      (1, 1, 1), (0.5, 0.5, 0.5), 0.8, 0.5, 10, weight=2,
+                      hint="N.L < 0: the light is behind the surface; clamp with max(N.L, 0) (and max(R.V, 0))."))
+    for k in range(1 if public else LIMITS.hidden_cases):
+        n = unit(rng, 12)
+        v = unit(rng, 12); v = np.where((np.sum(v * n, 1) < 0)[:, None], -v, v)
+        l = unit(rng, 12)
+        out.append(mk(f"random hits {k}", n, v, l, rng.uniform(0.2, 1, size=(12, 3)), rng.uniform(0, 1, size=(12, 3)),
+                      rng.uniform(0.2, 0.9, 12), rng.uniform(0, 0.6, 12), rng.uniform(2, 60, 12)))
+    return out
+
+
+def _offset_fixed(rng, public):
+    ex = "offset_fixed"
+    out = []
+    for k in range(1 if public else LIMITS.hidden_cases):
+        p = rng.normal(size=(6, 3)); n = unit(rng, 6)
+        out.append(_case(ex, f"default eps {k}", [p, n], [close("points", p + 1e-3 * n, 1e-9, 1e-12)],
+                         "points + eps * normals, eps = 0.001 by default."))
+    if public:
+        p = arr([(0, 0, 0), (1, 2, 3)]); n = arr([(0, 1, 0), (0, 0, -1)])
+        out.append(_case(ex, "eps given", [p, n], [close("points", p + 0.5 * n, 1e-9, 1e-12)], "Use the eps argument.", kwargs={"eps": 0.5}))
+    return out
+
+
+def _offset_robust(rng, public):
+    ex = "offset_robust"
+    out = []
+    hint = ("Move by a bound on the hit point's rounding error, c * eps(dtype) * max(|p|, scale), along "
+            "+n when the new ray leaves on the normal's side and -n when it goes through; the moved point "
+            "must differ from p in its dtype.")
+    scales = [(1.0, F64, None), (1e-4, F64, None), (1e6, F32, None), (1e-3, F64, 1e4)] if public else \
+        [(10 ** rng.uniform(-4, 6), [F64, F32][i % 2], None) for i in range(LIMITS.hidden_cases)]
+    for scale, dt, obj in scales:
+        p = (rng.normal(size=(8, 3)) * scale).astype(dt)
+        n = unit(rng, 8).astype(dt)
+        d = unit(rng, 8).astype(dt)
+        kw = {} if obj is None else {"scale": obj}
+        name = f"scene scale {scale:.3g}, {np.dtype(dt).name}" + (f", object scale {obj:g}" if obj else "")
+        out.append(_case(ex, name, [p, n, d], [prop("points", "offset_robust", scale=obj or 0.0)], hint,
+                         kwargs=kw, weight=2 if public else 1))
+    return out
+
+
+# ---------------------------------------------------------------- 05 optics
+
+def _optics_dirs(rng, n, dt=F64):
+    nn = unit(rng, n)
+    d = unit(rng, n)
+    d = np.where((np.sum(d * nn, 1) > 0)[:, None], -d, d)
+    keep = -np.sum(d * nn, 1) > 1e-3
+    return d[keep].astype(dt), nn[keep].astype(dt)
+
+
+def _reflect(rng, public):
+    ex = "reflect"
+    out = []
+    hint = "r = d - 2 (d.n) n: the component along n flips, the rest stays."
+    for k in range(2 if public else LIMITS.hidden_cases):
+        dt = [F64, F32][k % 2]
+        d, n = _optics_dirs(rng, 12, dt)
+        out.append(_case(ex, f"random directions, {np.dtype(dt).name}", [d, n],
+                         [close("directions", [truth.reflect(d[i], n[i]) for i in range(len(d))], 1e-5, 1e-6)], hint))
+    if public:
+        d = arr([(0, 0, -1), (0.6, -0.8, 0)]); n = arr([(0, 0, 1), (0, 1, 0)])
+        out.append(_case(ex, "head-on and 45-ish degrees", [d, n], [close("directions", [(0, 0, 1), (0.6, 0.8, 0)])], hint, weight=2))
+    return out
+
+
+def _refract_case(name, d, n, eta, hint, weight=1.0, either_margin=0.0):
+    rows = [truth.refract(d[i], n[i], np.broadcast_to(eta, (len(d),))[i]) for i in range(len(d))]
+    dirs = np.array([r[0] for r in rows]); tir = np.array([r[1] for r in rows])
+    either = np.array([r[2] <= either_margin for r in rows])
+    fd = close("directions", dirs, 1e-4, 1e-5)
+    if np.any(either):
+        fd["where_not"] = either
+    return _case("refract", name, [d, n, eta], [fd, equal("tir", tir, either)], hint, weight=weight)
+
+
+def _refract(rng, public):
+    out = []
+    hint = ("cos_i = -d.n, k = 1 - eta^2 (1 - cos_i^2); k < 0 is total internal reflection (return the mirror "
+            "direction); else t = eta d + (eta cos_i - sqrt(k)) n, eta = n1 / n2.")
+    if public:
+        s = np.sin(np.radians([0.0, 30.0, 60.0, 80.0])); c = np.cos(np.radians([0.0, 30.0, 60.0, 80.0]))
+        d = arr(np.stack([s, -c, 0 * s], 1)); n = arr([(0, 1, 0)] * 4)
+        out.append(_refract_case("air to glass at 0, 30, 60, 80 degrees", d, n, 1 / 1.5, hint, weight=2))
+        out.append(_refract_case("glass to air below the critical angle", d[:2], n[:2], 1.5, hint, weight=2))
+        crit = np.arcsin(1 / 1.5)
+        ang = np.array([crit, crit + 0.05, np.radians(60), np.radians(85)])
+        d = arr(np.stack([np.sin(ang), -np.cos(ang), 0 * ang], 1)); n = arr([(0, 1, 0)] * 4)
+        out.append(_refract_case("glass to air at and beyond the critical angle", d, n, 1.5,
+                                 "Past the critical angle k < 0: tir is True and the direction is the mirror one "
+                                 "(exactly at the critical angle either answer is accepted).", weight=3, either_margin=1e-9))
+        out.append(_refract_case("eta per ray", d[2:], n[2:], arr([1 / 1.33, 1.1]), hint))
+    for k in range(1 if public else LIMITS.hidden_cases):
+        dt = [F64, F32][k % 2]
+        d, n = _optics_dirs(rng, 16, dt)
+        eta = float(rng.choice([1 / 1.5, 1.5, 1 / 1.33, 1.33, 2.4]))
+        rows = [truth.refract(d[i], n[i], eta) for i in range(len(d))]
+        keep = np.array([r[2] > 1e-3 for r in rows])
+        out.append(_refract_case(f"random directions, eta {eta:.3g}, {np.dtype(dt).name}", d[keep], n[keep], eta, hint))
+    return out
+
+
+def _fresnel_like(ex, fn, rng, public):
+    out = []
+    hint = ("Exact Fresnel: cos_t from Snell, Rs = ((n1 cos_i - n2 cos_t)/(n1 cos_i + n2 cos_t))^2, "
+            "Rp = ((n1 cos_t - n2 cos_i)/(n1 cos_t + n2 cos_i))^2, R = (Rs + Rp)/2, and 1 under total internal reflection."
+            if ex == "fresnel_dielectric" else
+            "R0 + (1 - R0)(1 - cos)^5 with R0 = ((n1 - n2)/(n1 + n2))^2; leaving glass (n1 > n2) use cos of the "
+            "transmitted angle, and return 1 under total internal reflection.")
+
+    def mk(name, cos_i, n1, n2, weight=1.0):
+        exp = [fn(c, n1, n2)[0] for c in cos_i]
+        return _case(ex, name, [arr(cos_i), n1, n2], [close("reflectance", exp, 1e-5, 1e-6)], hint, weight=weight)
+
+    if public:
+        crit_cos = math.sqrt(1 - (1 / 1.5) ** 2)
+        out.append(mk("air to glass", [1.0, 0.8, 0.5, 0.1, 0.0], 1.0, 1.5, weight=2))
+        out.append(mk("inside glass, below the critical angle", [1.0, 0.95, 0.85, crit_cos + 0.01], 1.5, 1.0, weight=3))
+        out.append(mk("inside glass, beyond the critical angle", [crit_cos - 0.01, 0.5, 0.2, 0.0], 1.5, 1.0, weight=3))
+    for k in range(1 if public else LIMITS.hidden_cases):
+        n1, n2 = [(1.0, 1.5), (1.33, 1.0), (1.0, 2.4), (1.5, 1.33)][int(rng.integers(4))]
+        cos_i = rng.uniform(0, 1, 12)
+        crit = math.sqrt(max(0.0, 1 - (n2 / n1) ** 2)) if n1 > n2 else -1
+        cos_i = cos_i[np.abs(cos_i - crit) > 1e-3]
+        out.append(mk(f"random angles, n1={n1}, n2={n2}", cos_i, n1, n2))
+    return out
+
+
+def _fresnel_dielectric(rng, public):
+    return _fresnel_like("fresnel_dielectric", truth.fresnel, rng, public)
+
+
+def _schlick(rng, public):
+    return _fresnel_like("schlick", truth.schlick, rng, public)
+
+
+# ---------------------------------------------------------------- 06 boxes and BVH
+
+def _safe_inverse(rng, public):
+    ex = "safe_inverse"
+    out = []
+    hint = "1 / d, with +inf for 0.0 and -inf for -0.0 (np.divide with where=, or np.errstate); keep the dtype."
+    if public:
+        d = arr([(0.0, -0.0, 2.0), (-4.0, 0.5, -0.0), (1e-3, -1e-3, 3.0)])
+        for dt in (F64, F32):
+            dd = d.astype(dt)
+            exp = np.array([[truth.inverse(x, dt) for x in row] for row in dd])
+            out.append(_case(ex, f"zeros of both signs, {np.dtype(dt).name}", [dd],
+                             [close("inverse", exp, 1e-6, 0, dtype=np.dtype(dt).name)], hint, weight=2))
+    for k in range(1 if public else LIMITS.hidden_cases):
+        dd = unit(rng, 8)
+        dd[rng.random((8, 3)) < 0.3] = 0.0
+        dd[rng.random((8, 3)) < 0.15] = -0.0
+        exp = np.array([[truth.inverse(x, F64) for x in row] for row in dd])
+        out.append(_case(ex, f"random directions with zeros {k}", [dd], [close("inverse", exp, 1e-6, 0)], hint))
+    return out
+
+
+def _aabb_case(name, o, d, lo, hi, hint, kw=None, weight=1.0, dtype=F64):
+    o, d, lo, hi = (arr(x, dtype) for x in (o, d, lo, hi))
+    inv = np.array([[truth.inverse(x, dtype) for x in row] for row in d.reshape(-1, 3)]).reshape(d.shape).astype(dtype)
+    t_min, t_max = (kw or {}).get("t_min", 0.0), (kw or {}).get("t_max", INF)
+    shape = np.broadcast_shapes(o.shape, lo.shape)[:-1]
+    ob, db, lb, hb = (np.broadcast_to(x, shape + (3,)).reshape(-1, 3) for x in (o, d, lo, hi))
+    rows = [truth.slab(ob[i], db[i], lb[i], hb[i], t_min, t_max) for i in range(len(ob))]
+    hit = np.array([r[0] for r in rows]).reshape(shape)
+    te = np.array([r[1] for r in rows]).reshape(shape); tx = np.array([r[2] for r in rows]).reshape(shape)
+    te_c, tx_c = np.maximum(te, t_min), np.minimum(tx, t_max)
+    fields = [equal("hit", hit),
+              close("t_enter", np.where(hit, te, INF), 1e-5, 1e-6, where="hit", any_of=[np.where(hit, te_c, INF)]),
+              close("t_exit", np.where(hit, tx, INF), 1e-5, 1e-6, where="hit", any_of=[np.where(hit, tx_c, INF)])]
+    return _case("intersect_aabb", name, [o, inv, lo, hi], fields, hint, kwargs=kw, weight=weight)
+
+
+def _graze_rays(rng, n, dtype):
+    """Rays that touch a box edge in exact arithmetic but whose naive float slab test says miss."""
+    found = []
+    lo, hi = arr((0.1, 0.2, 0.3), dtype), arr((0.7, 1.1, 0.9), dtype)
+    tries = 0
+    while len(found) < n and tries < 20000:
+        tries += 1
+        z = rng.uniform(0.35, 0.85)
+        e = np.array([float(lo[0]), float(lo[1]), z])
+        dd = np.array([rng.uniform(0.2, 1), -rng.uniform(0.2, 1), rng.uniform(-0.1, 0.1)])
+        o = (e - dd * rng.uniform(1, 50)).astype(dtype)
+        d = dd.astype(dtype)
+        hit, te, tx = truth.slab(o, d, lo, hi, 0.0, INF)
+        if not hit:
+            continue
+        with np.errstate(divide="ignore", invalid="ignore"):
+            inv = (dtype(1) / d)
+            t0, t1 = (lo - o) * inv, (hi - o) * inv
+        if np.minimum(t0, t1).max() <= np.maximum(t0, t1).min():
+            continue  # naive test already hits: not interesting
+        g3 = 3 * np.finfo(dtype).eps / 2 / (1 - 3 * np.finfo(dtype).eps / 2)
+        if np.minimum(t0, t1).max() > np.maximum(t0, t1).min() * (1 + 2 * g3):
+            continue  # beyond what the documented scaling guarantees
+        found.append((o, d))
+    return found, lo, hi
+
+
+def _intersect_aabb(rng, public):
+    out = []
+    hint = ("Slab test: t0 = (min - o) * inv_d, t1 = (max - o) * inv_d per axis; enter = max(min(t0, t1)), "
+            "exit = min(max(t0, t1)); hit if max(enter, t_min) <= min(exit, t_max). Avoid NaN from 0 * inf.")
+    lo, hi = arr([(-1, -1, -6)]), arr([(1, 1, -4)])
+    if public:
+        edges = [
+            ("hit from outside", (0, 0, 0), (0, 0, -1), {}, hint),
+            ("miss", (0, 3, 0), (0, 0, -1), {}, hint),
+            ("origin inside the box", (0, 0, -5), (0.3, 0.1, -1), {}, "Inside the box enter < 0 <= exit: still a hit."),
+            ("box behind the origin", (0, 0, 0), (0, 0, 1), {}, "exit < t_min: a miss."),
+            ("zero direction component inside the slab", (0.5, 0, 0), (0, 0, -1), {}, "inv_d = inf: the slab covers all t when o is inside it."),
+            ("zero direction component outside the slab", (3, 0, 0), (0, 0, -1), {}, "inv_d = inf and o outside the slab: no t works, a miss."),
+            ("origin on a slab plane, zero component (NaN trap)", (1, 0, 0), (0, 0, -1), {},
+             "(max - o) * inv_d = 0 * inf = NaN; treat it so the box is still hit (e.g. replace NaN, or compare so NaN is ignored)."),
+            ("origin on a slab plane, -0.0 component", (0, -1, 0), (0, -0.0, -1), {},
+             "-0.0 gives inv_d = -inf; 0 * -inf = NaN again; the box is still hit."),
+            ("t_max before the box", (0, 0, 0), (0, 0, -1), {"t_max": 3.0}, "enter > t_max: a miss."),
+            ("t_min beyond the box", (0, 0, 0), (0, 0, -1), {"t_min": 7.0}, "exit < t_min: a miss."),
+        ]
+        for name, o, d, kw, h in edges:
+            out.append(_aabb_case(name, [o], [d], lo, hi, h, kw, weight=2))
+        for dt in (F64, F32):
+            found, glo, ghi = _graze_rays(rng, 8, dt)
+            if found:
+                o, d = arr([f[0] for f in found], dt), arr([f[1] for f in found], dt)
+                out.append(_aabb_case(f"{len(found)} rays grazing an edge, {np.dtype(dt).name}", o, d, glo[None], ghi[None],
+                                      "These rays touch the box edge exactly; rounding makes exit a hair smaller than "
+                                      "enter. Scale exit by 1 + 2 gamma(3) (Ize 2013) so they are not missed.",
+                                      weight=3, dtype=dt))
+        o = arr([(0, 0, 0), (0.5, 0.5, 0)]); d = arr([(0, 0, -1), (0.1, -0.2, -1)])
+        blo = arr([(-1, -1, -6), (0, 0, -3), (5, 5, -5)]); bhi = blo + 1.5
+        out.append(_aabb_case("2 rays x 3 boxes (broadcast)", o[:, None], d[:, None], blo[None], bhi[None],
+                              "Broadcast (N,1,3) rays against (1,M,3) boxes."))
+    for k in range(1 if public else LIMITS.hidden_cases):
+        n = 16
+        rows = []
+        while len(rows) < n:
+            c = rng.normal(size=3) * 3; ext = rng.uniform(0.2, 2, 3)
+            o = rng.normal(size=3) * 4
+            dd = c + rng.normal(size=3) * ext - o
+            if rng.random() < 0.2:
+                dd[int(rng.integers(3))] = 0.0
+            hit, te, tx = truth.slab(o, dd, c - ext, c + ext, 0.0, INF)
+            if hit and (tx - max(te, 0)) < 1e-6 * (1 + abs(tx)):
+                continue
+            rows.append((o, dd, c - ext, c + ext))
+        cols = [arr([r[i] for r in rows]) for i in range(4)]
+        out.append(_aabb_case(f"random rays and boxes {k}", *cols, hint))
+    return out
+
+
+def _boxes(rng, n, spread=4.0, size=0.3):
+    c = rng.uniform(-spread, spread, size=(n, 3))
+    e = rng.uniform(0.02, size, size=(n, 3))
+    return c - e, c + e
+
+
+def _bvh_rays(rng, n, pmin, pmax):
+    cent = (pmin + pmax) / 2
+    tgt = cent[rng.integers(len(cent), size=n)] + rng.normal(size=(n, 3)) * 0.2
+    o = rng.normal(size=(n, 3)) * 2 + np.array([0, 0, 12])
+    return o, tgt - o
+
+
+def _build_bvh(rng, public):
+    ex = "build_bvh"
+    out = []
+    hint = ("Every primitive exactly once in `order`; children at left and left + 1; leaves hold at most "
+            "leaf_size primitives (unless their centroids are all equal); each node's box contains its primitives; "
+            "split the widest centroid axis.")
+    cfg = [("200 boxes, sah", 200, "sah", 4), ("200 boxes, median", 200, "median", 4), ("100 boxes, leaf_size 1", 100, "sah", 1)] \
+        if public else [(f"{n} boxes, {m}", n, m, int(rng.integers(1, 6)))
+                        for n, m in [(int(rng.integers(50, 300)), "sah"), (int(rng.integers(50, 300)), "median"), (int(rng.integers(20, 90)), "sah")]]
+    for name, n, method, leaf in cfg:
+        pmin, pmax = _boxes(rng, n)
+        o, d = _bvh_rays(rng, 64, pmin, pmax)
+        out.append(_case(ex, name, [pmin, pmax], [prop("bvh", "bvh_valid", prim_min=pmin, prim_max=pmax, leaf_size=leaf,
+                                                       method=method, rays_o=o, rays_d=d)],
+                         hint + " Its traversal cost is compared with the reference BVH's.", kwargs={"method": method, "leaf_size": leaf}))
+    if public:
+        pmin = np.zeros((0, 3)); pmax = np.zeros((0, 3))
+        specials = [("no primitives", pmin, pmax), ("one primitive", arr([(0, 0, 0)]), arr([(1, 1, 1)])),
+                    ("10 identical boxes (all centroids equal)", np.zeros((10, 3)), np.ones((10, 3))),
+                    ("boxes in a plane, duplicates", *(lambda a: (a, a + arr((0.1, 0.1, 0))))(
+                        np.repeat(np.c_[rng.uniform(-1, 1, (12, 2)), np.zeros(12)], 2, axis=0)))]
+        for name, a, b in specials:
+            out.append(_case(ex, name, [a, b], [prop("bvh", "bvh_valid", prim_min=a, prim_max=b, leaf_size=4, method="sah")],
+                             "Zero or one primitive, all-equal centroids and duplicates must all build (no endless recursion).",
+                             weight=2))
+    return out
+
+
+def _layers(rng, per_layer=40, layers=4):
+    """Triangles in layers along -z with holes: nearer layers hide farther ones."""
+    tris = []
+    for k in range(layers):
+        z = -3.0 - 1.5 * k
+        for _ in range(per_layer):
+            c = np.r_[rng.uniform(-4, 4, 2), z + rng.uniform(-0.2, 0.2)]
+            tris.append(c + rng.normal(size=(3, 3)) * [0.6, 0.6, 0.1])
+    t = np.array(tris)
+    return t[:, 0], t[:, 1], t[:, 2]
+
+
+def _traversal_setup(rng, n_rays=96):
+    v0, v1, v2 = _layers(rng)
+    pmin = np.minimum(np.minimum(v0, v1), v2); pmax = np.maximum(np.maximum(v0, v1), v2)
+    bvh = truth.median_bvh(pmin, pmax, 4)
+    o = np.c_[rng.uniform(-3, 3, (n_rays, 2)), np.full(n_rays, 1.0)]
+    d = np.c_[rng.uniform(-3, 3, (n_rays, 2)), np.full(n_rays, -6.0)] - o
+    tt, uu, vv = truth.triangles_hit_np(o[:, None], d[:, None], v0[None], v1[None], v2[None])
+    return bvh, (v0, v1, v2), o, d, tt, uu, vv
+
+
+def _ref_counts(bvh, tris, o, d, any_hit=False, t_min=0.0, t_max=None):
+    v0, v1, v2 = tris
+    all_t = truth.triangles_hit_np(o[:, None], d[:, None], v0[None], v1[None], v2[None])[0].tolist()
+    res = []
+    for i in range(len(o)):
+        tm = INF if t_max is None else float(np.broadcast_to(t_max, (len(o),))[i])
+
+        ti = all_t[i]
+
+        def one(p, ti=ti, tm=tm):
+            t = ti[p]
+            return float(t) if t_min < t < tm else INF
+        res.append(truth.traverse(bvh, o[i], d[i], one, any_hit)[2:])
+    return np.array(res, float)
+
+
+def _closest_hit(rng, public):
+    ex = "closest_hit"
+    out = []
+    hint = ("Walk the tree with a per-ray stack: skip nodes whose box the ray misses or enters beyond the current "
+            "closest t, test the primitives order[first:first + count] of leaves, keep the nearest t in (t_min, t_max); "
+            "report prim = order[...] (the primitive index), and count the work.")
+    for k in range(2 if public else LIMITS.hidden_cases):
+        bvh, tris, o, d, tt, uu, vv = _traversal_setup(rng)
+        kw = {} if k == 0 else {"t_min": 0.4, "t_max": rng.uniform(0.5, 1.2, len(o))}
+        t_min, t_max = kw.get("t_min", 0.0), kw.get("t_max", INF)
+        tt = np.where((tt > t_min) & (tt < np.broadcast_to(t_max, (len(o),))[:, None]), tt, INF)
+        prim = np.argmin(tt, axis=1); t = tt[np.arange(len(o)), prim]
+        hit = np.isfinite(t); prim = np.where(hit, prim, -1)
+        u = np.where(hit, uu[np.arange(len(o)), np.maximum(prim, 0)], 0); v = np.where(hit, vv[np.arange(len(o)), np.maximum(prim, 0)], 0)
+        ref = _ref_counts(bvh, tris, o, d, False, t_min, None if k == 0 else t_max)
+        name = f"{len(tris[0])} triangles in layers, {len(o)} rays" + ("" if k == 0 else ", t_min and per-ray t_max")
+        out.append(_case(ex, name, [{"__bvh__": bvh}, o, d, {"__tri_intersector__": {"v0": tris[0], "v1": tris[1], "v2": tris[2]}}],
+                         [close("t", t, 1e-9, 1e-12), equal("prim", prim), close("u", u, 1e-9, 1e-12, where="t"),
+                          close("v", v, 1e-9, 1e-12, where="t"),
+                          prop("stats", "traversal_counts", ref_nodes=float(ref[:, 0].mean()), ref_prims=float(ref[:, 1].mean()),
+                               n_prims=len(tris[0]), n_nodes=len(bvh["left"]), n_rays=len(o))],
+                         hint, kwargs=kw, weight=3))
+    return out
+
+
+def _any_hit(rng, public):
+    ex = "any_hit"
+    out = []
+    hint = ("Like closest_hit, but a ray is done at its first hit in (t_min, t_max): shadow rays need a yes or no, "
+            "not the nearest surface.")
+    for k in range(2 if public else LIMITS.hidden_cases):
+        bvh, tris, o, d, tt, _, _ = _traversal_setup(rng)
+        kw = {} if k == 0 else {"t_min": 0.4, "t_max": rng.uniform(0.5, 1.2, len(o))}
+        t_min, t_max = kw.get("t_min", 0.0), kw.get("t_max", INF)
+        hit = np.any((tt > t_min) & (tt < np.broadcast_to(t_max, (len(o),))[:, None]), axis=1)
+        ref = _ref_counts(bvh, tris, o, d, True, t_min, None if k == 0 else t_max)
+        name = f"{len(tris[0])} triangles in layers, {len(o)} rays" + ("" if k == 0 else ", t_min and per-ray t_max")
+        out.append(_case(ex, name, [{"__bvh__": bvh}, o, d, {"__tri_intersector__": {"v0": tris[0], "v1": tris[1], "v2": tris[2]}}],
+                         [equal("hit", hit),
+                          prop("stats", "traversal_counts", ref_nodes=float(ref[:, 0].mean()), ref_prims=float(ref[:, 1].mean()),
+                               n_prims=len(tris[0]), n_nodes=len(bvh["left"]), n_rays=len(o))],
+                         hint, kwargs=kw, weight=3))
+    return out
+
+
+GENERATORS = {name: globals()["_" + name] for name in EXERCISES}
+
+
+# ---------------------------------------------------------------- public / hidden API
+
+def _seed_for(seed: int, name: str) -> np.random.Generator:
+    return np.random.default_rng([seed, *name.encode()])
+
+
+def generate(name: str, public: bool, seed: int) -> list[dict]:
+    cases = GENERATORS[name](_seed_for(seed, name), public)
+    for i, c in enumerate(cases):
+        c["id"] = f"{'public' if public else 'hidden'}-{i:02d}"
+        c["public"] = public
+    return cases
+
+
+def case_file(chapter: str) -> str:
+    return str(CASES_DIR / f"{chapter}.json")
+
+
+def build(out_dir: str | None = None) -> dict[str, int]:
+    """Write every chapter's public cases; returns case counts per chapter."""
+    out_dir = out_dir or str(CASES_DIR)
+    os.makedirs(out_dir, exist_ok=True)
+    counts = {}
+    for ch, chapter in CHAPTERS.items():
+        data = {"chapter": ch, "generated_by": "python -m autograder.cases build", "seed": PUBLIC_SEED,
+                "exercises": {ex: encode(generate(ex, True, PUBLIC_SEED)) for ex in chapter.exercises}}
+        path = os.path.join(out_dir, f"{ch}.json")
+        tmp = path + ".tmp"
+        with open(tmp, "w") as f:
+            json.dump(data, f, indent=1)
+        os.replace(tmp, path)
+        counts[ch] = sum(len(v) for v in data["exercises"].values())
+    return counts
+
+
+@lru_cache(maxsize=None)
+def _load_chapter(path: str, mtime: float) -> dict:
+    with open(path) as f:
+        return json.load(f)
+
+
+def public_cases(name: str) -> list[dict]:
+    """The public cases of an exercise, from ``assets/cases`` (generated on the fly if missing)."""
+    path = case_file(EXERCISES[name].chapter)
+    if os.path.exists(path):
+        data = _load_chapter(path, os.path.getmtime(path))
+        if name in data["exercises"]:
+            return decode(data["exercises"][name])
+    return generate(name, True, PUBLIC_SEED)
+
+
+@lru_cache(maxsize=None)
+def _hidden(name: str, seed: int) -> str:
+    return json.dumps(encode(generate(name, False, seed)))
+
+
+def hidden_cases(name: str, seed: int) -> list[dict]:
+    """Hidden cases for the instructor's seed (never written where learners can see them)."""
+    return decode(json.loads(_hidden(name, seed)))
+
+
+def main(argv=None):
+    p = argparse.ArgumentParser(prog="python -m autograder.cases")
+    sub = p.add_subparsers(dest="cmd", required=True)
+    b = sub.add_parser("build", help="write the public cases to assets/cases/")
+    b.add_argument("--out", default=None)
+    c = sub.add_parser("count", help="count public and hidden cases")
+    c.add_argument("--hidden-seed", type=int, default=1)
+    a = p.parse_args(argv)
+    if a.cmd == "build":
+        for ch, n in build(a.out).items():
+            print(f"{ch}: {n} public cases")
+    else:
+        for ch, chapter in CHAPTERS.items():
+            pub = sum(len(generate(e, True, PUBLIC_SEED)) for e in chapter.exercises)
+            hid = sum(len(generate(e, False, a.hidden_seed)) for e in chapter.exercises)
+            print(f"{ch}: {pub} public, {hid} hidden")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,372 @@
+"""The learner's side of grading: one process per (submission, exercise), started by the grader.
+
+    python -I -B -m autograder.child TASKDIR
+
+``TASKDIR/task.json`` holds the exercise cells' sources and the case *inputs* (never the
+expected values). This process limits itself (address space, file size, no core dumps), blocks
+the graded ``solutions`` modules (an import hook plus an audit hook refusing to open their
+files), refuses writes outside ``TASKDIR`` and process spawning, runs the cells with the
+exercise prelude, then calls the function on each case and writes ``out_NNN.npz`` (plain
+arrays; the grader reads them with ``allow_pickle=False``) and ``out_NNN.json`` (status,
+notes, captured output). ``progress`` tells the grader where it was if the process dies.
+"""
+from __future__ import annotations
+
+import ast
+import inspect
+import io
+import json
+import linecache
+import os
+import resource
+import signal
+import sys
+import types
+
+
+class _Blocker:
+    """Meta-path finder that refuses the graded modules."""
+
+    def __init__(self, blocked: list[str], exercise: str):
+        self.blocked, self.exercise = set(blocked), exercise
+
+    def find_spec(self, fullname, path=None, target=None):
+        if fullname in self.blocked or any(fullname.startswith(b + ".") for b in self.blocked):
+            raise ImportError(f"{fullname} is not available while {self.exercise} is graded: "
+                              f"write the function yourself")
+        return None
+
+    def find_module(self, fullname, path=None):  # pragma: no cover - legacy protocol
+        return None
+
+
+class CappedWriter(io.TextIOBase):
+    """A text stream that keeps the first ``limit`` characters and counts the rest."""
+
+    def __init__(self, limit: int):
+        self.limit, self.parts, self.size, self.dropped = limit, [], 0, 0
+
+    def writable(self):
+        return True
+
+    def write(self, s):
+        s = str(s)
+        room = self.limit - self.size
+        if room > 0:
+            self.parts.append(s[:room])
+            self.size += min(len(s), room)
+        self.dropped += max(0, len(s) - max(room, 0))
+        return len(s)
+
+    def take(self) -> str:
+        text = "".join(self.parts)
+        if self.dropped:
+            text += f"\n... [{self.dropped} more characters not shown]"
+        self.parts, self.size, self.dropped = [], 0, 0
+        return text
+
+
+class _Timeout(BaseException):
+    """Raised by the alarm; a BaseException so ``except Exception`` in learner code cannot swallow it."""
+
+
+def _alarm(_sig, _frame):
+    raise _Timeout()
+
+
+def _install_audit(taskdir: str, blocked_files: set[str]):
+    import os as _os
+    real, join = _os.path.realpath, _os.path.join
+    allowed = real(taskdir) + _os.sep
+    deny_events = {"os.system", "os.exec", "os.posix_spawn", "os.spawn", "os.fork", "os.forkpty",
+                   "subprocess.Popen", "pty.spawn", "socket.connect", "socket.bind", "os.startfile"}
+    write_events = {"os.remove", "os.rename", "os.rmdir", "os.mkdir", "os.chmod", "os.truncate",
+                    "os.symlink", "os.link", "shutil.rmtree", "shutil.move", "os.utime"}
+    mypid = _os.getpid()
+
+    def hook(event, args):
+        if event == "open":
+            path, mode, flags = (tuple(args) + (None, None))[:3]
+            if isinstance(path, int):
+                return
+            p = real(_os.fsdecode(path)) if isinstance(path, (str, bytes, _os.PathLike)) else ""
+            if p in blocked_files or any(p.startswith(b) for b in blocked_files if b.endswith(_os.sep)):
+                raise PermissionError(f"{path}: the solution being graded is not readable")
+            writing = (isinstance(mode, str) and any(c in mode for c in "wax+")) or \
+                      (isinstance(flags, int) and flags & (_os.O_WRONLY | _os.O_RDWR | _os.O_CREAT | _os.O_TRUNC))
+            if writing and not (p + _os.sep).startswith(allowed):
+                raise PermissionError(f"{path}: writing files outside your working directory is not allowed while grading")
+        elif event in deny_events:
+            raise PermissionError(f"{event} is not allowed while grading")
+        elif event in write_events:
+            for a in args[:2]:
+                if isinstance(a, (str, bytes, _os.PathLike)) and not (real(_os.fsdecode(a)) + _os.sep).startswith(allowed):
+                    raise PermissionError(f"{event} outside your working directory is not allowed while grading")
+        elif event == "os.kill":
+            pid = args[0]
+            if pid not in (mypid, 0):
+                raise PermissionError("signalling other processes is not allowed while grading")
+        elif event == "os.chdir":
+            pass
+    sys.addaudithook(hook)
+
+
+def _limits(task):
+    mb = int(task["limits"]["memory_mb"])
+    resource.setrlimit(resource.RLIMIT_AS, (mb * 2**20, mb * 2**20))
+    fs = int(task["limits"]["file_bytes"])
+    resource.setrlimit(resource.RLIMIT_FSIZE, (fs, fs))
+    resource.setrlimit(resource.RLIMIT_CORE, (0, 0))
+    signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
+
+
+def _dataclasses(module_file: str, names: list[str]) -> dict[str, type]:
+    """The module's dataclasses, rebuilt from its source without any of its functions (so their
+    globals hold no reference implementation)."""
+    if not names:
+        return {}
+    tree = ast.parse(open(module_file).read())
+    keep = [n for n in tree.body if (isinstance(n, ast.ClassDef) and n.name in names) or
+            (isinstance(n, ast.ImportFrom) and n.level == 0) or isinstance(n, ast.Import)]
+    mod = types.ModuleType("solutions_dataclasses")
+    sys.modules[mod.__name__] = mod  # dataclasses looks the module up
+    exec(compile(ast.Module(body=keep, type_ignores=[]), "<dataclasses>", "exec"), mod.__dict__)
+    return {k: getattr(mod, k) for k in names if hasattr(mod, k)}
+
+
+_MISSING = object()
+
+
+def _snapshot() -> list:
+    """Every loaded module's namespace, so monkeypatching numpy or the grader can be undone."""
+    return [(m, dict(m.__dict__)) for m in list(sys.modules.values()) if isinstance(m, types.ModuleType)]
+
+
+def _restore(snap: list) -> None:
+    for m, d in snap:
+        cur = m.__dict__  # (keys added since are kept: lazily imported submodules live there)
+        for k, v in d.items():
+            if cur.get(k, _MISSING) is not v:
+                cur[k] = v
+
+
+def _placeholder(name):
+    def blocked(*_a, **_k):
+        raise NotImplementedError(f"{name} is not defined in the notebook")
+    blocked.__name__ = name
+    return blocked
+
+
+def _replace_everywhere(name: str, module: str, new) -> None:
+    """Point every ``solutions.*`` module's ``name`` (the reference, imported by name) at ``new``."""
+    for mname, mod in list(sys.modules.items()):
+        if not (mname == "solutions" or mname.startswith("solutions.")) or mod is None:
+            continue
+        cur = getattr(mod, name, None)
+        if callable(cur) and (getattr(cur, "__module__", "") == "solutions." + module or
+                              getattr(cur, "__name__", "") == name):
+            setattr(mod, name, new)
+
+
+def _render(task, ns, taskdir, prog, capture):
+    import numpy as np
+    from solutions.render import render
+    from solutions.scene import load_scene
+    missing = []
+    for name in task["exercises"]:
+        fn = ns.get(name)
+        if callable(fn):
+            _replace_everywhere(name, task["exercise_modules"][name], fn)
+        else:
+            missing.append(name)
+    _progress(prog, "case 0")
+    meta = {"status": "ok", "missing": missing, "error": None}
+    signal.setitimer(signal.ITIMER_REAL, float(task["limits"]["case_timeout_s"]))
+    try:
+        scene = load_scene(task["scene"])
+        for k, v in task["settings"]:
+            setattr(scene.settings, k, v)
+        image, _ = render(scene, *task["size"])
+        np.savez(os.path.join(taskdir, "out_000.npz"), image=np.asarray(image, dtype=np.float64))
+    except _Timeout:
+        meta.update(status="timeout", error="time limit: the render took too long")
+    except NotImplementedError as exc:
+        meta.update(status="not_implemented", error=str(exc) or "not implemented yet")
+    except BaseException as exc:  # noqa: BLE001
+        from autograder.runcase import short_error
+        meta.update(status="error", error=short_error(exc, "<cell"))
+    finally:
+        signal.setitimer(signal.ITIMER_REAL, 0)
+    meta["output"] = capture.take()
+    with open(os.path.join(taskdir, "out_000.json"), "w") as f:
+        json.dump(meta, f)
+
+
+def _progress(fd, text):
+    os.write(fd, (text + "\n").encode())
+
+
+def main(taskdir: str) -> None:
+    with open(os.path.join(taskdir, "task.json")) as f:
+        task = json.load(f)
+    os.chdir(taskdir)
+    _limits(task)
+    prog = os.open(os.path.join(taskdir, "progress"), os.O_WRONLY | os.O_CREAT | os.O_APPEND, 0o600)
+    # fd-level output (C code, os.write) goes to files in the task dir; Python-level output is captured per case
+    for fd, name in ((1, "fd1.txt"), (2, "fd2.txt")):
+        out = os.open(os.path.join(taskdir, name), os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
+        os.dup2(out, fd)
+        os.close(out)
+    os.environ.pop("PYTHONSTARTUP", None)
+
+    import numpy as np
+    from autograder.codec import decode
+    from autograder.compare import flatten
+    from autograder.runcase import call_case
+
+    root = task["solutions_dir"]
+    image_mode = task.get("mode") == "image"
+    blocked = ["solutions." + m for m in task["blocked"]]
+    if image_mode:
+        # The reference pipeline needs the real package; the chapter's reference functions are
+        # replaced everywhere by a placeholder before any learner code runs.
+        import importlib
+        for f in sorted(os.listdir(root)):
+            if f.endswith(".py") and f not in ("__init__.py", "widgets.py"):
+                importlib.import_module("solutions." + f[:-3])
+        for name in task["exercises"]:
+            _replace_everywhere(name, task["exercise_modules"][name], _placeholder(name))
+        import solutions.validate as validate
+        import solutions.vec as vec
+        classes = {}
+        for ex_mod, names in task["prelude_by_module"].items():
+            mod = sys.modules.get("solutions." + ex_mod) or __import__("solutions." + ex_mod, fromlist=["x"])
+            classes.update({n: getattr(mod, n) for n in names})
+    else:
+        pkg = types.ModuleType("solutions")  # the package without its __init__ (which imports everything)
+        pkg.__path__ = [root]
+        pkg.__package__ = "solutions"
+        sys.modules["solutions"] = pkg
+        import solutions.validate as validate
+        import solutions.vec as vec
+        classes = _dataclasses(os.path.join(root, task["module"] + ".py"), task["prelude"])
+
+    blocked_files = set()
+    for m in task["blocked"]:
+        src = os.path.realpath(os.path.join(root, m + ".py"))
+        blocked_files.add(src)
+        pyc = os.path.join(root, "__pycache__")
+        if os.path.isdir(pyc):
+            blocked_files.update(os.path.realpath(os.path.join(pyc, f)) for f in os.listdir(pyc) if f.startswith(m + "."))
+    sys.meta_path.insert(0, _Blocker(blocked, task["exercise"]))
+    if not image_mode:
+        for k in list(sys.modules):
+            if k in blocked:
+                del sys.modules[k]
+    _install_audit(taskdir, blocked_files)
+
+    prelude = {"np": np, "numpy": np, "dot": vec.dot, "norm": vec.norm, "normalize": vec.normalize,
+               "cross": vec.cross, "as_vectors": validate.as_vectors, "as_directions": validate.as_directions,
+               "as_scalars": validate.as_scalars, "__name__": "__main__", "__builtins__": __builtins__}
+    prelude.update(classes)
+    ns = dict(prelude)
+
+    snap = _snapshot()
+    capture = CappedWriter(int(task["limits"]["output_bytes"]))
+    sys.stdout = sys.stderr = capture
+    signal.signal(signal.SIGALRM, _alarm)
+    cell_errors = {}
+    skip = set(task.get("skip_cells", []))
+    slow: list[int] = []
+    for k, cell in enumerate(task["cells"]):
+        if k in skip:
+            continue
+        _progress(prog, f"cell {k}")
+        signal.setitimer(signal.ITIMER_REAL, float(task["limits"]["cell_timeout_s"]))
+        fname = f"<cell {cell['name'] or 'helper'}>"
+        linecache.cache[fname] = (len(cell["source"]), None, cell["source"].splitlines(True), fname)
+        try:
+            exec(compile(cell["source"], fname, "exec"), ns)
+        except _Timeout:
+            cell_errors[cell["name"]] = "the cell did not finish defining its function in time (top-level loop?)"
+            slow.append(k)
+        except BaseException as exc:  # noqa: BLE001 - the learner's code may raise anything
+            from autograder.runcase import short_error
+            cell_errors[cell["name"]] = short_error(exc, "<cell")
+        finally:
+            signal.setitimer(signal.ITIMER_REAL, 0)
+    _restore(snap)
+    sys.stdout = sys.stderr = capture
+    cell_output = capture.take()
+    fn = ns.get(task["exercise"])
+    head = {"cell_errors": cell_errors, "cell_output": cell_output, "slow_cells": slow,
+            "defined": callable(fn)}
+    if callable(fn):
+        try:
+            head["signature"] = str(inspect.signature(fn))
+        except (TypeError, ValueError):
+            head["signature"] = "?"
+    with open(os.path.join(taskdir, "head.json"), "w") as f:
+        json.dump(head, f)
+    if image_mode:
+        _render(task, ns, taskdir, prog, capture)
+        _progress(prog, "done")
+        os._exit(0)
+    if not callable(fn):
+        _progress(prog, "done")
+        os._exit(0)
+
+    cases = task["cases"]
+    classes_for_args = classes
+    deadline_each = float(task["limits"]["case_timeout_s"])
+    for i in range(int(task.get("start", 0)), len(cases)):
+        _progress(prog, f"case {i}")
+        case = decode(cases[i])
+        signal.setitimer(signal.ITIMER_REAL, deadline_each)
+        status, notes, error, ni = "ok", [], None, False
+        fields = None
+        try:
+            try:
+                inspect.signature(fn).bind(*case["args"], **case["kwargs"])
+            except TypeError as exc:
+                error = f"wrong signature: {task['exercise']}{head.get('signature', '')} cannot be called as documented ({exc})"
+            except ValueError:
+                pass
+            if error is None:
+                fields, notes, error, ni = call_case(fn, case, classes_for_args, "<cell")
+        except _Timeout:
+            error, status = f"time limit: a single case took more than {deadline_each:g} s (endless loop?)", "timeout"
+        finally:
+            signal.setitimer(signal.ITIMER_REAL, 0)
+            _restore(snap)
+            sys.stdout = sys.stderr = capture
+            signal.signal(signal.SIGALRM, _alarm)
+        if ni:
+            status = "not_implemented"
+        elif error is not None and status == "ok":
+            status = "error"
+        meta = {"status": status, "error": error, "notes": notes, "output": capture.take()}
+        if fields is not None:
+            try:
+                flat = {k: np.ascontiguousarray(v) for k, v in flatten(fields).items()}
+                big = sum(a.nbytes for a in flat.values())
+                if big > 256 * 2**20:
+                    raise MemoryError(f"outputs of {big / 2**20:.0f} MB are far larger than expected")
+                np.savez(os.path.join(taskdir, f"out_{i:03d}.npz"), **{k.replace(".", "__"): v for k, v in flat.items()})
+                meta["fields"] = sorted(flat)
+            except BaseException as exc:  # noqa: BLE001
+                meta.update(status="error", error=f"could not return the results ({type(exc).__name__}: {exc})")
+        with open(os.path.join(taskdir, f"out_{i:03d}.json"), "w") as f:
+            json.dump(meta, f)
+    _progress(prog, "done")
+    os._exit(0)
+
+
+if __name__ == "__main__":
+    try:
+        main(sys.argv[1])
+    except BaseException:  # a grader-side failure: leave the traceback for the grader
+        import traceback
+        with open(os.path.join(sys.argv[1], "boot_error.txt"), "w") as f:
+            f.write(traceback.format_exc())
+        os._exit(3)

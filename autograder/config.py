@@ -1,0 +1,133 @@
+"""Everything a course team tunes lives here: exercises per chapter, points, limits.
+
+Points: every exercise has ``points``, spread over its cases by their ``weight`` (edge cases
+weigh more); a case with several output fields earns the fraction of fields that are right
+when ``partial`` is on. Hidden cases share the exercise's points with the public ones
+(``hidden_share``). Chapter image checks have their own points.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+CASES_DIR = ROOT / "assets" / "cases"
+REFERENCE_DIR = ROOT / "assets" / "reference"
+SCENES_DIR = ROOT / "assets" / "scenes"
+
+PUBLIC_SEED = 20240601   # public random cases; the hidden seed comes from the instructor
+
+
+@dataclass(frozen=True)
+class Exercise:
+    name: str
+    chapter: str
+    module: str                 # solutions.<module>
+    outputs: tuple[str, ...]    # names of the returned fields, in order
+    points: float = 10.0
+    partial: bool = True        # per-field partial credit within a case
+    prelude: tuple[str, ...] = ()  # dataclasses of its module the exercise may use
+
+
+@dataclass(frozen=True)
+class ImageCheck:
+    """Render ``scene`` with the reference pipeline (``solutions.render``), every exercise of the
+    chapter replaced by the learner's, and compare with the reference render."""
+    name: str
+    scene: str                  # assets/scenes/<scene>
+    settings: tuple = ()        # (key, value) overrides of the scene's render settings
+    size: tuple[int, int] = (160, 120)
+    points: float = 10.0
+    tolerance: int = 2          # per channel, 8-bit levels
+    min_fraction_ok: float = 0.995
+
+    @property
+    def reference(self) -> str:
+        return f"grade_{self.name}.png"
+
+
+@dataclass(frozen=True)
+class Chapter:
+    name: str
+    exercises: tuple[str, ...]
+    images: tuple[ImageCheck, ...] = ()
+    hidden_share: float = 0.5   # fraction of each exercise's points on hidden cases
+
+
+_E = Exercise
+EXERCISES: dict[str, Exercise] = {e.name: e for e in [
+    _E("pixel_samples", "01_rays", "camera", ("samples",)),
+    _E("primary_rays", "01_rays", "camera", ("origins", "directions"), prelude=("Camera",)),
+    _E("intersect_sphere_naive", "02_spheres", "sphere", ("t",), points=5),
+    _E("intersect_sphere", "02_spheres", "sphere", ("t",)),
+    _E("nearest_sphere", "02_spheres", "sphere", ("t", "index")),
+    _E("sphere_normals", "02_spheres", "sphere", ("normals",), points=5),
+    _E("intersect_triangle_mt", "03_triangles", "triangle", ("t", "u", "v")),
+    _E("intersect_triangle", "03_triangles", "triangle", ("t", "u", "v")),
+    _E("triangle_normals", "03_triangles", "triangle", ("normals",), points=5),
+    _E("interpolate_normals", "03_triangles", "triangle", ("normals",), points=5),
+    _E("ambient", "04_phong", "shading", ("colour",), points=3),
+    _E("phong", "04_phong", "shading", ("colour",)),
+    _E("offset_fixed", "04_phong", "offset", ("points",), points=3),
+    _E("offset_robust", "04_phong", "offset", ("points",)),
+    _E("reflect", "05_reflection", "optics", ("directions",), points=5),
+    _E("refract", "05_reflection", "optics", ("directions", "tir")),
+    _E("fresnel_dielectric", "05_reflection", "optics", ("reflectance",)),
+    _E("schlick", "05_reflection", "optics", ("reflectance",)),
+    _E("safe_inverse", "06_bvh", "aabb", ("inverse",), points=5),
+    _E("intersect_aabb", "06_bvh", "aabb", ("hit", "t_enter", "t_exit")),
+    _E("build_bvh", "06_bvh", "bvh", ("bvh",), prelude=("BVH",)),
+    _E("closest_hit", "06_bvh", "bvh", ("t", "prim", "u", "v", "stats"),
+       prelude=("BVH", "TraversalStats")),
+    _E("any_hit", "06_bvh", "bvh", ("hit", "stats"), prelude=("BVH", "TraversalStats")),
+]}
+
+CHAPTERS: dict[str, Chapter] = {}
+for _e in EXERCISES.values():
+    CHAPTERS.setdefault(_e.chapter, Chapter(_e.chapter, ()))
+    c = CHAPTERS[_e.chapter]
+    CHAPTERS[_e.chapter] = Chapter(c.name, c.exercises + (_e.name,), c.images, c.hidden_share)
+
+_PHONG = (("shading", "phong"), ("offset", "robust"))
+IMAGE_CHECKS: dict[str, tuple[ImageCheck, ...]] = {
+    "01_rays": (ImageCheck("01_article", "article.json", _PHONG),),
+    "02_spheres": (ImageCheck("02_article", "article.json", _PHONG),),
+    "03_triangles": (ImageCheck("03_meshes", "meshes.json"),),
+    "04_phong": (ImageCheck("04_article", "article.json", _PHONG),),
+    "05_reflection": (ImageCheck("05_glass", "glass.json", _PHONG),),
+    "06_bvh": (ImageCheck("06_meshes", "meshes.json"),),
+}
+for _ch, _imgs in IMAGE_CHECKS.items():
+    c = CHAPTERS[_ch]
+    CHAPTERS[_ch] = Chapter(c.name, c.exercises, _imgs, c.hidden_share)
+
+
+@dataclass(frozen=True)
+class Limits:
+    timeout_s: float = 10.0          # wall clock per exercise (all its cases)
+    cell_timeout_s: float = 3.0      # defining one exercise cell
+    memory_mb: int = 2048            # RLIMIT_AS of the learner's process
+    output_bytes: int = 8192         # captured stdout/stderr shown in feedback
+    file_bytes: int = 64 * 2**20     # RLIMIT_FSIZE: biggest file the learner's process may write
+    max_restarts: int = 3            # after a crash, resume with the next case this often
+    hidden_cases: int = 3            # random hidden batches per exercise
+
+
+LIMITS = Limits()
+
+
+def chapter_of(name: str) -> str:
+    return EXERCISES[name].chapter
+
+
+def chapter_key(arg: str) -> str:
+    """``"2"``, ``"02"`` or ``"02_spheres"`` -> ``"02_spheres"``."""
+    for ch in CHAPTERS:
+        if arg == ch or arg.zfill(2) == ch[:2]:
+            return ch
+    raise ValueError(f"unknown chapter {arg!r}; one of {', '.join(CHAPTERS)}")
+
+
+def exercise_points(name: str) -> float:
+    return EXERCISES[name].points
+

@@ -1,0 +1,598 @@
+"""Grade submissions: run each exercise in a sandboxed child, compare here, write results.
+
+Per submission: ``results.json`` (Gradescope format) and ``feedback.md`` (+ diff images);
+per batch: ``gradebook.csv``. Every file is written atomically (temp file + rename), so an
+interrupted batch can be resumed: submissions with a ``results.json`` are skipped unless
+``regrade``.
+"""
+from __future__ import annotations
+
+import csv
+import io
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+
+import numpy as np
+
+from . import cases as C
+from .compare import compare_case, unflatten
+from .config import CHAPTERS, EXERCISES, LIMITS, ROOT, SCENES_DIR, Limits, chapter_key
+from .extract import Cell, extract
+
+SOLUTIONS_DIR = str(ROOT / "solutions")
+GENERIC_HIDDEN_HINT = ("Hidden cases are like the public ones with other random rays, scales and dtypes "
+                       "(float32 and float64); check the edge cases in the hints above and compute in the input dtype.")
+SIGNALS = {signal.SIGSEGV: "a segmentation fault (SIGSEGV)", signal.SIGKILL: "being killed (SIGKILL: time or memory limit)",
+           signal.SIGABRT: "an abort (SIGABRT)", signal.SIGBUS: "a bus error (SIGBUS)", signal.SIGFPE: "SIGFPE"}
+
+
+def atomic_write(path: str | Path, data: bytes | str) -> None:
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix="." + path.name, suffix=".tmp")
+    with os.fdopen(fd, "wb") as f:
+        f.write(data.encode() if isinstance(data, str) else data)
+    os.replace(tmp, path)
+
+
+# ---------------------------------------------------------------- running one exercise
+
+@dataclass
+class RunOutcome:
+    case_results: list[dict]
+    cell_errors: dict = field(default_factory=dict)
+    cell_output: str = ""
+    defined: bool = True
+    not_implemented: bool = False
+    problems: list[str] = field(default_factory=list)   # crashes, timeouts
+    seconds: float = 0.0
+
+
+def _strip(case: dict) -> dict:
+    """Only what the learner's code needs: never the expectations."""
+    return C.encode({k: case[k] for k in ("exercise", "name", "args", "kwargs", "repeat")})
+
+
+def _child_env(taskdir: str) -> dict:
+    env = {"PATH": "/usr/bin:/bin", "HOME": taskdir, "TMPDIR": taskdir, "LANG": "C.UTF-8",
+           "PYTHONHASHSEED": "0", "MPLBACKEND": "Agg"}
+    for k in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMEXPR_NUM_THREADS"):
+        env[k] = "1"
+    return env
+
+
+def _exit_reason(rc: int | None) -> str:
+    if rc is None:
+        return "ran past the time limit"
+    if rc < 0:
+        return f"ended with {SIGNALS.get(-rc, f'signal {-rc}')}"
+    return f"exited (exit code {rc}: sys.exit or os._exit?)"
+
+
+def run_exercise(cells: list[Cell], exercise: str, cases: list[dict], limits: Limits = LIMITS,
+                 blocked: list[str] | None = None, bad_cells: dict | None = None) -> RunOutcome:
+    """Run ``exercise`` on ``cases`` in a child process (restarted after a crash). ``bad_cells``
+    (cell index -> error) persists across the exercises of one submission: a cell that hung or
+    crashed the process once is skipped afterwards."""
+    bad_cells = {} if bad_cells is None else bad_cells
+    ex = EXERCISES[exercise]
+    blocked = blocked or sorted({EXERCISES[e].module for e in CHAPTERS[ex.chapter].exercises})
+    good = [{"name": c.name, "source": c.source, "index": i} for i, c in enumerate(cells) if not c.error]
+    out = RunOutcome([None] * len(cases))
+    for i, err in bad_cells.items():
+        out.cell_errors[cells[i].name] = err
+    t0 = time.monotonic()
+    budget = limits.timeout_s
+    taskdir = tempfile.mkdtemp(prefix=f"grade-{exercise}-")
+    try:
+        task = {"exercise": exercise, "module": ex.module, "prelude": list(ex.prelude), "blocked": blocked,
+                "solutions_dir": SOLUTIONS_DIR, "cells": good, "cases": [_strip(c) for c in cases],
+                "limits": {"memory_mb": limits.memory_mb, "file_bytes": limits.file_bytes,
+                           "output_bytes": limits.output_bytes, "cell_timeout_s": limits.cell_timeout_s,
+                           "case_timeout_s": limits.timeout_s},
+                "start": 0, "skip_cells": [k for k, c in enumerate(good) if c["index"] in bad_cells]}
+        restarts = 0
+        while True:
+            for f in os.listdir(taskdir):
+                if f in ("progress", "head.json") or f.startswith("fd"):
+                    os.remove(os.path.join(taskdir, f))
+            atomic_write(os.path.join(taskdir, "task.json"), json.dumps(task))
+            remaining = budget - (time.monotonic() - t0)
+            rc = _spawn(taskdir, max(remaining, 0.5) + 3.0)  # + interpreter and numpy start-up
+            lines = _read(os.path.join(taskdir, "progress")).splitlines()
+            last = lines[-1].split() if lines else []
+            head = _json(os.path.join(taskdir, "head.json"))
+            if head:
+                out.cell_errors.update(head.get("cell_errors", {}))
+                out.cell_output = out.cell_output or head.get("cell_output", "")
+                out.defined = head.get("defined", False)
+                for k in head.get("slow_cells", []):
+                    bad_cells[good[k]["index"]] = out.cell_errors.get(good[k]["name"], "timed out")
+            for i in range(len(cases)):
+                if out.case_results[i] is None and os.path.exists(os.path.join(taskdir, f"out_{i:03d}.json")):
+                    out.case_results[i] = _collect(taskdir, i, cases[i])
+            if last == ["done"] or (head and not out.defined):
+                break
+            reason = _exit_reason(rc)
+            if last and last[0] == "cell":
+                k = int(last[1])
+                name = task["cells"][k]["name"] or "helper"
+                out.cell_errors[name] = f"running this cell {reason}; it was skipped"
+                bad_cells[good[k]["index"]] = out.cell_errors[name]
+                task["skip_cells"].append(k)
+            elif last and last[0] == "case":
+                i = int(last[1])
+                msg = (f"time limit ({limits.timeout_s:g} s for the exercise) exceeded: endless loop?" if rc is None
+                       else f"the Python process {reason} during this case")
+                if rc is not None and rc < 0 and -rc == signal.SIGKILL:
+                    msg = "the process was killed (memory limit or time limit)"
+                out.case_results[i] = {"score": 0.0, "ok": False, "messages": [msg], "info": [], "status": "crash"}
+                out.problems.append(f"case {cases[i]['name'] if cases[i]['public'] else '(hidden)'}: {msg}")
+                task["start"] = i + 1
+                if rc is None:
+                    break
+            else:
+                boot = (_read(os.path.join(taskdir, "boot_error.txt")) or
+                        _read(os.path.join(taskdir, "boot.txt"))).strip().splitlines()
+                out.problems.append(f"the grading process {reason} before running your code"
+                                    + (f" [{boot[-1][:300]}]" if boot else ""))
+                break
+            restarts += 1
+            if restarts > limits.max_restarts or task["start"] >= len(cases) and last[0] == "case":
+                break
+            if time.monotonic() - t0 > budget:
+                break
+    finally:
+        shutil.rmtree(taskdir, ignore_errors=True)
+    for i, r in enumerate(out.case_results):
+        if r is None:
+            why = ("not run: " + out.problems[-1]) if out.problems else (
+                "not defined" if not out.defined else "not run")
+            out.case_results[i] = {"score": 0.0, "ok": False, "messages": [why], "info": [], "status": "not_run"}
+    out.not_implemented = any(r.get("status") == "not_implemented" for r in out.case_results)
+    out.seconds = time.monotonic() - t0
+    return out
+
+
+def _spawn(taskdir: str, timeout: float) -> int | None:
+    with open(os.path.join(taskdir, "boot.txt"), "wb") as err:
+        p = subprocess.Popen([sys.executable, "-I", "-B", "-m", "autograder.child", taskdir],
+                             cwd=taskdir, env=_child_env(taskdir), stdin=subprocess.DEVNULL,
+                             stdout=err, stderr=err, start_new_session=True)
+        try:
+            return p.wait(timeout)
+        except subprocess.TimeoutExpired:
+            try:
+                os.killpg(p.pid, signal.SIGKILL)
+            except ProcessLookupError:
+                pass
+            p.wait()
+            return None
+
+
+def _read(path: str, limit: int = 1 << 16) -> str:
+    try:
+        with open(path, "rb") as f:
+            return f.read(limit).decode("utf-8", "replace")
+    except OSError:
+        return ""
+
+
+def _json(path: str):
+    try:
+        with open(path) as f:
+            return json.loads(f.read(1 << 22))
+    except (OSError, ValueError):
+        return None
+
+
+def _collect(taskdir: str, i: int, case: dict) -> dict:
+    meta = _json(os.path.join(taskdir, f"out_{i:03d}.json")) or {"status": "error", "error": "unreadable result"}
+    status = meta.get("status")
+    if status == "not_implemented":
+        return {"score": 0.0, "ok": False, "messages": ["not implemented yet"], "info": [], "status": status}
+    if status != "ok":
+        r = compare_case(case, None, meta.get("error") or status)
+        r.update(status=status, output=meta.get("output", ""))
+        return r
+    try:
+        with np.load(os.path.join(taskdir, f"out_{i:03d}.npz"), allow_pickle=False) as z:
+            flat = {k.replace("__", "."): z[k] for k in z.files}
+    except Exception as exc:  # noqa: BLE001 - a forged or broken file is the learner's problem
+        return {"score": 0.0, "ok": False, "messages": [f"results unreadable ({type(exc).__name__})"], "info": [], "status": "error"}
+    r = compare_case(case, unflatten(flat), None, meta.get("notes"))
+    r.update(status="ok", output=meta.get("output", ""))
+    return r
+
+
+# ---------------------------------------------------------------- image checks
+
+REFERENCE_CACHE = Path(tempfile.gettempdir()) / "autograder-reference-cache"
+_ref_lock = threading.Lock()
+
+
+def reference_image(check) -> np.ndarray:
+    """``assets/reference/grade_<name>.png`` if committed, else the reference pipeline's render
+    (made once, in this trusted process, and cached)."""
+    from .selfcheck import load_reference
+    from .config import REFERENCE_DIR
+    if (REFERENCE_DIR / check.reference).exists():
+        return load_reference(check.reference)
+    with _ref_lock:
+        scene = SCENES_DIR / check.scene
+        key = f"{check.reference[:-4]}_{int(scene.stat().st_mtime)}_{check.size[0]}x{check.size[1]}.npy"
+        path = REFERENCE_CACHE / key
+        if path.exists():
+            return np.load(path, allow_pickle=False)
+        img = render_reference(check)
+        REFERENCE_CACHE.mkdir(parents=True, exist_ok=True)
+        buf = io.BytesIO()
+        np.save(buf, img, allow_pickle=False)
+        atomic_write(path, buf.getvalue())
+        return img
+
+
+def render_reference(check) -> np.ndarray:
+    from solutions.render import render
+    from solutions.scene import load_scene
+    from .compare import to_uint8
+    scene = load_scene(str(SCENES_DIR / check.scene))
+    for k, v in check.settings:
+        setattr(scene.settings, k, v)
+    return to_uint8(render(scene, *check.size)[0])
+
+
+def run_image(cells: list[Cell], chapter: str, check, limits: Limits = LIMITS, bad_cells: dict | None = None) -> dict:
+    """Render the check's scene in a child with the learner's functions; compare here."""
+    from .compare import compare_images, to_uint8
+    exs = list(CHAPTERS[chapter].exercises)
+    good = [{"name": c.name, "source": c.source, "index": i} for i, c in enumerate(cells) if not c.error]
+    prelude: dict[str, list[str]] = {}
+    for e in exs:
+        prelude.setdefault(EXERCISES[e].module, [])
+        prelude[EXERCISES[e].module] = sorted(set(prelude[EXERCISES[e].module]) | set(EXERCISES[e].prelude))
+    task = {"mode": "image", "exercise": check.name, "exercises": exs, "module": EXERCISES[exs[0]].module,
+            "exercise_modules": {e: EXERCISES[e].module for e in exs}, "prelude": [], "prelude_by_module": prelude,
+            "blocked": sorted({EXERCISES[e].module for e in exs}), "solutions_dir": SOLUTIONS_DIR, "cells": good,
+            "cases": [], "scene": str(SCENES_DIR / check.scene), "settings": [list(kv) for kv in check.settings],
+            "size": list(check.size), "skip_cells": [k for k, c in enumerate(good) if c["index"] in (bad_cells or {})],
+            "limits": {"memory_mb": limits.memory_mb, "file_bytes": limits.file_bytes, "output_bytes": limits.output_bytes,
+                       "cell_timeout_s": limits.cell_timeout_s, "case_timeout_s": limits.timeout_s}}
+    res = {"name": check.name, "max_score": check.points, "score": 0.0, "fraction_ok": 0.0, "message": "", "diff": None,
+           "got": None}
+    taskdir = tempfile.mkdtemp(prefix=f"grade-image-{check.name}-")
+    try:
+        atomic_write(os.path.join(taskdir, "task.json"), json.dumps(task))
+        rc = _spawn(taskdir, limits.timeout_s + limits.cell_timeout_s * max(1, len(good)) + 3.0)
+        meta = _json(os.path.join(taskdir, "out_000.json"))
+        if meta is None:
+            res["message"] = f"the render {_exit_reason(rc)}"
+            return res
+        if meta.get("missing"):
+            res["message"] = "not rendered: " + ", ".join(f"`{m}`" for m in meta["missing"]) + " not defined"
+            return res
+        if meta["status"] != "ok":
+            res["message"] = ("not rendered: an exercise is not implemented yet" if meta["status"] == "not_implemented"
+                              else f"the render failed: {meta.get('error')}")
+            return res
+        try:
+            with np.load(os.path.join(taskdir, "out_000.npz"), allow_pickle=False) as z:
+                got = to_uint8(z["image"])
+        except Exception as exc:  # noqa: BLE001
+            res["message"] = f"render result unreadable ({type(exc).__name__})"
+            return res
+    finally:
+        shutil.rmtree(taskdir, ignore_errors=True)
+    exp = reference_image(check)
+    cmp = compare_images(got, exp, check.tolerance)
+    if cmp.get("error"):
+        res["message"] = cmp["error"]
+        return res
+    f = cmp["fraction_ok"]
+    res.update(fraction_ok=f, diff=cmp["diff"], got=got, expected=exp)
+    res["score"] = check.points if f >= check.min_fraction_ok else 0.0
+    res["message"] = (f"{1 - f:.2%} of pixels differ by more than {check.tolerance} levels "
+                      f"(max difference {cmp['max_diff']}, PSNR {cmp['psnr']:.1f} dB; at most "
+                      f"{1 - check.min_fraction_ok:.1%} may differ)")
+    return res
+
+
+# ---------------------------------------------------------------- one submission
+
+def detect_chapter(path: Path, cells: list[Cell]) -> str:
+    for ch in CHAPTERS:
+        if path.name.startswith(ch) or path.name.startswith(ch[:3]):
+            return ch
+    names = [c.name for c in cells if c.name]
+    votes = {ch: sum(EXERCISES[n].chapter == ch for n in names) for ch in CHAPTERS}
+    best = max(votes, key=votes.get)
+    if votes[best] == 0:
+        raise ValueError(f"{path.name}: no exercise cells found (first line '# EXERCISE: name'); pass --chapter")
+    return best
+
+
+def _points(chapter: str, exercise: str, public: list[dict], hidden: list[dict]) -> tuple[float, float]:
+    p = EXERCISES[exercise].points
+    share = CHAPTERS[chapter].hidden_share if hidden else 0.0
+    return p * (1 - share), p * share
+
+
+def _weighted(results: list[dict], cases: list[dict], pts: float) -> float:
+    w = sum(c["weight"] for c in cases)
+    return pts * sum(r["score"] * c["weight"] for r, c in zip(results, cases)) / w if w else 0.0
+
+
+def grade_submission(path: str | Path, chapter: str | None = None, hidden_seed: int | None = None,
+                     limits: Limits = LIMITS, exercises: list[str] | None = None, images: bool = True) -> dict:
+    """Grade one notebook or .py file; returns the report (see :func:`results_json`)."""
+    path = Path(path)
+    t0 = time.monotonic()
+    report = {"submission": str(path), "tests": [], "notes": [], "exercises": {}}
+    try:
+        cells, _meta = extract(path)
+        chapter = chapter_key(chapter) if chapter else detect_chapter(path, cells)
+    except (ValueError, OSError) as exc:
+        chapter = chapter_key(chapter) if chapter else None
+        report["notes"].append(str(exc))
+        cells = []
+        if chapter is None:
+            report.update(chapter=None, score=0.0, max_score=0.0, seconds=time.monotonic() - t0)
+            return report
+    report["chapter"] = chapter
+    for c in cells:
+        if c.error:
+            report["notes"].append(c.error)
+    bad_cells: dict = {}
+    for ex in exercises or CHAPTERS[chapter].exercises:
+        report["exercises"][ex] = grade_exercise(cells, ex, chapter, hidden_seed, limits, bad_cells)
+    report["images"] = {}
+    if images:
+        for check in CHAPTERS[chapter].images:
+            if (SCENES_DIR / check.scene).exists():
+                report["images"][check.name] = run_image(cells, chapter, check, limits, bad_cells)
+    parts = list(report["exercises"].values()) + list(report["images"].values())
+    report["score"] = sum(e["score"] for e in parts)
+    report["max_score"] = sum(e["max_score"] for e in parts)
+    report["seconds"] = time.monotonic() - t0
+    return report
+
+
+def grade_exercise(cells: list[Cell], ex: str, chapter: str, hidden_seed: int | None, limits: Limits,
+                   bad_cells: dict | None = None) -> dict:
+    public = C.public_cases(ex)
+    hidden = C.hidden_cases(ex, hidden_seed) if hidden_seed is not None else []
+    pub_pts, hid_pts = _points(chapter, ex, public, hidden)
+    mine = [c for c in cells if c.name == ex]
+    syntax = [c.error for c in mine if c.error]
+    res = {"name": ex, "max_score": pub_pts + hid_pts, "score": 0.0, "public": [], "hidden_passed": 0,
+           "hidden_total": len(hidden), "feedback": [], "status": "graded"}
+    if not mine:
+        res.update(status="missing", feedback=[f"no exercise cell for `{ex}` was found (its first line must be "
+                                               f"`# EXERCISE: {ex}`)"])
+        return res
+    if syntax and all(c.error for c in mine):
+        res.update(status="syntax", feedback=[syntax[-1] + " — fix it and run the cell; nothing else was graded for this exercise"])
+        return res
+    run = run_exercise(cells, ex, public + hidden, limits, bad_cells=bad_cells)
+    pres, hres = run.case_results[:len(public)], run.case_results[len(public):]
+    if run.cell_errors.get(ex):
+        res["feedback"].append(f"running the `{ex}` cell failed: {run.cell_errors[ex]}")
+    others = {k: v for k, v in run.cell_errors.items() if k != ex}
+    for k, v in others.items():
+        res["feedback"].append(f"note: the `{k or 'helper'}` cell failed: {v}")
+    if not run.defined:
+        res.update(status="undefined")
+        res["feedback"].append(f"`{ex}` is not defined after running the exercise cells")
+        return res
+    if run.not_implemented:
+        res.update(status="not_implemented", score=0.0)
+        res["feedback"] = [f"`{ex}`: not implemented yet (the cell still raises NotImplementedError)"]
+        return res
+    score = _weighted(pres, public, pub_pts) + (_weighted(hres, hidden, hid_pts) if hidden else 0.0)
+    res["score"] = round(score, 4)
+    res["public"] = [{"name": c["name"], "score": r["score"], "ok": r["ok"], "messages": r["messages"],
+                      "hint": c["hint"], "info": r["info"], "output": r.get("output", "")} for c, r in zip(public, pres)]
+    res["hidden_passed"] = sum(r["ok"] for r in hres)
+    res["problems"] = [p for p in run.problems if "(hidden)" not in p]
+    if any("(hidden)" in p for p in run.problems):
+        res["problems"].append("a hidden case crashed or ran out of time")
+    res["seconds"] = run.seconds
+    notes = sorted({n for r in pres for n in r.get("info", []) if "converted" in n})
+    res["feedback"] += notes
+    if run.cell_output.strip():
+        res["feedback"].append("output while defining the cells:\n" + run.cell_output[:2000])
+    return res
+
+
+# ---------------------------------------------------------------- writing results
+
+def exercise_text(e: dict) -> str:
+    lines = list(e["feedback"])
+    if e["status"] == "graded":
+        ok = sum(c["ok"] for c in e["public"])
+        lines.insert(0, f"public cases: {ok} of {len(e['public'])} pass" +
+                     (f"; hidden cases: {e['hidden_passed']} of {e['hidden_total']} pass" if e["hidden_total"] else ""))
+        for c in e["public"]:
+            if not c["ok"]:
+                lines.append(f"✗ {c['name']}: " + "; ".join(c["messages"]))
+                lines.append(f"  hint: {c['hint']}")
+                if c.get("output", "").strip():
+                    lines.append("  your output: " + c["output"][:500].replace("\n", "\n    "))
+            for i in c["info"]:
+                if "converted" not in i:
+                    lines.append(f"· {c['name']}: {i}")
+        for p in e.get("problems", []):
+            lines.append(f"! {p}")
+        if e["hidden_total"] and e["hidden_passed"] < e["hidden_total"]:
+            lines.append(f"hidden: {e['hidden_total'] - e['hidden_passed']} case(s) fail. {GENERIC_HIDDEN_HINT}")
+    return "\n".join(lines)
+
+
+def results_json(report: dict) -> dict:
+    tests = []
+    for name, e in report["exercises"].items():
+        tests.append({"name": f"{report['chapter']}: {name}", "score": round(e["score"], 3),
+                      "max_score": round(e["max_score"], 3), "output": exercise_text(e), "visibility": "visible"})
+    for name, im in report.get("images", {}).items():
+        tests.append({"name": f"{report['chapter']}: image {name}", "score": round(im["score"], 3),
+                      "max_score": round(im["max_score"], 3), "output": im["message"] +
+                      ("\nsee image_" + name + "_diff.png in the feedback (red: pixels off)" if im.get("diff") is not None else ""),
+                      "visibility": "visible"})
+    return {"score": round(report.get("score", 0.0), 3), "max_score": round(report.get("max_score", 0.0), 3),
+            "output": "\n".join(report["notes"]) or f"{report.get('chapter')}: graded in {report.get('seconds', 0):.1f} s",
+            "visibility": "visible", "stdout_visibility": "hidden", "tests": tests,
+            "extra_data": {"chapter": report.get("chapter"), "submission": Path(report["submission"]).name}}
+
+
+def feedback_md(report: dict) -> str:
+    out = [f"# Feedback: {Path(report['submission']).name}", "",
+           f"**Chapter {report.get('chapter')}: {report.get('score', 0):.1f} / {report.get('max_score', 0):.1f} points**", ""]
+    for n in report["notes"]:
+        out.append(f"> {n}")
+    out += ["", "| exercise | points | status |", "|---|---|---|"]
+    for name, e in report["exercises"].items():
+        status = {"graded": "✓" if e["score"] >= e["max_score"] - 1e-9 else "partly",
+                  "not_implemented": "not implemented yet", "missing": "missing", "syntax": "syntax error",
+                  "undefined": "not defined"}.get(e["status"], e["status"])
+        out.append(f"| `{name}` | {e['score']:.1f} / {e['max_score']:.1f} | {status} |")
+    for name, im in report.get("images", {}).items():
+        out.append(f"| image `{name}` | {im['score']:.1f} / {im['max_score']:.1f} | {im['message'][:60]} |")
+    for name, im in report.get("images", {}).items():
+        out += ["", f"## image `{name}`", "", im["message"]]
+        if im.get("diff") is not None:
+            out += ["", f"| yours | expected | difference |", "|---|---|---|",
+                    f"| ![yours](image_{name}_got.png) | ![expected](image_{name}_expected.png) | ![diff](image_{name}_diff.png) |"]
+    for name, e in report["exercises"].items():
+        text = exercise_text(e)
+        if text:
+            out += ["", f"## `{name}`", "", "```text", text.replace("```", "'''"), "```"]
+    return "\n".join(out) + "\n"
+
+
+def write_outputs(report: dict, out_dir: Path) -> None:
+    from .selfcheck import _png
+    for name, im in report.get("images", {}).items():
+        if im.get("diff") is not None:
+            for k in ("got", "expected", "diff"):
+                atomic_write(out_dir / f"image_{name}_{k}.png", _png(im[k]))
+    atomic_write(out_dir / "feedback.md", feedback_md(report))
+    atomic_write(out_dir / "results.json", json.dumps(results_json(report), indent=1))  # last: marks it done
+
+
+# ---------------------------------------------------------------- batches
+
+def find_submissions(paths: list[str]) -> list[tuple[str, Path]]:
+    subs = []
+    for p in map(Path, paths):
+        if p.is_dir():
+            for q in sorted(p.iterdir()):
+                if q.name.startswith("."):
+                    continue
+                if q.is_file() and q.suffix in (".ipynb", ".py"):
+                    subs.append((q.stem, q))
+                elif q.is_dir():
+                    nbs = sorted(x for x in q.rglob("*") if x.suffix in (".ipynb", ".py") and ".ipynb_checkpoints" not in x.parts)
+                    if nbs:
+                        nbp = [x for x in nbs if x.suffix == ".ipynb"] or nbs
+                        subs.append((q.name, nbp[0]))
+        elif p.suffix in (".ipynb", ".py"):
+            subs.append((p.stem, p))
+        else:
+            raise SystemExit(f"{p}: not a notebook, .py file or folder")
+    seen: dict[str, int] = {}
+    out = []
+    for sid, p in subs:
+        seen[sid] = seen.get(sid, 0) + 1
+        out.append((sid if seen[sid] == 1 else f"{sid}-{seen[sid]}", p))
+    return out
+
+
+class Progress:
+    def __init__(self, total: int, stream=sys.stderr):
+        self.total, self.done, self.stream, self.t0 = total, 0, stream, time.monotonic()
+        self.lock = threading.Lock()
+
+    def step(self, label: str):
+        with self.lock:
+            self.done += 1
+            w = 30
+            fill = int(w * self.done / max(self.total, 1))
+            el = time.monotonic() - self.t0
+            line = f"[{'#' * fill}{'.' * (w - fill)}] {self.done}/{self.total} {el:5.1f}s {label[:60]}"
+            if self.stream.isatty():
+                self.stream.write("\r" + line.ljust(100) + ("\n" if self.done == self.total else ""))
+            else:
+                self.stream.write(line + "\n")
+            self.stream.flush()
+
+
+def grade_batch(paths: list[str], out: str, chapter: str | None = None, jobs: int = 1,
+                hidden_seed: int | None = None, limits: Limits = LIMITS, regrade: bool = False,
+                progress: bool = True, images: bool = True) -> list[dict]:
+    subs = find_submissions(paths)
+    out_dir = Path(out)
+    single = len(subs) == 1 and not Path(paths[0]).is_dir()
+    prog = Progress(len(subs), sys.stderr if progress else io.StringIO())
+    if hidden_seed is not None:  # generate hidden cases once, before the threads start
+        for ch in ([chapter_key(chapter)] if chapter else CHAPTERS):
+            for ex in CHAPTERS[ch].exercises:
+                C.hidden_cases(ex, hidden_seed)
+
+    def one(item):
+        sid, p = item
+        d = out_dir if single else out_dir / sid
+        done = d / "results.json"
+        if done.exists() and not regrade:
+            prog.step(f"already graded: {sid}")
+            return {"id": sid, "path": str(p), **_summary_from(done)}
+        try:
+            rep = grade_submission(p, chapter, hidden_seed, limits, images=images)
+            write_outputs(rep, d)
+            row = {"id": sid, "path": str(p), "chapter": rep.get("chapter"), "score": rep.get("score", 0.0),
+                   "max_score": rep.get("max_score", 0.0), "status": "; ".join(rep["notes"])[:200] or "ok",
+                   "seconds": round(rep.get("seconds", 0.0), 2),
+                   **{k: round(v["score"], 3) for k, v in rep["exercises"].items()}}
+        except Exception as exc:  # noqa: BLE001 - one broken submission must not stop a batch
+            row = {"id": sid, "path": str(p), "score": 0.0, "max_score": 0.0, "status": f"grader error: {type(exc).__name__}: {exc}"}
+        prog.step(sid)
+        return row
+
+    with ThreadPoolExecutor(max_workers=max(1, jobs)) as pool:
+        rows = list(pool.map(one, subs))
+    if not single or len(rows) > 1:
+        write_gradebook(rows, out_dir / "gradebook.csv")
+    return rows
+
+
+def _summary_from(path: Path) -> dict:
+    r = _json(str(path)) or {}
+    row = {"score": r.get("score", 0.0), "max_score": r.get("max_score", 0.0), "status": "ok (resumed)",
+           "chapter": (r.get("extra_data") or {}).get("chapter")}
+    for t in r.get("tests", []):
+        row[t["name"].split(": ", 1)[-1]] = t["score"]
+    return row
+
+
+def write_gradebook(rows: list[dict], path: Path) -> None:
+    fixed = ["id", "path", "chapter", "score", "max_score", "status", "seconds"]
+    extra = [e for e in EXERCISES if any(e in r for r in rows)]
+    buf = io.StringIO()
+    w = csv.DictWriter(buf, fieldnames=fixed + extra, extrasaction="ignore")
+    w.writeheader()
+    for r in rows:
+        w.writerow(r)
+    atomic_write(path, buf.getvalue())
+
+
+def limits_with(timeout: float | None = None) -> Limits:
+    return replace(LIMITS, timeout_s=timeout) if timeout else LIMITS

@@ -1,0 +1,90 @@
+"""Calling an exercise function on a case: build its arguments, call, name the outputs.
+
+Used in the learner's kernel (self-checks) and in the grader's sandboxed child process, so a
+case means the same thing in both. Only numpy and :mod:`autograder.truth` are needed here.
+"""
+from __future__ import annotations
+
+import traceback
+from typing import Any, Callable
+
+import numpy as np
+
+from .pairs import triangles_hit_np
+from .compare import OutputError, normalise
+
+
+def pair_intersector(v0, v1, v2, origins, directions) -> Callable:
+    """``intersect(ray_index, prim_index) -> (t, u, v)`` over triangles (trusted float64 Cramer)."""
+    v0, v1, v2 = (np.asarray(a, np.float64) for a in (v0, v1, v2))
+    o, d = np.asarray(origins, np.float64), np.asarray(directions, np.float64)
+
+    def intersect(ray_index, prim_index):
+        r = np.asarray(ray_index).astype(np.intp, copy=False)
+        p = np.asarray(prim_index).astype(np.intp, copy=False)
+        return triangles_hit_np(o[r], d[r], v0[p], v1[p], v2[p])
+    return intersect
+
+
+def build_args(case: dict, classes: dict[str, type]) -> tuple[list, dict]:
+    args = list(case["args"])
+
+    def one(x):
+        if isinstance(x, dict):
+            if "__camera__" in x:
+                c = x["__camera__"]
+                return classes["Camera"](np.asarray(c["position"], float), np.asarray(c["forward"], float),
+                                         np.asarray(c["right"], float), np.asarray(c["up"], float),
+                                         float(c["tan_half_fov"]), c.get("aspect"))
+            if "__bvh__" in x:
+                b = x["__bvh__"]
+                return classes["BVH"](*(np.array(b[k]) for k in ("bounds_min", "bounds_max", "left", "first", "count", "order")))
+            if "__tri_intersector__" in x:
+                t = x["__tri_intersector__"]
+                return pair_intersector(t["v0"], t["v1"], t["v2"], args[1], args[2])
+            if "__dtype__" in x:
+                return np.dtype(x["__dtype__"]).type
+        if isinstance(x, np.ndarray):
+            return x.copy()  # a function that writes into its inputs must not change the case
+        return x
+    return [one(a) for a in args], {k: one(v) for k, v in case["kwargs"].items()}
+
+
+def short_error(exc: BaseException, filename_hint: str | None = None) -> str:
+    """``TypeError: ... (line 7: t = b / a)``: the last frame in the learner's code, no traceback."""
+    frames = traceback.extract_tb(exc.__traceback__)
+    mine = [f for f in frames if filename_hint is None or (f.filename or "").startswith(filename_hint)]
+    where = ""
+    if mine:
+        f = mine[-1]
+        label = f.filename.strip("<>") + ", " if f.filename.startswith("<cell") else ""
+        where = f" ({label}line {f.lineno}" + (f": {f.line.strip()}" if f.line else "") + ")"
+    text = str(exc).strip().splitlines()[0][:300] if str(exc).strip() else ""
+    return f"{type(exc).__name__}{': ' + text if text else ''}{where}"
+
+
+def call_case(fn: Callable, case: dict, classes: dict[str, type], filename_hint: str | None = None
+              ) -> tuple[dict[str, Any] | None, list[str], str | None, bool]:
+    """Run one case. Returns ``(fields, notes, error, not_implemented)``."""
+    try:
+        args, kwargs = build_args(case, classes)
+        ret = fn(*args, **kwargs)
+        fields, notes = normalise(case["exercise"], ret)
+        if case.get("repeat"):
+            args, kwargs = build_args(case, classes)
+            again, _ = normalise(case["exercise"], fn(*args, **kwargs))
+            for k, v in again.items():
+                fields[k + "#2"] = v
+        return fields, notes, None, False
+    except NotImplementedError:
+        return None, [], "not implemented yet", True
+    except OutputError as exc:
+        return None, [], str(exc), False
+    except RecursionError:
+        return None, [], "RecursionError: maximum recursion depth exceeded (endless recursion?)", False
+    except MemoryError:
+        return None, [], "MemoryError: ran out of memory", False
+    except SystemExit as exc:
+        return None, [], f"called sys.exit({exc.code!r}) / exit(): return a value instead", False
+    except Exception as exc:
+        return None, [], short_error(exc, filename_hint), False

@@ -1,0 +1,309 @@
+"""Independent ground truth for the cases: closed forms evaluated with mpmath at high precision.
+
+Nothing here imports ``solutions``: expected values must not come from the code they check.
+Every function takes the (float32 or float64) inputs a case will pass, converts each value
+exactly to an mpmath number, and returns float64 answers plus a *margin* (how far the exact
+answer is from a decision boundary), so random cases can reject near-ties.
+"""
+from __future__ import annotations
+
+import math
+
+import mpmath as mp
+import numpy as np
+
+from .pairs import triangles_hit_np  # noqa: F401  (re-exported: expected values use it too)
+
+mp.mp.dps = 50
+INF = float("inf")
+
+
+def _m(x) -> mp.mpf:
+    return mp.mpf(float(x))
+
+
+def _v(a) -> list:
+    return [_m(x) for x in np.asarray(a, dtype=np.float64).reshape(3)]
+
+
+def _dot(a, b):
+    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+
+
+def _sub(a, b):
+    return [a[i] - b[i] for i in range(3)]
+
+
+def _cross(a, b):
+    return [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
+
+
+def _unit(a):
+    n = mp.sqrt(_dot(a, a))
+    return [x / n for x in a] if n != 0 else [mp.mpf(0)] * 3
+
+
+def _f(a) -> list[float]:
+    return [float(x) for x in a]
+
+
+# ---------------------------------------------------------------- camera
+
+def pixel_centre_grid(width: int, height: int, spp: int) -> np.ndarray:
+    """Grid sample positions, row by row, then sample by sample (sub-grid row-major in y)."""
+    n = int(round(spp ** 0.5))
+    out = []
+    for y in range(height):
+        for x in range(width):
+            for j in range(n):
+                for i in range(n):
+                    out.append((x + (i + 0.5) / n, y + (j + 0.5) / n))
+    return np.array(out, dtype=np.float64)
+
+
+def camera_direction(cam: dict, width: int, height: int, sx: float, sy: float) -> list[float]:
+    """Unit direction through the sample ``(sx, sy)`` (pixel units), by the article's mapping."""
+    aspect = cam.get("aspect") or mp.mpf(width) / height
+    th = _m(cam["tan_half_fov"])
+    px = (2 * _m(sx) / width - 1) * th * _m(aspect)
+    py = (1 - 2 * _m(sy) / height) * th
+    f, r, u = _unit(_v(cam["forward"])), _v(cam["right"]), _v(cam["up"])
+    return _f(_unit([px * r[i] + py * u[i] + f[i] for i in range(3)]))
+
+
+# ---------------------------------------------------------------- spheres
+
+def sphere_hit(o, d, c, r, t_min, t_max):
+    """Nearest root in (t_min, t_max) of |o + t d - c|^2 = r^2; (t or inf, margin)."""
+    o, d, c, r = _v(o), _v(d), _v(c), _m(r)
+    oc = _sub(o, c)
+    a, b, cc = _dot(d, d), _dot(oc, d), _dot(oc, oc) - r * r
+    disc = b * b - a * cc
+    scale = a * r * r
+    if disc < 0:
+        return INF, float(-disc / scale)
+    s = mp.sqrt(disc)
+    roots = [(-b - s) / a, (-b + s) / a]
+    margin = float(disc / scale) if disc > 0 else 0.0
+    for t in roots:
+        if _m(t_min) < t < _m(t_max):
+            gap = min(abs(t - _m(t_min)), abs(t - _m(t_max)) if t_max != INF else mp.inf)
+            return float(t), min(margin, float(gap / (1 + abs(t))))
+    gaps = [abs(t - _m(t_min)) for t in roots]
+    return INF, min(margin, float(min(gaps) / (1 + abs(roots[1]))))
+
+
+def sphere_normal(p, c, r):
+    p, c, r = _v(p), _v(c), _m(r)
+    return _f([(p[i] - c[i]) / r for i in range(3)])
+
+
+# ---------------------------------------------------------------- triangles
+
+def triangle_hit(o, d, v0, v1, v2, t_min, t_max):
+    """Exact (t, u, v) by Cramer's rule on o + t d = (1-u-v) v0 + u v1 + v v2; t = inf on a miss.
+
+    Returns ``(t, u, v, margin)``; the margin is the smallest distance (in barycentric /
+    relative-t units) to an edge, the t range or parallelism."""
+    o, d, v0, v1, v2 = _v(o), _v(d), _v(v0), _v(v1), _v(v2)
+    e1, e2, s = _sub(v1, v0), _sub(v2, v0), _sub(o, v0)
+    p = _cross(d, e2)
+    det = _dot(e1, p)
+    area = mp.sqrt(_dot(_cross(e1, e2), _cross(e1, e2)))
+    dn = mp.sqrt(_dot(d, d))
+    if area == 0 or det == 0:
+        return INF, 0.0, 0.0, 0.0 if area != 0 else 1.0
+    u = _dot(s, p) / det
+    q = _cross(s, e1)
+    v = _dot(d, q) / det
+    t = _dot(e2, q) / det
+    par = abs(det) / (area * dn)
+    bary = min(u, v, 1 - u - v)
+    tm = min(abs(t - _m(t_min)), abs(t - _m(t_max)) if t_max != INF else mp.inf) / (1 + abs(t))
+    margin = float(min(abs(bary), tm, par))
+    if bary >= 0 and _m(t_min) < t < _m(t_max):
+        return float(t), float(u), float(v), margin
+    return INF, float(u), float(v), margin
+
+
+def triangle_normal(v0, v1, v2):
+    v0, v1, v2 = _v(v0), _v(v1), _v(v2)
+    return _f(_unit(_cross(_sub(v1, v0), _sub(v2, v0))))
+
+
+def interpolate_normal(n0, n1, n2, u, v):
+    n0, n1, n2, u, v = _v(n0), _v(n1), _v(n2), _m(u), _m(v)
+    w = 1 - u - v
+    return _f(_unit([w * n0[i] + u * n1[i] + v * n2[i] for i in range(3)]))
+
+
+# ---------------------------------------------------------------- shading
+
+def phong(n, v, l, light, albedo, kd, ks, shininess):
+    n, v, l, light, albedo = _v(n), _v(v), _v(l), _v(light), _v(albedo)
+    kd, ks, sh = _m(kd), _m(ks), _m(shininess)
+    nl = _dot(n, l)
+    rr = [2 * nl * n[i] - l[i] for i in range(3)]
+    rv = _dot(rr, v)
+    diff = kd * max(nl, 0)
+    spec = ks * (max(rv, 0) ** sh) if rv > 0 else mp.mpf(0)
+    return _f([diff * albedo[i] * light[i] + spec * light[i] for i in range(3)])
+
+
+# ---------------------------------------------------------------- optics
+
+def reflect(d, n):
+    d, n = _v(d), _v(n)
+    k = 2 * _dot(d, n)
+    return _f([d[i] - k * n[i] for i in range(3)])
+
+
+def refract(d, n, eta):
+    """(direction, tir, margin) for unit d, n with dot(d, n) <= 0 and eta = n1 / n2."""
+    du, nu, eta = _v(d), _v(n), _m(eta)
+    cos_i = -_dot(du, nu)
+    k = 1 - eta * eta * (1 - cos_i * cos_i)
+    if k < 0:
+        return reflect(d, n), True, float(-k)
+    t = [eta * du[i] + (eta * cos_i - mp.sqrt(k)) * nu[i] for i in range(3)]
+    return _f(_unit(t)), False, float(k)
+
+
+def fresnel(cos_i, n1, n2):
+    ci, n1, n2 = _m(cos_i), _m(n1), _m(n2)
+    s2 = (n1 / n2) ** 2 * (1 - ci * ci)
+    if s2 >= 1:
+        return 1.0, float(s2 - 1)
+    ct = mp.sqrt(1 - s2)
+    rs = ((n1 * ci - n2 * ct) / (n1 * ci + n2 * ct)) ** 2
+    rp = ((n1 * ct - n2 * ci) / (n1 * ct + n2 * ci)) ** 2
+    return float((rs + rp) / 2), float(1 - s2)
+
+
+def schlick(cos_i, n1, n2):
+    ci, n1, n2 = _m(cos_i), _m(n1), _m(n2)
+    r0 = ((n1 - n2) / (n1 + n2)) ** 2
+    c = ci
+    if n1 > n2:
+        s2 = (n1 / n2) ** 2 * (1 - ci * ci)
+        if s2 >= 1:
+            return 1.0, float(s2 - 1)
+        c = mp.sqrt(1 - s2)
+        return float(r0 + (1 - r0) * (1 - c) ** 5), float(1 - s2)
+    return float(r0 + (1 - r0) * (1 - c) ** 5), 1.0
+
+
+# ---------------------------------------------------------------- boxes
+
+def slab(o, d, bmin, bmax, t_min, t_max):
+    """Exact slab test: (hit, t_enter, t_exit) with t_enter/t_exit the unclipped slab
+    distances (+-inf when a ray parallel to a slab lies inside it), boundaries inclusive."""
+    o, d, lo, hi = _v(o), _v(d), _v(bmin), _v(bmax)
+    enter, exit_ = -mp.inf, mp.inf
+    for i in range(3):
+        if d[i] == 0:
+            if not (lo[i] <= o[i] <= hi[i]):
+                return False, INF, -INF
+            continue
+        a, b = (lo[i] - o[i]) / d[i], (hi[i] - o[i]) / d[i]
+        enter, exit_ = max(enter, min(a, b)), min(exit_, max(a, b))
+    hit = max(enter, _m(t_min)) <= min(exit_, _m(t_max) if t_max != INF else mp.inf)
+    return bool(hit), float(enter), float(exit_)
+
+
+def inverse(x: float, dtype) -> float:
+    """Correctly rounded 1/x in ``dtype``, signed infinity for a signed zero."""
+    if x == 0:
+        return float(np.copysign(np.inf, x))
+    return float(np.asarray(float(1 / _m(x)), dtype=np.float64).astype(dtype))
+
+
+# ---------------------------------------------------------------- BVH helpers (data only)
+
+def median_bvh(prim_min, prim_max, leaf_size=4):
+    """A plain median-split BVH in the course's flat layout; the yardstick for traversal
+    counts when nothing better is available."""
+    pmin, pmax = np.asarray(prim_min, float), np.asarray(prim_max, float)
+    cent = (pmin + pmax) / 2
+    nodes = []  # [bmin, bmax, left, first, count]
+    order: list[int] = []
+
+    def build(idx, slot):
+        nodes[slot] = [pmin[idx].min(0), pmax[idx].max(0), -1, 0, 0]
+        span = np.ptp(cent[idx], axis=0) if len(idx) else np.zeros(3)
+        if len(idx) <= leaf_size or span.max() == 0:
+            nodes[slot][3:] = [len(order), len(idx)]
+            order.extend(int(i) for i in idx)
+            return
+        ax = int(np.argmax(span))
+        idx = idx[np.argsort(cent[idx, ax], kind="stable")]
+        half = len(idx) // 2
+        left = len(nodes)
+        nodes.extend([None, None])
+        nodes[slot][2] = left
+        build(idx[:half], left)
+        build(idx[half:], left + 1)
+
+    nodes.append(None)
+    if len(pmin) == 0:
+        nodes[0] = [np.zeros(3), np.zeros(3), -1, 0, 0]
+    else:
+        build(np.arange(len(pmin)), 0)
+    return {
+        "bounds_min": np.array([n[0] for n in nodes], float),
+        "bounds_max": np.array([n[1] for n in nodes], float),
+        "left": np.array([n[2] for n in nodes], np.int32),
+        "first": np.array([n[3] for n in nodes], np.int32),
+        "count": np.array([n[4] for n in nodes], np.int32),
+        "order": np.array(order, np.int64),
+    }
+
+
+def _box_enter(o, inv, lo, hi, t_max):
+    """Entry distance (clipped at 0) of a ray into a box, or None; plain floats, NaN-safe."""
+    a, b = 0.0, math.inf
+    for i in range(3):
+        if inv[i] == math.inf or inv[i] == -math.inf:
+            if not (lo[i] <= o[i] <= hi[i]):
+                return None
+            continue
+        t0, t1 = (lo[i] - o[i]) * inv[i], (hi[i] - o[i]) * inv[i]
+        if t0 > t1:
+            t0, t1 = t1, t0
+        a, b = max(a, t0), min(b, t1)
+    return a if a <= b * (1 + 1e-12) and a < t_max else None
+
+
+def _as_lists(bvh):
+    return np.asarray(bvh["bounds_min"], float).tolist(), np.asarray(bvh["bounds_max"], float).tolist()
+
+
+def traverse(bvh: dict, o, d, intersect_one, any_hit=False):
+    """Ordered traversal of one ray (near child first, prune by the current t).
+    Returns (t, prim, nodes_visited, prims_tested)."""
+    o = [float(x) for x in o]
+    inv = [math.copysign(math.inf, x) if x == 0 else 1.0 / x for x in map(float, d)]
+    lo, hi = _as_lists(bvh)
+    left, first, count, order = (bvh[k].tolist() for k in ("left", "first", "count", "order"))
+    t_best, prim, nodes, tested = np.inf, -1, 0, 0
+    stack = [0] if len(order) else []
+    while stack:
+        k = stack.pop()
+        nodes += 1
+        if _box_enter(o, inv, lo[k], hi[k], t_best) is None:
+            continue
+        if count[k] > 0:
+            for p in order[first[k]:first[k] + count[k]]:
+                tested += 1
+                t = intersect_one(int(p))
+                if t < t_best:
+                    t_best, prim = t, int(p)
+                    if any_hit:
+                        return t_best, prim, nodes, tested
+            continue
+        c = [int(left[k]), int(left[k]) + 1]
+        ent = [_box_enter(o, inv, lo[j], hi[j], t_best) for j in c]
+        ent = [np.inf if e is None else e for e in ent]
+        near, far = (c[0], c[1]) if ent[0] <= ent[1] else (c[1], c[0])
+        stack.extend([far, near])
+    return t_best, prim, nodes, tested

@@ -1,0 +1,129 @@
+"""Autograder: cases, ground truth, comparison, self-checks, extraction (all in-process, fast)."""
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from autograder import cases as C
+from autograder import truth
+from autograder.compare import compare_case, compare_images, normalise, OutputError
+from autograder.config import CHAPTERS, EXERCISES, PUBLIC_SEED
+from autograder.extract import extract
+from autograder.selfcheck import check, check_image
+
+FIX = Path(__file__).parent / "fixtures"
+sys.path.insert(0, str(FIX))
+import learner_correct as L  # noqa: E402
+import make_fixtures as MF  # noqa: E402
+
+
+def test_every_exercise_of_the_contract_has_cases():
+    for ch in CHAPTERS.values():
+        for ex in ch.exercises:
+            assert len(C.public_cases(ex)) >= 2, ex
+
+
+def test_public_case_files_are_current():
+    """assets/cases/*.json is what `python -m autograder.cases build` writes."""
+    for ch in CHAPTERS:
+        data = json.loads(Path(C.case_file(ch)).read_text())
+        for ex in CHAPTERS[ch].exercises:
+            fresh = json.loads(json.dumps(C.encode(C.generate(ex, True, PUBLIC_SEED))))
+            assert data["exercises"][ex] == fresh, f"{ex}: run python -m autograder.cases build"
+
+
+def test_hidden_cases_depend_on_the_seed_and_are_not_public():
+    a, b = C.hidden_cases("intersect_sphere", 1), C.hidden_cases("intersect_sphere", 2)
+    assert len(a) == len(b) > 0
+    assert json.dumps(C.encode(a)) != json.dumps(C.encode(b))
+    assert all(not c["public"] for c in a)
+
+
+def test_json_roundtrip_keeps_inf_and_negative_zero():
+    x = np.array([np.inf, -np.inf, -0.0, 1e-300], np.float32)
+    y = C.decode(json.loads(json.dumps(C.encode({"a": x}))))["a"]
+    assert y.dtype == np.float32 and np.array_equal(y, x) and np.signbit(y[2])
+
+
+def test_ground_truth_closed_forms():
+    assert truth.sphere_hit((0, 0, 0), (0, 0, -1), (0, 0, -5), 1, 1e-3, np.inf)[0] == 4.0
+    assert truth.sphere_hit((0, 0, -5), (0, 0, -1), (0, 0, -5), 1, 1e-3, np.inf)[0] == 1.0
+    t, u, v, _ = truth.triangle_hit((0.6, 0.1, 0), (0, 0, -1), (0, 0, -5), (1, 0, -5), (0, 1, -5), 1e-3, np.inf)
+    assert (t, u, v) == (5.0, pytest.approx(0.6), pytest.approx(0.1))
+    assert truth.fresnel(1.0, 1.0, 1.5)[0] == pytest.approx(0.04)
+    assert truth.schlick(0.2, 1.5, 1.0)[0] == 1.0   # beyond the critical angle
+    assert truth.inverse(-0.0, np.float64) == -np.inf
+    assert truth.slab((1, 0, 0), (0, 0, -1), (-1, -1, -6), (1, 1, -4), 0, np.inf)[0]
+
+
+def test_tolerances_accept_the_public_reference_values_and_reject_far_roots():
+    case = C.public_cases("intersect_sphere")[0]
+    fields, _ = normalise("intersect_sphere", np.array([4.0]))
+    assert compare_case(case, fields)["ok"]
+    fields, _ = normalise("intersect_sphere", np.array([6.0]))
+    r = compare_case(case, fields)
+    assert not r["ok"] and "expected 4" in r["messages"][0]
+
+
+def test_multi_output_compared_field_by_field():
+    case = next(c for c in C.public_cases("intersect_triangle") if c["name"] == "barycentric order")
+    fields, _ = normalise("intersect_triangle", (np.array([5.0]), np.array([0.1]), np.array([0.6])))
+    r = compare_case(case, fields)
+    assert r["score"] == pytest.approx(1 / 3) and len(r["messages"]) == 2
+    with pytest.raises(OutputError, match="tuple of 3"):
+        normalise("intersect_triangle", np.array([5.0]))
+
+
+def test_compare_images_counts_pixels_off():
+    a = np.zeros((4, 5, 3), np.uint8)
+    b = a.copy(); b[0, 0] = 9
+    r = compare_images(b, a, tolerance=2)
+    assert r["fraction_ok"] == pytest.approx(19 / 20) and r["diff"].shape == (4, 5, 3)
+
+
+def test_selfcheck_returns_the_learners_function_when_right(capsys):
+    assert check("intersect_sphere", L.intersect_sphere) is L.intersect_sphere
+    assert "all" in capsys.readouterr().out
+
+
+def test_selfcheck_stub_uses_the_reference_without_traceback(capsys):
+    def intersect_sphere(origins, directions, centers, radii, t_min=1e-3, t_max=np.inf):
+        raise NotImplementedError("Exercise: write intersect_sphere")
+    fn = check("intersect_sphere", intersect_sphere)
+    out = capsys.readouterr().out
+    from solutions.sphere import intersect_sphere as ref
+    assert fn is ref
+    assert "not implemented yet — using the reference `solutions.sphere.intersect_sphere`" in out
+    assert "Traceback" not in out
+
+
+def test_selfcheck_reports_failures_and_hints_but_no_hidden_cases(capsys):
+    def sphere_normals(points, centers, radii):
+        return points / np.asarray(radii)[..., None]
+    fn = check("sphere_normals", sphere_normals)
+    out = capsys.readouterr().out
+    assert fn is not sphere_normals and "hint:" in out and "expected" in out and "hidden" not in out
+
+
+def test_check_image_against_a_reference(tmp_path, capsys):
+    from autograder.selfcheck import load_reference
+    ref = load_reference("article_400x300.png")
+    r = check_image(ref.astype(float) / 255, "article_400x300.png")
+    assert r["fraction_ok"] == 1.0 and "0.00%" in capsys.readouterr().out
+
+
+def test_extract_notebook_and_python(tmp_path):
+    nb = MF.chapter_notebook(tmp_path / "02_spheres.ipynb", "02_spheres", "shipped")
+    cells, _ = extract(nb)
+    assert [c.name for c in cells] == list(CHAPTERS["02_spheres"].exercises)
+    cells = extract(FIX / "learner_correct.py")[0]
+    assert {c.name for c in cells} >= set(EXERCISES)
+    bad = tmp_path / "bad.py"
+    bad.write_text("def reflect(d, n):\n    return d - 2 * (\n\ndef schlick(c, a, b):\n    return c\n")
+    cells = extract(bad)[0]
+    assert [c.name for c in cells if not c.error] == ["schlick"]
+    assert any("SyntaxError" in c.error for c in cells)
