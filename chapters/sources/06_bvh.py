@@ -1,0 +1,567 @@
+# %% [markdown]
+# # 06 · A bounding volume hierarchy: a hundred thousand triangles, forty tests a ray
+#
+# **What you will build.** The ray-box test, a tree of boxes over a mesh (split at the median,
+# or by the surface area heuristic), and the traversal that walks every ray through it at once:
+# nearest hit for camera rays, any hit for shadow rays.
+#
+# **What you will learn.**
+# - The slab test, and the three ways the textbook version fails: NaN from `0 · ∞`, `-0.0`,
+#   and rays that graze an edge and slip through a rounding gap.
+# - How a tree turns O(N) tests per ray into O(log N), measured: nodes visited and triangles
+#   tested per ray, not just seconds.
+# - When a tree is not worth building: below a measured crossover, brute force wins.
+#
+# **What you need.** Chapter 03 (triangles: `intersect_triangle`) and 04 (shading); both come
+# from `solutions` here. Meshes are made by the project (`solutions.mesh.make_mesh`).
+#
+# | you write | in `solutions` |
+# |---|---|
+# | `safe_inverse`, `intersect_aabb` | `aabb` |
+# | `build_bvh`, `closest_hit`, `any_hit` | `bvh` |
+
+# %% [setup]
+import time
+from pathlib import Path
+
+import matplotlib.pyplot as plt
+from matplotlib.patches import Rectangle
+
+import solutions
+from solutions import accel
+from solutions.aabb import intersect_aabb_naive
+from solutions.bvh import sah_cost
+from solutions.camera import look_at, primary_rays
+from solutions.image import compare_images, load_png, save_png, to_uint8
+from solutions.mesh import Mesh, make_mesh, transform
+from solutions.offset import offset_robust
+from solutions.shading import ambient, phong
+from solutions.triangle import intersect_triangle, triangle_normals
+from autograder.selfcheck import check, check_image
+
+ROOT = Path(solutions.__file__).resolve().parent.parent
+plt.rcParams.update({"figure.dpi": 72, "font.size": 9})
+
+# %% [markdown]
+# ## The maths in short
+#
+# **Slabs.** A box is the intersection of three slabs, `min_x ≤ x ≤ max_x` and so on. A ray
+# `o + t d` is inside the x slab for `t` between $t_0 = (\text{min}_x - o_x)/d_x$ and
+# $t_1 = (\text{max}_x - o_x)/d_x$. Inside the box means inside all three at once:
+#
+# $$ t_\text{enter} = \max_{a}\, \min(t_{0a}, t_{1a}), \qquad
+#    t_\text{exit} = \min_{a}\, \max(t_{0a}, t_{1a}), \qquad
+#    \text{hit} \iff t_\text{enter} \le t_\text{exit} \text{ and the interval meets } [t_\text{min}, t_\text{max}]. $$
+#
+# Compute `1/d` once per ray (`safe_inverse`); a zero component gives `±∞`, which is right:
+# the ray never leaves that slab, or never enters it.
+#
+# **The tree.** Every node stores the box around its triangles; leaves hold a few triangles.
+# A ray that misses a node's box skips everything below it. How to split a node: the article
+# sorts along the widest axis and cuts at the **median**. The **surface area heuristic** picks
+# the cut that minimises the expected cost of a random ray, because the chance that a ray
+# hitting the parent also hits a child is the ratio of their surface areas:
+#
+# $$ C(\text{split}) = C_\text{trav} + \frac{A_L}{A_P} N_L\, C_\text{isect} + \frac{A_R}{A_P} N_R\, C_\text{isect}. $$
+#
+# **Traversal.** Each ray keeps a stack of nodes still to visit. Pop a node; if it is a leaf,
+# test its triangles and keep the nearest hit; if not, test both children and push the ones
+# hit, the nearer on top. A node whose box starts beyond the nearest hit found so far is
+# skipped. Below: slabs in 2D, and the top of a tree over a 2D cloud of little triangles.
+
+# %%
+def _slab_and_tree_diagram():
+    fig, axes = plt.subplots(1, 2, figsize=(10, 3.4))
+    ax = axes[0]
+    ax.add_patch(Rectangle((1, 1), 2, 1.2, fill=False, lw=2))
+    ax.axvspan(1, 3, color="tab:blue", alpha=0.12); ax.axhspan(1, 2.2, color="tab:orange", alpha=0.12)
+    o, d = np.array([-0.3, 0.2]), np.array([1.0, 0.45])
+    ts = np.array([(1 - o[0]) / d[0], (3 - o[0]) / d[0], (1 - o[1]) / d[1], (2.2 - o[1]) / d[1]])
+    ax.plot(*np.array([o + t * d for t in (0, 4.2)]).T, "k-")
+    ax.annotate("", xy=o + 0.5 * d, xytext=o, arrowprops=dict(arrowstyle="->", lw=2))
+    for t, col, lab in zip(ts, ["tab:blue", "tab:blue", "tab:orange", "tab:orange"], ["t₀ₓ", "t₁ₓ", "t₀ᵧ", "t₁ᵧ"]):
+        p = o + t * d
+        ax.plot(*p, "o", color=col); ax.text(p[0], p[1] + 0.12, lab, color=col, ha="center")
+    ax.text(1.05, 2.3, "enter = max(t₀ₓ, t₀ᵧ), exit = min(t₁ₓ, t₁ᵧ)", fontsize=8)
+    ax.set_xlim(-0.5, 3.8); ax.set_ylim(0, 2.8); ax.set_aspect("equal"); ax.axis("off"); ax.set_title("slab test")
+    ax = axes[1]
+    rng = np.random.default_rng(1)
+    centres = np.concatenate([rng.normal([0.3, 0.4], 0.12, (60, 2)), rng.normal([0.75, 0.7], 0.08, (40, 2)), rng.random((20, 2))])
+    lo2 = np.c_[centres - 0.015, np.zeros(len(centres))]
+    hi2 = np.c_[centres + 0.015, np.zeros(len(centres))]
+    tree = build_bvh(lo2, hi2, method="sah", leaf_size=4)
+    ax.plot(*centres.T, ".", color="0.4", ms=4)
+    level, colours = [0], ["k", "tab:red", "tab:blue", "tab:green"]
+    for depth, col in enumerate(colours):
+        for node in level:
+            lo, hi = tree.bounds_min[node], tree.bounds_max[node]
+            ax.add_patch(Rectangle(lo[:2], *(hi - lo)[:2], fill=False, ec=col, lw=2.2 - 0.4 * depth))
+        level = [c for node in level if tree.count[node] == 0 for c in (tree.left[node], tree.left[node] + 1)]
+    ax.set_aspect("equal"); ax.axis("off"); ax.set_title("SAH tree, levels 0-3 (black, red, blue, green)")
+    plt.show()
+
+# %% [markdown]
+# ## Exercise 1: a safe inverse
+#
+# `1 / directions`, without a `RuntimeWarning` for zero components (`np.errstate`), and with
+# the sign of zero kept: `1 / -0.0` is `-inf`, which tells the slab test that the ray moves
+# (infinitely slowly) toward smaller x.
+
+# %% [exercise] aabb.safe_inverse
+
+# %%
+# SELF-CHECK
+safe_inverse = check("safe_inverse", safe_inverse)
+
+# %% [markdown]
+# ## Exercise 2: a robust slab test
+#
+# Three things make the textbook test robust; the self-check has a case for each.
+# 1. **Which plane is near** comes from the sign bit of `1/d` (`np.signbit`: true for `-0.0`
+#    and `-inf` too), not from `np.minimum(t0, t1)`.
+# 2. **NaN.** A zero component with the origin exactly on that slab's plane gives `0 · ∞ = NaN`.
+#    The ray lies in the plane, inside the closed slab, so that axis must not limit anything:
+#    `np.fmax` / `np.fmin` ignore NaN, which does exactly that.
+# 3. **Grazing rays.** Every `t` carries three roundings. Scale `t_exit` by `1 + 2γ₃` with
+#    `γ₃ = 3u / (1 - 3u)` and `u = eps / 2` of the dtype (Ize 2013), so a ray that touches an
+#    edge is never lost in a rounding gap.
+
+# %% [exercise] aabb.intersect_aabb
+
+# %%
+# SELF-CHECK
+intersect_aabb = check("intersect_aabb", intersect_aabb)
+
+# %% [markdown]
+# ## Where it breaks: the textbook slab test
+#
+# The unit box, and rays that lie in one of its faces or run along an edge. Every one of them
+# touches the box. The textbook test (`1/d`, `np.minimum`, `np.maximum`) drops some of them.
+
+# %%
+# NBVAL_CHECK_OUTPUT
+box_lo, box_hi = np.zeros(3), np.ones(3)
+cases = {
+    "in the face y = 0, d = (1, 0, 0)": ([-1.0, 0.0, 0.5], [1.0, 0.0, 0.0]),
+    "in the face y = 0, d = (1, -0.0, 0)": ([-1.0, 0.0, 0.5], [1.0, -0.0, 0.0]),
+    "in the face y = 1, d = (1, 0, 0)": ([-1.0, 1.0, 0.5], [1.0, 0.0, 0.0]),
+    "along the edge y = 0, z = 0": ([-1.0, 0.0, 0.0], [1.0, 0.0, 0.0]),
+    "through the middle (control)": ([-1.0, 0.5, 0.5], [1.0, 0.0, 0.0]),
+    "parallel, outside (must miss)": ([-1.0, 1.5, 0.5], [1.0, 0.0, 0.0]),
+}
+print(f"{'ray':38s} {'textbook':>9s} {'robust':>7s}")
+for name, (o, d) in cases.items():
+    o, d = np.array(o), np.array(d)
+    naive, *_ = intersect_aabb_naive(o, d, box_lo, box_hi)
+    robust, *_ = intersect_aabb(o, safe_inverse(d), box_lo, box_hi)
+    print(f"{name:38s} {'hit' if naive else 'MISS':>9s} {'hit' if robust else 'MISS':>7s}")
+
+# %% [output]
+# ray                                     textbook  robust
+# in the face y = 0, d = (1, 0, 0)            MISS     hit
+# in the face y = 0, d = (1, -0.0, 0)         MISS     hit
+# in the face y = 1, d = (1, 0, 0)            MISS     hit
+# along the edge y = 0, z = 0                 MISS     hit
+# through the middle (control)                 hit     hit
+# parallel, outside (must miss)               MISS    MISS
+
+# %% [markdown]
+# **Grazing rays.** Now rays that cross an *edge* of a box diagonally, inward along one axis
+# and outward along the other: each touches the box in one point, where `t_enter` equals
+# `t_exit` and rounding decides. Building the rays in float32 rounds them too, so whether a
+# given ray really touches is settled exactly, with Python's `fractions.Fraction` (rational
+# arithmetic, no rounding at all): that is the trusted reference. A box test may say "hit"
+# to a ray that misses by a hair (the traversal then just tests a few more triangles), but it
+# must never say "miss" to a ray that touches: that is a hole in the mesh.
+
+# %%
+from fractions import Fraction
+
+
+def touches_exactly(o, d, lo, hi):
+    """Does the ray o + t d, t >= 0, meet the closed box? Exact rational arithmetic."""
+    enter, leave = Fraction(0), None
+    for a in range(3):
+        oa, da, la, ha = (Fraction(float(x)) for x in (o[a], d[a], lo[a], hi[a]))
+        if da == 0:
+            if not la <= oa <= ha:
+                return False
+            continue
+        t0, t1 = (la - oa) / da, (ha - oa) / da
+        enter = max(enter, min(t0, t1))
+        leave = max(t0, t1) if leave is None else min(leave, max(t0, t1))
+    return leave is None or enter <= leave
+
+
+rng = np.random.default_rng(6)
+n = 2000
+lo32, hi32 = np.array([-1.3, 0.2, 0.7], np.float32), np.array([0.9, 1.7, 2.1], np.float32)
+along = rng.integers(0, 3, n)                       # the edge runs along this axis
+at_lo = rng.random((n, 3)) < 0.5
+target = np.where(at_lo, lo32, hi32)                # a corner, slid along the edge:
+target[np.arange(n), along] = rng.uniform(lo32[along], hi32[along])
+outward = np.where(at_lo, -1.0, 1.0)
+outward[np.arange(n), along] = 0
+inward_axis = (along + rng.integers(1, 3, n)) % 3   # cross inward on one axis, outward on the other
+sign = outward.copy()
+sign[np.arange(n), inward_axis] *= -1
+d = (sign * rng.uniform(0.2, 1, (n, 3)) + (outward == 0) * rng.normal(0, 0.5, (n, 3))).astype(np.float32)
+o = (target - d * rng.uniform(2, 40, (n, 1))).astype(np.float32)
+truth = np.array([touches_exactly(o[i], d[i], lo32, hi32) for i in range(n)])
+naive_hit, *_ = intersect_aabb_naive(o, d, lo32, hi32)
+robust_hit, *_ = intersect_aabb(o, safe_inverse(d), lo32, hi32)
+
+# %%
+# NBVAL_CHECK_OUTPUT
+print(f"{n} float32 rays across box edges; {truth.sum()} really touch the box (exact arithmetic)")
+print(f"  textbook test: misses {np.sum(truth & ~naive_hit)} of those (holes), hits {np.sum(~truth & naive_hit)} that do not")
+print(f"  robust test:   misses {np.sum(truth & ~robust_hit)} of those, hits {np.sum(~truth & robust_hit)} that do not (harmless: a few more tests)")
+
+# %% [output]
+# 2000 float32 rays across box edges; 1006 really touch the box (exact arithmetic)
+#   textbook test: misses 152 of those (holes), hits 552 that do not
+#   robust test:   misses 0 of those, hits 994 that do not (harmless: a few more tests)
+
+# %% [markdown]
+# ## Exercise 3: build the tree
+#
+# The input is one box per primitive (`prim_min`, `prim_max`, `(P, 3)`), so the tree knows
+# nothing about triangles. The output is the flat `BVH` dataclass: node 0 is the root; an
+# interior node has `count == 0` and children `left` and `left + 1`; a leaf holds
+# `order[first:first + count]`.
+#
+# The reference builds breadth first, one level at a time, with all nodes of a level split
+# in the same few array passes (binning centroids with `np.bincount`, `np.minimum.at`).
+# A recursive build in Python (one function call per node) is fine too and much easier to
+# write: it passes the self-check, it is just slower on big meshes. Whatever you do, make sure
+# a node whose centroids are all equal still splits (in half, by count): the self-check
+# builds over a thousand identical triangles.
+
+# %% [exercise] bvh.build_bvh
+
+# %%
+# SELF-CHECK
+build_bvh = check("build_bvh", build_bvh)
+
+# %%
+_slab_and_tree_diagram()
+
+# %% [markdown]
+# ## Exercises 4 and 5: walk the tree
+#
+# `closest_hit` gets the rays, the tree, and an `intersect(ray_index, prim_index)` function
+# that tests pairs (so the tree code never sees a triangle). Every ray walks at once: keep an
+# array of stacks `(n_rays, depth + 1)` and a stack size per ray; each round pops one node
+# from every active ray's stack, tests leaves' primitives and interior nodes' children in one
+# batch each, and pushes what was hit, nearer child on top. Count `nodes_visited` and
+# `prims_tested` per ray.
+#
+# `any_hit` is the same walk with `stop_at_first`: a shadow ray needs *a* hit, not the nearest.
+
+# %% [exercise] bvh.closest_hit
+
+# %%
+# SELF-CHECK
+closest_hit = check("closest_hit", closest_hit)
+
+# %% [exercise] bvh.any_hit
+
+# %%
+# SELF-CHECK
+any_hit = check("any_hit", any_hit)
+
+# %% [markdown]
+# ## Where it breaks: all-equal centroids
+#
+# A median or SAH split sorts or bins the centroids. When they are all equal (a mesh with a
+# thousand copies of one triangle, or many tiny triangles at one point) there is no plane that
+# separates them, and a naive builder recurses forever or makes one giant leaf. Yours must
+# split by count instead; the tree below stays shallow and every leaf is small.
+
+# %%
+# NBVAL_CHECK_OUTPUT
+tri = np.array([[0.0, 0, 0], [1, 0, 0], [0, 1, 0]])
+same_lo = np.tile(tri.min(0), (1000, 1)); same_hi = np.tile(tri.max(0), (1000, 1))
+t_same = build_bvh(same_lo, same_hi, method="sah", leaf_size=4)
+leaves = t_same.count[t_same.count > 0]
+print(f"1000 identical triangles: {len(t_same.count)} nodes, {len(leaves)} leaves, largest leaf {leaves.max()},"
+      f" every triangle once: {np.array_equal(np.sort(t_same.order), np.arange(1000))}")
+one = build_bvh(tri.min(0)[None], tri.max(0)[None])
+print(f"one triangle: {len(one.count)} node; zero triangles: {len(build_bvh(np.zeros((0, 3)), np.zeros((0, 3))).count)} node")
+
+# %% [output]
+# 1000 identical triangles: 511 nodes, 256 leaves, largest leaf 4, every triangle once: True
+# one triangle: 1 node; zero triangles: 1 node
+
+# %% [markdown]
+# ## Putting it on a mesh
+#
+# A mesh's triangles give the boxes; the pair intersector is chapter 03's watertight test on
+# the rays and triangles named by two index arrays. Brute force (the library's
+# `MeshIntersector(mesh, accel="brute")`) tests every ray against every triangle, in chunks.
+
+# %%
+def triangle_boxes(mesh):
+    v0, v1, v2 = mesh.triangles()
+    return np.minimum(np.minimum(v0, v1), v2), np.maximum(np.maximum(v0, v1), v2)
+
+
+def pair_intersector(mesh, origins, directions):
+    v0, v1, v2 = mesh.triangles()
+    return lambda ray, prim: intersect_triangle(origins[ray], directions[ray], v0[prim], v1[prim], v2[prim])
+
+
+def brute_force(mesh, origins, directions):
+    """Nearest hit of every ray against every triangle: (t, prim). The library's brute force."""
+    t, prim, _, _ = accel.MeshIntersector(mesh, accel="brute").closest(origins, directions)
+    return t, prim
+
+
+def orbit_camera(angle_deg, elevation_deg=20.0, distance=3.2, target=(0.0, 0.0, 0.0)):
+    a, e = np.radians(angle_deg), np.radians(elevation_deg)
+    eye = np.array(target) + distance * np.array([np.sin(a) * np.cos(e), np.sin(e), np.cos(a) * np.cos(e)])
+    return look_at(eye, target, vfov_deg=40)
+
+# %% [markdown]
+# ## Speed against work: brute force, median and SAH over mesh size
+#
+# Bumpy spheres from 1 000 to 100 000 triangles, rays from a camera that sees the whole mesh.
+# For each: build time, the nodes visited and triangles tested per ray, and the time per ray.
+# Brute force is timed on a handful of rays (it is slow by design). Every method must find the
+# same nearest hits; the first line printed checks that. The trees are built and walked by
+# *your* `build_bvh` and `closest_hit`: if yours is a recursive Python build, the big sizes take
+# a while; shorten `SIZES` while you work on it.
+
+# %%
+SIZES = [1000, 4000, 16000, 40000, 100000]
+o_bench, d_bench = primary_rays(orbit_camera(30), 32, 24)
+bench = {}
+for faces in SIZES:
+    mesh = make_mesh("bumpy_sphere", faces=faces)
+    lo, hi = triangle_boxes(mesh)
+    isect = pair_intersector(mesh, o_bench, d_bench)
+    row = {"faces": len(mesh.faces)}
+    for method in ("median", "sah"):
+        t0 = time.perf_counter(); tree = build_bvh(lo, hi, method=method); row[method + " build"] = time.perf_counter() - t0
+        t0 = time.perf_counter(); t, prim, _, _, st = closest_hit(tree, o_bench, d_bench, isect)
+        row[method + " trace"] = (time.perf_counter() - t0) / len(o_bench)
+        row[method + " nodes"], row[method + " tris"] = st.nodes_visited.mean(), st.prims_tested.mean()
+        row[method + " prim"], row[method + " sah_cost"] = prim, sah_cost(tree)
+    few = np.linspace(0, len(o_bench) - 1, 6 if faces > 20000 else 24).astype(int)
+    t0 = time.perf_counter(); _, prim_b = brute_force(mesh, o_bench[few], d_bench[few])
+    row["brute trace"], row["brute tris"] = (time.perf_counter() - t0) / len(few), len(mesh.faces)
+    row["agree"] = bool(np.array_equal(prim_b, row["sah prim"][few]) and np.array_equal(row["median prim"], row["sah prim"]))
+    bench[faces] = row
+
+# %%
+# NBVAL_CHECK_OUTPUT
+print("all methods find the same nearest triangle:", all(r["agree"] for r in bench.values()))
+print(f"{'triangles':>10s} {'tests/ray brute':>16s} {'median: nodes, tris':>20s} {'SAH: nodes, tris':>17s}")
+for r in bench.values():
+    print(f"{r['faces']:10d} {r['brute tris']:16d} {r['median nodes']:11.0f}, {r['median tris']:6.1f} {r['sah nodes']:8.0f}, {r['sah tris']:6.1f}")
+
+# %% [output]
+# all methods find the same nearest triangle: True
+#  triangles  tests/ray brute  median: nodes, tris  SAH: nodes, tris
+#        980              980          20,    5.7       20,    5.2
+#       3920             3920          24,    5.3       24,    4.9
+#      15680            15680          28,    4.9       28,    4.5
+#      40500            40500          31,    4.4       30,    4.3
+#     100820           100820          34,    4.2       33,    4.2
+
+# %%
+fig, axes = plt.subplots(1, 3, figsize=(12, 3.2))
+F = [r["faces"] for r in bench.values()]
+ax = axes[0]
+for key, col in [("brute", "k"), ("median", "tab:orange"), ("sah", "tab:blue")]:
+    ax.loglog(F, [r[key + " trace"] * 1e6 for r in bench.values()], "o-", color=col, label=key)
+ax.set_xlabel("triangles"); ax.set_ylabel("µs per ray"); ax.set_title("time per ray"); ax.legend()
+ax = axes[1]
+for key, col in [("median", "tab:orange"), ("sah", "tab:blue")]:
+    ax.semilogx(F, [r[key + " nodes"] for r in bench.values()], "o-", color=col, label=key + ": nodes visited")
+    ax.semilogx(F, [r[key + " tris"] for r in bench.values()], "s--", color=col, label=key + ": triangles tested")
+ax.set_xlabel("triangles"); ax.set_ylabel("per ray"); ax.set_title("work per ray (brute force: all of them)"); ax.legend(fontsize=7)
+ax = axes[2]
+for key, col in [("median", "tab:orange"), ("sah", "tab:blue")]:
+    ax.loglog(F, [r[key + " build"] * 1e3 for r in bench.values()], "o-", color=col, label=key)
+ax.set_xlabel("triangles"); ax.set_ylabel("ms"); ax.set_title("build time"); ax.legend()
+plt.tight_layout(); plt.show()
+
+# %% [markdown]
+# The tests per ray grow with the logarithm of the mesh size: the article's "10 000 triangles
+# in 25 to 40 tests" holds (nodes plus triangles). The time per ray grows a little faster than
+# that, because bigger trees are deeper and numpy pays per traversal round.
+#
+# ## Model no more than the scene needs: no tree for a small mesh
+#
+# Building a tree and walking it has a fixed cost; testing every triangle costs per triangle.
+# For a small mesh brute force wins. Where is the crossover for one frame of rays, build
+# included? The library measured it once and `solutions.accel.MeshIntersector` uses brute
+# force up to `BRUTE_FORCE_MAX_TRIANGLES` triangles, a tree above.
+# Here we run the same measurement (`accel.measure_crossover`: random triangle soups in front
+# of a pinhole, build included) quickly, for 1 200 rays (a 40×30 frame). Timings on a busy
+# machine wobble; the shape does not: brute force grows with the triangle count, the tree
+# barely at all.
+
+# %%
+crossover = accel.measure_crossover(sizes=(1, 2, 4, 8, 16, 32, 64, 256), width=40, height=30, repeat=2)
+fig, ax = plt.subplots(figsize=(5, 3))
+n_tri = [r["triangles"] for r in crossover]
+ax.loglog(n_tri, [r["brute"] * 1e3 for r in crossover], "ko-", label="brute force")
+ax.loglog(n_tri, [r["bvh"] * 1e3 for r in crossover], "o-", color="tab:blue", label="SAH BVH, build + trace")
+ax.axvline(accel.BRUTE_FORCE_MAX_TRIANGLES, color="0.5", ls=":", label="BRUTE_FORCE_MAX_TRIANGLES")
+ax.set_xlabel("triangles"); ax.set_ylabel("ms for 1 200 rays"); ax.legend(fontsize=8); ax.set_title("where a tree starts to pay")
+plt.tight_layout(); plt.show()
+
+# %%
+# NBVAL_CHECK_OUTPUT
+for mesh in [make_mesh("box"), make_mesh("icosphere", frequency=1)]:
+    print(f"{len(mesh.faces):3d} triangles: MeshIntersector picks {accel.MeshIntersector(mesh).accel!r}"
+          f" (brute force up to {accel.BRUTE_FORCE_MAX_TRIANGLES})")
+tiny = Mesh(np.array([[0.0, 0, 0], [1, 0, 0], [0, 1, 0]]), np.array([[0, 1, 2]]))
+print(f"  1 triangles: MeshIntersector picks {accel.MeshIntersector(tiny).accel!r}")
+
+# %% [output]
+#  12 triangles: MeshIntersector picks 'bvh' (brute force up to 2)
+#  20 triangles: MeshIntersector picks 'bvh' (brute force up to 2)
+#   1 triangles: MeshIntersector picks 'brute'
+
+# %% [markdown]
+# ## Live preview
+#
+# Orbit the camera around a project-made mesh; change the leaf size and the build method. A
+# new tree is built only when its settings change. numpy pays for every round of the
+# traversal loop, so by default the preview traces one ray per 2×2 pixels ("rays: half");
+# switch to "full" for every pixel. Shading is chapter 04's Phong with a shadow
+# ray (`any_hit`) toward one light.
+
+# %%
+import ipywidgets as widgets
+from solutions.widgets import live_preview
+
+PREVIEW_MESH = make_mesh("bumpy_sphere", faces=5000)
+LIGHT = np.array([3.0, 4.0, 2.0])
+_trees = {}
+
+
+def tree_for(mesh, method, leaf_size):
+    key = (id(mesh), method, leaf_size)
+    if key not in _trees:
+        _trees[key] = build_bvh(*triangle_boxes(mesh), method=method, leaf_size=leaf_size)
+    return _trees[key]
+
+
+def render_mesh(mesh, camera, width, height, method="sah", leaf_size=4, dtype=np.float64, tree=None,
+                return_hits=False):
+    """Phong-shaded image of one mesh with one light and a shadow ray per lit pixel
+    (and, with ``return_hits``, the primary rays' ``(t, prim, stats)``)."""
+    tree = tree if tree is not None else tree_for(mesh, method, leaf_size)
+    o, d = primary_rays(camera, width, height, dtype=dtype)
+    t, prim, _, _, stats = closest_hit(tree, o, d, pair_intersector(mesh, o, d))
+    image = np.broadcast_to(np.array([0.05, 0.08, 0.13]), (len(o), 3)).copy()
+    hit = np.flatnonzero(prim >= 0)
+    v0, v1, v2 = mesh.triangles()
+    f = prim[hit]
+    n = triangle_normals(v0[f], v1[f], v2[f])
+    n = np.where(dot(n, d[hit])[:, None] > 0, -n, n)        # face the viewer (the mesh is closed)
+    p = o[hit] + t[hit, None] * d[hit]
+    to_l = LIGHT - p
+    dist = norm(to_l)
+    L = to_l / dist[:, None]
+    facing = np.flatnonzero(dot(n, L) > 0)
+    start = offset_robust(p[facing], n[facing], L[facing], np.abs(v0).max())
+    blocked, _ = any_hit(tree, start, L[facing], pair_intersector(mesh, start, L[facing]), t_max=dist[facing])
+    albedo = np.broadcast_to([0.85, 0.6, 0.3], (len(hit), 3))
+    colour = ambient(albedo, 0.08)
+    lit = facing[~blocked]
+    colour[lit] += phong(n[lit], -d[hit][lit], L[lit], np.ones(3), albedo[lit], 0.8, 0.3, 30.0)
+    image[hit] = colour
+    image = image.reshape(height, width, 3)
+    return (image, (t, prim, stats)) if return_hits else image
+
+
+
+def preview(angle=30.0, leaf_size=4, method="sah", resolution="half", width=320, height=240):
+    if resolution == "full":
+        return render_mesh(PREVIEW_MESH, orbit_camera(angle), width, height, method, int(leaf_size))
+    half = render_mesh(PREVIEW_MESH, orbit_camera(angle), width // 2, height // 2, method, int(leaf_size))
+    return half.repeat(2, axis=0).repeat(2, axis=1)
+
+
+controls = dict(angle=widgets.FloatSlider(value=30, min=0, max=360, step=5, description="orbit (°)"),
+                leaf_size=widgets.IntSlider(value=4, min=1, max=16, description="leaf size"),
+                method=widgets.Dropdown(options=["sah", "median"], value="sah", description="build"),
+                resolution=widgets.Dropdown(options=["half", "full"], value="half", description="rays"))
+view = live_preview(preview, controls)
+ms_half = view.measure("angle", [35.0, 40.0, 30.0])
+ms_full = view.measure("resolution", ["full"])
+controls["resolution"].value = "half"
+print(f"{len(PREVIEW_MESH.faces)} triangles, shown at 320x240, median per orbit step:"
+      f" {np.median(ms_half):.0f} ms tracing 160x120 rays, {np.median(ms_full):.0f} ms tracing 320x240 (target ≤ 300 ms)")
+view
+
+# %% [markdown]
+# ## Closing render, and two independent checks
+#
+# A torus and a bumpy sphere (about 18 000 triangles) rendered with your traversal at 320×240
+# in float64, against `assets/reference/06_bvh.png` (made the same way by the library). Then:
+#
+# 1. **brute force** gives the same primary hits, triangle for triangle (on a sample of rays;
+#    all of them would take a while), and
+# 2. **trimesh**'s own ray tracer (a different algorithm, written by other people) agrees on
+#    which rays hit and where; with `embreex` installed, Intel Embree does too.
+
+# %%
+scene_mesh = make_mesh("bumpy_sphere", faces=12000, seed=2)
+torus = transform(make_mesh("torus", major_radius=1.0, minor_radius=0.25, major_segments=96, minor_segments=32),
+                  scale=1.1, rotate_deg=(70, 0, 20))
+both = Mesh(np.concatenate([transform(scene_mesh, scale=0.6).vertices, torus.vertices]),
+                           np.concatenate([scene_mesh.faces, torus.faces + len(scene_mesh.vertices)]))
+final_cam = orbit_camera(25, elevation_deg=25, distance=4.8)
+final, (t_b, prim_b, stats_b) = render_mesh(both, final_cam, 320, 240, return_hits=True)
+check_image(final, "06_bvh.png", tolerance=1)
+
+# %%
+# NBVAL_CHECK_OUTPUT
+import trimesh
+
+o_f, d_f = primary_rays(final_cam, 320, 240)
+sample = np.random.default_rng(0).choice(len(o_f), 60, replace=False)
+t_bf, prim_bf = brute_force(both, o_f[sample], d_f[sample])
+print(f"{len(both.faces)} triangles; BVH and brute force agree on {np.mean(prim_bf == prim_b[sample]):.0%} of 60 sampled rays"
+      f" (max |Δt| {np.max(np.abs(t_bf[np.isfinite(t_bf)] - t_b[sample][np.isfinite(t_bf)])):.0e})")
+tm = trimesh.Trimesh(both.vertices, both.faces, process=False)
+check_rays = np.random.default_rng(1).choice(len(o_f), 1500, replace=False)
+loc, ray_idx, tri_idx = trimesh.ray.ray_triangle.RayMeshIntersector(tm).intersects_location(
+    o_f[check_rays], d_f[check_rays], multiple_hits=False)
+tm_hit = np.zeros(len(check_rays), bool); tm_hit[ray_idx] = True
+agree = np.mean(tm_hit == (prim_b[check_rays] >= 0))
+print(f"trimesh (pure numpy) and the BVH agree on hit/miss for {agree:.2%} of 1500 sampled rays")
+ray_idx = check_rays[ray_idx]
+ours = o_f[ray_idx] + t_b[ray_idx, None] * d_f[ray_idx]
+print(f"  where both hit, hit points agree within 1e-6: {np.mean(norm(ours - loc) < 1e-6):.2%}")
+print(f"  per ray: {stats_b.nodes_visited.mean():.1f} nodes visited, {stats_b.prims_tested.mean():.1f} triangles tested")
+
+# %% [output]
+# 17664 triangles; BVH and brute force agree on 100% of 60 sampled rays (max |Δt| 0e+00)
+# trimesh (pure numpy) and the BVH agree on hit/miss for 100.00% of 1500 sampled rays
+#   where both hit, hit points agree within 1e-6: 100.00%
+#   per ray: 17.7 nodes visited, 2.7 triangles tested
+
+# %%
+try:
+    from trimesh.ray.ray_pyembree import RayMeshIntersector as EmbreeIntersector
+    e_tri = EmbreeIntersector(tm).intersects_first(o_f, d_f)
+    print(f"Embree and the BVH agree on hit/miss for {np.mean((e_tri >= 0) == (prim_b >= 0)):.2%} of rays,"
+          f" on the triangle for {np.mean(e_tri[prim_b >= 0] == prim_b[prim_b >= 0]):.2%} of hits")
+except ImportError:
+    print("embreex not installed: pip install embreex for the Embree check")
+
+# %% [markdown]
+# ## What you have now
+#
+# - `safe_inverse` and a slab test that keeps rays in a face, on an edge, or grazing a corner.
+# - `build_bvh`, median or SAH, that survives degenerate input, and `closest_hit` / `any_hit`
+#   that count their work.
+# - Measured: in numpy a tree pays from a handful of triangles on, and cuts a hundred thousand tests
+#   per ray to under forty.
