@@ -24,16 +24,16 @@ Quick start::
     rt.save_png("article.png", image)
 """
 from .camera import Camera, from_basis, look_at, pixel_samples, primary_rays
-from .image import compare_images, load_png, save_png, to_uint8
+from .image import compare_images, encode_png, load_png, save_png, to_uint8
 from .mesh import Mesh, load_mesh, make_mesh
-from .render import RenderStats, render, trace
-from .scene import Scene, load_scene, parse_scene
+from .render import RenderStats, render, render_file, trace
+from .scene import Scene, SceneError, load_scene, parse_scene
 
 __all__ = [
     "Camera", "from_basis", "look_at", "pixel_samples", "primary_rays",
-    "compare_images", "load_png", "save_png", "to_uint8",
+    "compare_images", "encode_png", "load_png", "save_png", "to_uint8",
     "Mesh", "load_mesh", "make_mesh",
-    "RenderStats", "render", "trace",
-    "Scene", "load_scene", "parse_scene",
+    "RenderStats", "render", "render_file", "trace",
+    "Scene", "SceneError", "load_scene", "parse_scene",
 ]
 __version__ = "0.1.0"

@@ -113,13 +113,14 @@ def primary_rays(camera: Camera, width: int, height: int, spp: int = 1, pattern:
     """Rays from the camera through every pixel sample.
 
     Returns ``(origins, directions)``, both of shape ``(height * width * spp, 3)`` and the
-    given dtype, directions of unit length, in the order of :func:`pixel_samples`.
+    given dtype, directions of unit length, in the order of :func:`pixel_samples`. Every ray
+    starts at the camera, so ``origins`` is a read-only broadcast view of its position.
     """
     xy = pixel_samples(width, height, spp, pattern, seed)
     aspect = camera.aspect if camera.aspect is not None else width / height
     sx = (2.0 * xy[:, 0] / width - 1.0) * camera.tan_half_fov * aspect
     sy = (1.0 - 2.0 * xy[:, 1] / height) * camera.tan_half_fov
     d = sx[:, None] * camera.right + sy[:, None] * camera.up + camera.forward
-    directions = normalize(d).astype(dtype)
-    origins = np.broadcast_to(camera.position.astype(dtype), directions.shape).copy()
+    directions = normalize(d).astype(dtype, copy=False)
+    origins = np.broadcast_to(camera.position.astype(dtype), directions.shape)
     return origins, directions

@@ -1,0 +1,106 @@
+"""Camera and primary rays: closed-form directions, the article's mapping written out by hand,
+sampling patterns (grid exact, jittered stratified, random inside the pixel), determinism."""
+import math
+
+import numpy as np
+import pytest
+
+from solutions.camera import from_basis, look_at, pixel_samples, primary_rays
+
+
+def article_ray(px, py, width, height):
+    """The article's generateRay, one pixel at a time in plain Python floats."""
+    f = (0.0, -0.1, -1.0)
+    n = math.sqrt(sum(c * c for c in f))
+    f = tuple(c / n for c in f)
+    sx = (2 * (px + 0.5) / width - 1) * math.tan(math.pi / 4) * (width / height)
+    sy = (1 - 2 * (py + 0.5) / height) * math.tan(math.pi / 4)
+    d = (sx + f[0], sy + f[1], f[2])
+    n = math.sqrt(sum(c * c for c in d))
+    return tuple(c / n for c in d)
+
+
+ARTICLE = dict(position=(0, 1, 1), forward=(0, -0.1, -1), right=(1, 0, 0), up=(0, 1, 0),
+               tan_half_fov=math.tan(math.pi / 4))
+
+
+def test_article_mapping_matches_a_hand_transcription():
+    cam = from_basis(**ARTICLE)
+    o, d = primary_rays(cam, 40, 30)
+    assert o.shape == d.shape == (1200, 3)
+    np.testing.assert_array_equal(o, np.broadcast_to([0.0, 1.0, 1.0], (1200, 3)))
+    expected = np.array([article_ray(x, y, 40, 30) for y in range(30) for x in range(40)])
+    np.testing.assert_allclose(d, expected, rtol=0, atol=1e-15)
+
+
+def test_centre_pixel_looks_forward_and_corners_span_the_field_of_view():
+    cam = look_at((1, 2, 3), (1, 2, -7), vfov_deg=90, aspect=1.0)
+    _, d = primary_rays(cam, 3, 3)
+    np.testing.assert_allclose(d[4], [0, 0, -1], atol=1e-15)
+    # top-left pixel centre: screen (-2/3, 2/3) at tan(45deg) = 1, forward -z
+    np.testing.assert_allclose(d[0], np.array([-2 / 3, 2 / 3, -1]) / math.sqrt(1 + 8 / 9), atol=1e-15)
+
+
+def test_look_at_frame_is_orthonormal_and_right_handed():
+    cam = look_at((0, 0, 0), (1, 2, 3), up=(0.1, 1, 0))
+    frame = np.stack([cam.right, cam.up, -cam.forward])
+    np.testing.assert_allclose(frame @ frame.T, np.eye(3), atol=1e-15)
+    np.testing.assert_allclose(np.cross(cam.right, cam.up), -cam.forward, atol=1e-15)
+    assert cam.up[1] > 0
+
+
+def test_grid_samples_are_the_regular_subgrid():
+    xy = pixel_samples(2, 1, spp=4, pattern="grid")
+    np.testing.assert_array_equal(xy, [[0.25, 0.25], [0.75, 0.25], [0.25, 0.75], [0.75, 0.75],
+                                       [1.25, 0.25], [1.75, 0.25], [1.25, 0.75], [1.75, 0.75]])
+
+
+def test_jittered_samples_are_stratified_one_per_cell():
+    n, w, h = 4, 5, 3
+    xy = pixel_samples(w, h, spp=n * n, pattern="jittered", seed=3).reshape(h, w, n * n, 2)
+    frac = xy - np.stack(np.meshgrid(np.arange(w), np.arange(h)), -1)[:, :, None, :]
+    assert np.all((frac >= 0) & (frac < 1))
+    cells = np.floor(frac * n).astype(int)
+    ids = np.sort(cells[..., 1] * n + cells[..., 0], axis=-1)
+    np.testing.assert_array_equal(ids, np.broadcast_to(np.arange(n * n), ids.shape))
+
+
+def test_random_samples_stay_in_their_pixel_and_are_seeded():
+    a = pixel_samples(6, 4, spp=5, pattern="random", seed=1).reshape(4, 6, 5, 2)
+    b = pixel_samples(6, 4, spp=5, pattern="random", seed=1).reshape(4, 6, 5, 2)
+    c = pixel_samples(6, 4, spp=5, pattern="random", seed=2).reshape(4, 6, 5, 2)
+    np.testing.assert_array_equal(a, b)
+    assert not np.array_equal(a, c)
+    base = np.stack(np.meshgrid(np.arange(6), np.arange(4)), -1)[:, :, None, :]
+    assert np.all((a - base >= 0) & (a - base < 1))
+
+
+def test_mean_of_samples_is_the_pixel_centre_for_grid():
+    xy = pixel_samples(7, 5, spp=9).reshape(5, 7, 9, 2).mean(axis=2)
+    centres = np.stack(np.meshgrid(np.arange(7) + 0.5, np.arange(5) + 0.5), -1)
+    np.testing.assert_allclose(xy, centres, atol=1e-15)
+
+
+@pytest.mark.parametrize("dtype", [np.float32, np.float64])
+def test_dtype_and_unit_length(dtype):
+    _, d = primary_rays(from_basis(**ARTICLE), 16, 8, spp=4, pattern="jittered", dtype=dtype)
+    assert d.dtype == dtype
+    np.testing.assert_allclose(np.linalg.norm(d.astype(np.float64), axis=1), 1, atol=4 * np.finfo(dtype).eps)
+
+
+@pytest.mark.parametrize("call, message", [
+    (lambda: pixel_samples(0, 3), "width, height"),
+    (lambda: pixel_samples(4, 3, spp=0), "spp"),
+    (lambda: pixel_samples(4, 3, spp=3, pattern="grid"), "square"),
+    (lambda: pixel_samples(4, 3, pattern="poisson"), "pattern"),
+    (lambda: look_at((0, 0, 0), (0, 0, 0)), "target"),
+    (lambda: look_at((0, 0, 0), (0, 1, 0), up=(0, 2, 0)), "up"),
+    (lambda: look_at((0, 0, 0), (0, 0, -1), vfov_deg=180), "vfov_deg"),
+    (lambda: look_at((0, 0, np.nan), (0, 0, -1)), "position"),
+    (lambda: look_at((0, 0), (0, 0, -1)), "position"),
+    (lambda: from_basis((0, 0, 0), (0, 0, 0), (1, 0, 0), (0, 1, 0), 1.0), "forward"),
+    (lambda: from_basis((0, 0, 0), (0, 0, -1), (1, 0, 0), (0, 1, 0), -1.0), "tan_half_fov"),
+])
+def test_bad_input_names_the_argument(call, message):
+    with pytest.raises(ValueError, match=message):
+        call()

@@ -1,0 +1,260 @@
+"""The renderer: the article's own image, pixels worked out by hand, and the ray counts.
+
+The oracle ``assets/reference/article_400x300.png`` is the article's scene rendered by the
+article's JavaScript under Node (with its shadow-call bug fixed), so it does not come from
+this code. The hand-worked pixels use 1x1 images, whose single ray goes straight down the
+camera's forward axis.
+"""
+import numpy as np
+import pytest
+
+import solutions as rt
+from solutions.image import compare_images, load_png, to_uint8
+from solutions.scene import parse_scene
+
+ARTICLE = "assets/scenes/article.json"
+ORACLE = "assets/reference/article_400x300.png"
+
+
+@pytest.fixture(scope="module")
+def article():
+    scene = rt.load_scene(ARTICLE)
+    image, stats = rt.render(scene)
+    return scene, image, stats
+
+
+# --- the article's image --------------------------------------------------------------------
+
+def test_matches_the_articles_javascript(article):
+    _, image, _ = article
+    ref = load_png(ORACLE)
+    cmp = compare_images(to_uint8(image), ref, tolerance=1)
+    assert image.shape == (300, 400, 3)
+    assert cmp["fraction_ok"] >= 0.999, cmp
+    # Measured when this was written: every pixel identical (fraction 1.0, max diff 0).
+    assert cmp["max_diff"] <= 1, cmp
+
+
+def test_skipping_lights_behind_changes_no_pixel_of_the_article(article):
+    scene, image, stats = article
+    image2, stats2 = rt.render(scene, skip_back_lights=False)
+    assert stats.shadow_rays_skipped > 0 and stats2.shadow_rays_skipped == 0
+    assert stats2.shadow_rays == stats.shadow_rays + stats.shadow_rays_skipped
+    assert np.array_equal(to_uint8(image), to_uint8(image2))
+
+
+def test_article_stats_are_consistent(article):
+    scene, _, stats = article
+    assert stats.primary_rays == 400 * 300
+    assert stats.rays_per_bounce[0] == stats.primary_rays
+    assert stats.secondary_rays == sum(stats.rays_per_bounce[1:])
+    assert len(stats.rays_per_bounce) <= scene.settings.max_depth
+    assert stats.shadow_rays + stats.shadow_rays_skipped == stats.hits * len(scene.lights)
+    assert stats.total_rays == stats.primary_rays + stats.secondary_rays + stats.shadow_rays
+    # shadow cones: most shadow rays need no sphere test at all
+    assert 0 < stats.shadow_sphere_tests < 0.1 * stats.shadow_rays * len(scene.sphere_radii)
+
+
+def test_weight_cutoff_never_fires_in_the_article(article):
+    # the smallest path weight there is 0.3^3 = 0.027: far above half an 8-bit level
+    scene, image, stats = article
+    assert stats.paths_cut_by_weight == 0
+
+
+# --- pixels by hand -------------------------------------------------------------------------
+
+def _axis_scene(shading, spheres, materials, lights, sky=(0.1, 0.2, 0.3), max_depth=4, **render):
+    return parse_scene({
+        "camera": {"position": [0, 0, 0], "forward": [0, 0, -1], "right": [1, 0, 0], "up": [0, 1, 0],
+                   "tan_half_fov": 1},
+        "materials": materials, "spheres": spheres, "lights": lights, "sky": list(sky),
+        "render": {"width": 1, "height": 1, "max_depth": max_depth, "shading": shading, **render}})
+
+
+A = {"albedo": [0.5, 0.25, 0.125], "ka": 0.1, "kd": 0.6, "ks": 0.3, "shininess": 7}
+
+
+@pytest.mark.parametrize("shading", ["article", "phong"])
+def test_phong_pixel_by_hand(shading):
+    # Ray (0,0,-1) hits the sphere at (0,0,-4) with N = (0,0,1); the light on the axis at
+    # (0,0,2) gives L = N, R = 2(N.L)N - L = N, V = N: diffuse and specular factors are 1.
+    scene = _axis_scene(shading, [{"center": [0, 0, -5], "radius": 1, "material": "a"}],
+                        {"a": A}, [{"position": [0, 0, 2], "colour": [1.0, 0.5, 0.25]}])
+    image, stats = rt.render(scene)
+    alb, light = np.array(A["albedo"]), np.array([1.0, 0.5, 0.25])
+    want = 0.1 * alb + 0.6 * alb * light + 0.3 * light
+    np.testing.assert_allclose(image[0, 0], want, rtol=1e-12)
+    assert to_uint8(image)[0, 0].tolist() == [round(v * 255) for v in want]
+    assert (stats.primary_rays, stats.shadow_rays, stats.secondary_rays) == (1, 1, 0)
+
+
+@pytest.mark.parametrize("shading", ["article", "phong"])
+def test_shadowed_pixel_is_ambient(shading):
+    # a small sphere between the hit point and the light blocks it
+    scene = _axis_scene(shading, [{"center": [0, 0, -5], "radius": 1, "material": "a"},
+                                  {"center": [0, 3, -4], "radius": 0.5, "material": "a"}],
+                        {"a": A}, [{"position": [0, 6, -4], "colour": [1, 1, 1]}])
+    image, stats = rt.render(scene)
+    np.testing.assert_allclose(image[0, 0], 0.1 * np.array(A["albedo"]), rtol=1e-12)
+
+
+@pytest.mark.parametrize("max_depth", [0, 1, 2, 4])
+def test_mirror_mix_and_depth_limit(max_depth):
+    # A (reflectivity 0.5) at z=-5 reflects the axis ray straight back, past the camera,
+    # onto B at z=+5 (hit at (0,0,4), N = (0,0,-1)). The light at the camera's position lies
+    # on both normals, so each local colour is ka a + kd a c + ks c. The article's depth rule:
+    # traceRay(depth >= max_depth) returns the sky without tracing.
+    mats = {"a": {**A, "reflectivity": 0.5},
+            "b": {"albedo": [0.2, 0.9, 0.4], "ka": 0.2, "kd": 0.5, "ks": 0.1, "shininess": 3}}
+    scene = _axis_scene("article", [{"center": [0, 0, -5], "radius": 1, "material": "a"},
+                                    {"center": [0, 0, 5], "radius": 1, "material": "b"}],
+                        mats, [{"position": [0, 0, 0], "colour": [1, 1, 1]}], max_depth=max_depth)
+    image, stats = rt.render(scene)
+    sky = np.array([0.1, 0.2, 0.3])
+    col_a = 0.1 * np.array(A["albedo"]) + 0.6 * np.array(A["albedo"]) + 0.3
+    col_b = 0.2 * np.array([0.2, 0.9, 0.4]) + 0.5 * np.array([0.2, 0.9, 0.4]) + 0.1
+    want = {0: sky, 1: 0.5 * col_a + 0.5 * sky}.get(max_depth, 0.5 * col_a + 0.5 * col_b)
+    np.testing.assert_allclose(image[0, 0], want, rtol=1e-12)
+    assert stats.rays_per_bounce == [1, 1][:min(max_depth, 2)]
+
+
+@pytest.mark.parametrize("fresnel", ["exact", "schlick"])
+def test_glass_at_normal_incidence(fresnel):
+    # Clear glass (ior 1.5, no local shading) on the axis in front of an opaque sphere B.
+    # At normal incidence both interfaces reflect F = ((1.5 - 1) / (1.5 + 1))^2 = 0.04 and
+    # the refracted ray goes straight on. With max_depth 3: the entry reflection sees the sky;
+    # inside, the exit reflection's children end at the depth limit (sky), the exit
+    # transmission reaches B, whose light is blocked by the glass (full shadow), so B shows
+    # its ambient ka * albedo. Pixel = F S + (1 - F) (F S + (1 - F) ka albedo_B).
+    F = 0.04
+    mats = {"glass": {"albedo": [1, 1, 1], "ka": 0, "kd": 0, "ks": 0, "transparency": 1, "ior": 1.5},
+            "b": {"albedo": [0.2, 0.9, 0.4], "ka": 0.5, "kd": 0.5, "ks": 0.1}}
+    scene = _axis_scene("phong", [{"center": [0, 0, -5], "radius": 1, "material": "glass"},
+                                  {"center": [0, 0, -10], "radius": 1, "material": "b"}],
+                        mats, [{"position": [0, 0, 0], "colour": [1, 1, 1]}], max_depth=3,
+                        fresnel=fresnel)
+    image, stats = rt.render(scene, cutoff=False)
+    sky = np.array([0.1, 0.2, 0.3])
+    want = F * sky + (1 - F) * (F * sky + (1 - F) * 0.5 * np.array([0.2, 0.9, 0.4]))
+    np.testing.assert_allclose(image[0, 0], want, rtol=1e-9)
+    # depth 0: 1 primary; depth 1: reflected + refracted; depth 2: from the refracted one only
+    assert stats.rays_per_bounce == [1, 2, 2]
+
+
+def test_transparent_unlit_sphere_is_invisible_against_uniform_sky():
+    # weights at every surface sum to 1 (including total internal reflection inside), so a
+    # glass ball that adds no light of its own shows exactly the uniform sky
+    scene = parse_scene({
+        "camera": {"position": [0, 0, 3], "look_at": [0, 0, 0], "vfov_deg": 60},
+        "materials": {"g": {"albedo": [1, 1, 1], "ka": 0, "kd": 0, "ks": 0, "transparency": 1, "ior": 1.7}},
+        "spheres": [{"center": [0, 0, 0], "radius": 1, "material": "g"}],
+        "sky": [0.3, 0.5, 0.7], "render": {"width": 24, "height": 16, "max_depth": 8}})
+    image, stats = rt.render(scene, cutoff=False)
+    np.testing.assert_allclose(image, np.broadcast_to([0.3, 0.5, 0.7], image.shape), rtol=1e-12)
+    image2, stats2 = rt.render(scene)
+    assert stats2.paths_cut_by_weight > 0
+    assert np.abs(image2 - image).max() <= 0.5 / 255
+
+
+# --- the rest of the interface --------------------------------------------------------------
+
+def test_trace_matches_render():
+    scene = rt.load_scene(ARTICLE)
+    image, _ = rt.render(scene, 40, 30)
+    o, d = rt.primary_rays(scene.camera, 40, 30)
+    colours, stats = rt.trace(scene, o, d)
+    np.testing.assert_allclose(colours.reshape(30, 40, 3), image, rtol=1e-12, atol=1e-15)
+    assert stats.primary_rays == 1200
+
+
+def test_supersampling_is_the_mean_of_the_samples():
+    scene = rt.load_scene(ARTICLE)
+    image4, stats = rt.render(scene, 20, 15, spp=4)
+    assert image4.shape == (15, 20, 3) and stats.primary_rays == 20 * 15 * 4
+    o, d = rt.primary_rays(scene.camera, 20, 15, 4)
+    colours, _ = rt.trace(scene, o, d)
+    np.testing.assert_allclose(image4, colours.reshape(15, 20, 4, 3).mean(axis=2), rtol=1e-12, atol=1e-15)
+
+
+def test_cutoff_on_the_glass_scene():
+    scene = rt.load_scene("assets/scenes/glass.json")
+    full, s_full = rt.render(scene, 80, 60, cutoff=False)
+    cut, s_cut = rt.render(scene, 80, 60)
+    assert s_cut.paths_cut_by_weight > 0
+    assert s_cut.secondary_rays < s_full.secondary_rays
+    assert np.abs(to_uint8(cut).astype(int) - to_uint8(full)).max() <= 1
+    assert s_cut.shadow_rays + s_cut.shadow_rays_skipped == s_cut.hits * len(scene.lights)
+
+
+def test_shadow_lesson_scenes_show_acne_and_leaks():
+    # with the article's fixed offset the large scene is speckled (acne) and the small one
+    # loses its contact shadows (leaks); the robust offset fixes both
+    for name in ("shadow_large", "shadow_small"):
+        scene = rt.load_scene(f"assets/scenes/{name}.json")
+        fixed, _ = rt.render(scene, 80, 60)
+        scene.settings.offset = "robust"
+        robust, _ = rt.render(scene, 80, 60)
+        differ = (np.abs(to_uint8(fixed).astype(int) - to_uint8(robust)).max(-1) > 8).mean()
+        assert differ > 0.01, name
+
+
+def test_mesh_scene_renders():
+    pytest.importorskip("solutions.accel")
+    scene = rt.load_scene("assets/scenes/meshes.json")
+    try:
+        image, stats = rt.render(scene, 64, 48)
+    except NotImplementedError:
+        pytest.skip("solutions.accel is not written yet")
+    assert set(stats.accel) == {0, 1, 2, 3}
+    assert set(stats.accel.values()) <= {"brute", "bvh"}
+    assert np.isfinite(image).all()
+    # the meshes are there: the image is not just sky and ground
+    assert stats.hits > 0 and stats.secondary_rays > 0
+
+
+def test_candidate_filter_keeps_every_robust_hit():
+    # the renderer's fused prefilter must not drop a pair that sphere.nearest_sphere hits,
+    # also for rays starting on (or just off) a sphere's surface and for huge/tiny scales
+    import sys
+    from solutions.sphere import nearest_sphere
+    R = sys.modules["solutions.render"]
+    rng = np.random.default_rng(5)
+    for scale in (1e-6, 1.0, 1e9):
+        centers = rng.normal(size=(6, 3)) * 3 * scale
+        radii = rng.uniform(0.3, 1.5, 6) * scale
+        scene = parse_scene({"camera": {"position": [0, 0, 10], "look_at": [0, 0, 0]},
+                             "spheres": [{"center": list(c), "radius": float(r)} for c, r in zip(centers, radii)],
+                             "render": {"shading": "phong"}})
+        P = R._Prepared(scene, True)
+        n = 4000
+        o = rng.normal(size=(n, 3)) * 5 * scale
+        on = rng.integers(0, 6, n // 2)                         # half start on a surface
+        u = rng.normal(size=(n // 2, 3))
+        u /= np.linalg.norm(u, axis=1, keepdims=True)
+        o[: n // 2] = centers[on] + radii[on, None] * u
+        d = rng.normal(size=(n, 3))
+        d /= np.linalg.norm(d, axis=1, keepdims=True)
+        t_ref, i_ref = nearest_sphere(o, d, centers, radii, 0.0)
+        t, i = R._spheres_nearest(P, np.ascontiguousarray(o.T), np.ascontiguousarray(d.T), None)
+        assert np.array_equal(i, np.where(np.isfinite(t_ref), i_ref, -1)), scale
+        np.testing.assert_array_equal(t, t_ref)
+
+
+def test_jittered_supersampling_is_seeded():
+    scene = rt.load_scene("assets/scenes/glass.json")
+    scene.settings.pattern = "jittered"
+    a, _ = rt.render(scene, 16, 12, spp=4)
+    b, _ = rt.render(scene, 16, 12, spp=4)
+    assert np.array_equal(a, b)
+
+
+@pytest.mark.parametrize("shading", ["article", "phong"])
+def test_inside_a_sphere_its_own_wall_blocks_the_light(shading):
+    # Camera at the centre of a closed sphere (radius 5), light outside it above. The axis
+    # ray hits the inner wall at (0,0,-5); the normal facing the ray is (0,0,1) and the light
+    # is on that side (N.L > 0), but the shadow ray must cross the wall: only ambient.
+    scene = _axis_scene(shading, [{"center": [0, 0, 0], "radius": 5, "material": "a"}],
+                        {"a": A}, [{"position": [0, 10, 0], "colour": [1, 1, 1]}])
+    image, stats = rt.render(scene)
+    np.testing.assert_allclose(image[0, 0], 0.1 * np.array(A["albedo"]), rtol=1e-12)
+    assert stats.shadow_rays == 1
