@@ -156,3 +156,39 @@ def test_output_blocks_become_stored_outputs(tmp_path):
     assert [c.outputs for c in nb.cells][0] == [nbformat.v4.new_output("stream", name="stdout", text="a\n")]
     assert nb.cells[1].metadata["tags"] == ["x", "selfcheck"]
     assert nbt.dumps(nb) == nbt.dumps(nbt.build_notebook(src))   # reproducible
+
+
+@pytest.mark.parametrize("chapter", CHAPTERS)
+def test_every_checked_cell_has_an_output_block(chapter):
+    """nbval compares only cells that ship with an output: a ``# NBVAL_CHECK_OUTPUT`` cell
+    without a ``# %% [output]`` block would run unchecked (``python -m tools.notebooks fill``)."""
+    src = _source(chapter)
+    cells = nbt.parse_source(src)
+    checked = [c for c in cells if c.kind in ("code", "setup") and nbt._is_checked(c.lines)]
+    missing = [c.lineno for c in checked if c.output is None]
+    assert not missing, f"{src.name}: NBVAL_CHECK_OUTPUT cells without an [output] block at lines {missing}"
+    nb = nbt.build_notebook(src)
+    stored = [c for c in nb.cells if c.cell_type == "code" and "# NBVAL_CHECK_OUTPUT" in c.source]
+    assert len(stored) == len(checked) and all(c.outputs and c.execution_count for c in stored)
+
+
+_CHECK_IMAGE = re.compile(r"""check_image\([^()]*?["']([\w.-]+\.png)["']""")
+
+
+def test_check_image_references_exist_and_have_a_maker():
+    """Every ``check_image(..., "NAME.png")`` of a notebook names a file in assets/reference
+    that ``python -m tools.references`` makes (or a documented external oracle)."""
+    from tools import references
+
+    used = {}
+    for src in nbt.sources():
+        for cell in nbt.parse_source(src):
+            for name in _CHECK_IMAGE.findall("\n".join(cell.lines)):
+                used.setdefault(name, []).append(src.stem)
+    assert len(used) >= 6, used
+    for name, chapters in sorted(used.items()):
+        assert (references.OUT / name).is_file(), f"{name} (used by {chapters}): not in assets/reference"
+        assert name in references.MAKERS or name in references.EXTERNAL, \
+            f"{name} (used by {chapters}): no maker in tools/references.py MAKERS"
+    for name, (key, maker) in references.MAKERS.items():
+        assert callable(maker) and (references.OUT / name).is_file(), name

@@ -6,6 +6,8 @@ Usage (from the project root)::
     python -m tools.notebooks solve OUTDIR [NAME ...]  # solved copies: OUTDIR/NN_name/NN_name.ipynb
     python -m tools.notebooks check [NAME ...]     # exit 1 if a committed notebook differs from a fresh build
     python -m tools.notebooks run NAME [--solved]  # execute once, print the time of every cell
+    python -m tools.notebooks fill [NAME ...]      # run as shipped, write checked outputs into the source
+    python -m tools.notebooks fill --check [NAME ...]  # run as shipped, exit 1 if a stored output is stale
 
 ``NAME`` is a chapter name (``02_spheres``) or its number (``02``); none means every source.
 
@@ -51,6 +53,26 @@ tagged ``selfcheck`` must start with that line. Self-checks call
 
 Cell ids are derived from the notebook name and the cell's position, so a build is
 byte-for-byte reproducible.
+
+Expected outputs: ``fill``
+==========================
+
+``fill`` builds a chapter, executes the notebook *as shipped* (exercise stubs, so the
+self-checks fall back to ``solutions``; :func:`execute`, the same machinery as ``run``), and
+for every code cell containing ``# NBVAL_CHECK_OUTPUT`` replaces the ``# %% [output]`` block
+after it in the source (adding one if missing) with what the cell printed to stdout; then it
+rebuilds the notebook. A block whose text differs only in what ``tests/nbval_sanitize.cfg``
+masks (timings, addresses) is left alone, so re-filling does not churn the sources. It warns
+(on stderr, exit status 1) about a checked cell that writes to stderr, raises, shows anything
+besides stdout, or prints something an ``[output]`` block cannot hold (nothing, no final
+newline, leading or trailing blank lines); nbval would fail on those, so their blocks are not
+touched. Review the diff of ``chapters/sources`` before committing: ``fill`` records what the
+code does now, right or wrong.
+
+``fill --check`` runs the same way and writes nothing: it prints a diff for every checked cell
+whose stored output (sanitized) differs from the run, and exits 1. It is a quick check of one
+chapter; the test of record is nbval (``pytest chapters``), which compares the stored outputs
+of both the shipped notebooks and the solved copies.
 """
 from __future__ import annotations
 
@@ -99,6 +121,8 @@ class Cell:
     target: tuple[str, str] | None = None   # (module, function) of an exercise
     lineno: int = 0               # line of the marker in the source
     output: str | None = None     # expected stdout (from a following [output] cell)
+    end: int = 0                  # line after the cell's last line (next marker, or EOF + 1)
+    output_span: tuple[int, int] | None = None   # (marker line, end) of its [output] block
 
 
 def _comment_text(lines: list[str], where: str, start: int) -> list[str]:
@@ -131,7 +155,8 @@ def parse_source(path: str | Path) -> list[Cell]:
     text = path.read_text(encoding="utf-8")
     cells: list[Cell] = []
     current: Cell | None = None
-    for n, line in enumerate(text.splitlines(), 1):
+    all_lines = text.splitlines()
+    for n, line in enumerate(all_lines, 1):
         m = _MARKER.match(line)
         if m and (line == "# %%" or line.startswith("# %% ")):
             kind = m.group("kind") or "code"
@@ -164,6 +189,8 @@ def parse_source(path: str | Path) -> list[Cell]:
                 raise SourceError(f"{where}:{n}: code before the first '# %%' marker")
         else:
             current.lines.append(line)
+    for cell, nxt in zip(cells, cells[1:] + [None]):
+        cell.end = nxt.lineno if nxt is not None else len(all_lines) + 1
 
     out: list[Cell] = []
     for cell in cells:
@@ -178,6 +205,7 @@ def parse_source(path: str | Path) -> list[Cell]:
             if not any(l.strip() == "# NBVAL_CHECK_OUTPUT" for l in prev.lines):
                 raise SourceError(f"{where}:{cell.lineno}: [output] follows a cell without '# NBVAL_CHECK_OUTPUT'")
             prev.output = "\n".join(cell.lines) + "\n"
+            prev.output_span = (cell.lineno, cell.end)
             continue
         if cell.kind in ("code", "setup"):
             is_check = bool(cell.lines) and cell.lines[0].startswith("# SELF-CHECK")
@@ -323,32 +351,169 @@ def stale(names: list[str] | None = None) -> list[str]:
     return problems
 
 
-def run(path: Path, timeout: int = 300, save: Path | None = None) -> float:
-    """Execute a notebook in its folder; print each code cell's time and printed output
-    (``save``: write the executed notebook there). Returns the total time."""
+def execute(path: Path, timeout: int = 300, report=None, allow_errors: bool = False) -> nbformat.NotebookNode:
+    """Execute a notebook in its folder, one cell at a time, and return it with its outputs.
+    ``report(index, cell, seconds)`` is called after every code cell. With ``allow_errors`` a
+    failing cell keeps its error output and the rest still runs."""
     from nbclient import NotebookClient
 
     nb = nbformat.read(path, as_version=4)
-    client = NotebookClient(nb, timeout=timeout, kernel_name="python3",
+    client = NotebookClient(nb, timeout=timeout, kernel_name="python3", allow_errors=allow_errors,
                             resources={"metadata": {"path": str(path.parent)}})
-    t_all = time.perf_counter()
     with client.setup_kernel():
         for i, cell in enumerate(nb.cells):
             if cell.cell_type != "code":
                 continue
             t0 = time.perf_counter()
             client.execute_cell(cell, i)
-            first = cell.source.splitlines()[0] if cell.source else ""
-            print(f"{time.perf_counter() - t0:7.2f} s  [{i:3d}] {first[:70]}")
-            for out in cell.outputs:
-                if out.output_type == "stream":
-                    mark = "=" if "# NBVAL_CHECK_OUTPUT" in cell.source else "|"
-                    print(textwrap.indent(out.text.rstrip(), f"          {mark} "))
+            if report is not None:
+                report(i, cell, time.perf_counter() - t0)
+    return nb
+
+
+def run(path: Path, timeout: int = 300, save: Path | None = None) -> float:
+    """Execute a notebook in its folder; print each code cell's time and printed output
+    (``save``: write the executed notebook there). Returns the total time."""
+    def report(i, cell, seconds):
+        first = cell.source.splitlines()[0] if cell.source else ""
+        print(f"{seconds:7.2f} s  [{i:3d}] {first[:70]}")
+        for out in cell.outputs:
+            if out.output_type == "stream":
+                mark = "=" if _is_checked(cell.source) else "|"
+                print(textwrap.indent(out.text.rstrip(), f"          {mark} "))
+
+    t_all = time.perf_counter()
+    nb = execute(path, timeout, report)
     total = time.perf_counter() - t_all
     print(f"{total:7.2f} s  total (kernel start included)")
     if save is not None:
         nbformat.write(nb, save)
     return total
+
+
+# --- fill: expected outputs from a run -------------------------------------------------------
+
+SANITIZE = ROOT / "tests" / "nbval_sanitize.cfg"
+
+
+def _is_checked(source: str | list[str]) -> bool:
+    lines = source.splitlines() if isinstance(source, str) else source
+    return any(l.strip() == "# NBVAL_CHECK_OUTPUT" for l in lines)
+
+
+def sanitize(text: str) -> str:
+    """``text`` with the replacements of ``tests/nbval_sanitize.cfg`` applied, as nbval does."""
+    from nbval.plugin import get_sanitize_patterns
+
+    for regex, replace in get_sanitize_patterns(SANITIZE.read_text(encoding="utf-8")):
+        text = re.sub(regex, replace, text)
+    return text
+
+
+def output_block(text: str) -> list[str]:
+    """The ``# %% [output]`` block (marker included) that stores ``text``."""
+    return ["# %% [output]"] + [f"# {l}" if l else "#" for l in text.rstrip("\n").split("\n")]
+
+
+def _stored_as(text: str) -> str:
+    """What the builder makes of ``output_block(text)``: ``text`` itself, unless the block
+    cannot hold it (no trailing newline, leading or trailing blank lines, nothing printed)."""
+    return "\n".join(_trim(_comment_text(output_block(text)[1:], "output", 0))) + "\n"
+
+
+@dataclass
+class Filled:
+    """What a run printed in one ``# NBVAL_CHECK_OUTPUT`` cell."""
+    cell: Cell                    # the source cell
+    index: int                    # its position in the notebook
+    stdout: str
+    problems: list[str]           # stderr, errors, other outputs: nbval would fail on them
+
+    @property
+    def changed(self) -> bool:
+        old = self.cell.output
+        return old is None or sanitize(old) != sanitize(self.stdout)
+
+
+def collect_outputs(source: Path, nb: nbformat.NotebookNode) -> list[Filled]:
+    """The printed output of every ``# NBVAL_CHECK_OUTPUT`` cell of an executed notebook
+    built from ``source`` (notebook cell ``i`` is source cell ``i``)."""
+    cells = parse_source(source)
+    if len(cells) != len(nb.cells):
+        raise SourceError(f"{source.name}: the notebook has {len(nb.cells)} cells, the source "
+                          f"{len(cells)} (rebuild it)")
+    found = []
+    for i, (cell, nbc) in enumerate(zip(cells, nb.cells)):
+        if nbc.cell_type != "code" or not _is_checked(cell.lines):
+            continue
+        stdout = [o.text for o in nbc.outputs if o.output_type == "stream" and o.name == "stdout"]
+        problems = []
+        for o in nbc.outputs:
+            if o.output_type == "error":
+                problems.append(f"error: {o.ename}: {o.evalue}")
+            elif o.output_type == "stream" and o.name == "stderr":
+                problems.append("stderr: " + o.text.strip().replace("\n", "\n    "))
+            elif o.output_type != "stream":
+                problems.append(f"{o.output_type} output ({', '.join(o.get('data', {}))}): "
+                                "nbval compares it too, but [output] holds stdout only")
+        if len(stdout) > 1:
+            problems.append(f"stdout came in {len(stdout)} pieces (interleaved with other output)")
+        text = "".join(stdout)
+        if not problems and _stored_as(text) != text:
+            problems.append("stdout cannot be stored as an [output] block (it must be non-empty, "
+                            "end with a newline, and not start or end with a blank line)")
+        found.append(Filled(cell, i, text, problems))
+    return found
+
+
+def fill_source(source: Path, filled: list[Filled]) -> str:
+    """The text of ``source`` with the ``[output]`` block of each cell in ``filled`` replaced
+    (or added) by what it printed; cells with problems, or whose output only changed in what
+    the nbval sanitizer masks (timings), keep theirs."""
+    lines = source.read_text(encoding="utf-8").splitlines()
+    for f in sorted(filled, key=lambda f: -f.cell.lineno):    # bottom up: line numbers stay valid
+        if f.problems or not f.changed:
+            continue
+        last = f.cell.end - 1                                  # last non-blank line of the code cell
+        while last > f.cell.lineno and not lines[last - 1].strip():
+            last -= 1
+        stop = f.cell.output_span[1] if f.cell.output_span else f.cell.end
+        block = [""] + output_block(f.stdout) + ([""] if stop <= len(lines) else [])
+        lines[last:stop - 1] = block
+    return "\n".join(lines).rstrip("\n") + "\n"
+
+
+def fill(source: Path, check: bool = False, timeout: int = 600) -> int:
+    """Build and run the shipped notebook of ``source``; then write the stdout of its
+    ``# NBVAL_CHECK_OUTPUT`` cells into the source and rebuild (``check``: only report the
+    cells whose stored output differs). Returns 0, or 1 if a cell differs (``check``) or has
+    stderr, an error, or output nbval cannot match."""
+    path = write(source)
+    nb = execute(path, timeout, allow_errors=True)
+    filled = collect_outputs(source, nb)
+    status = 0
+    for f in filled:
+        where = f"{source.relative_to(ROOT)}:{f.cell.lineno}"
+        for problem in f.problems:
+            print(f"warning: {where}: {problem}", file=sys.stderr)
+            status = 1
+        if check and f.changed and not f.problems:
+            import difflib
+
+            diff = difflib.unified_diff((f.cell.output or "").splitlines(), f.stdout.splitlines(),
+                                        "stored", "printed", lineterm="")
+            print(f"{where}: stored output differs from the run\n" + "\n".join(diff), file=sys.stderr)
+            status = 1
+    changed = [f for f in filled if f.changed and not f.problems]
+    if check:
+        print(f"{source.name}: {len(filled)} checked cells, {len(changed)} differ")
+        return status
+    text = fill_source(source, filled)
+    if text != source.read_text(encoding="utf-8"):
+        source.write_text(text, encoding="utf-8")
+    write(source)
+    print(f"{source.name}: {len(filled)} checked cells, {len(changed)} output blocks written")
+    return status
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -365,6 +530,11 @@ def main(argv: list[str] | None = None) -> int:
     r.add_argument("name")
     r.add_argument("--solved", action="store_true", help="run a solved copy (made in build/solved)")
     r.add_argument("--save", type=Path, help="write the executed notebook here")
+    f = sub.add_parser("fill", help="run notebooks as shipped; write their checked cells' stdout "
+                                    "into the sources' [output] blocks, and rebuild")
+    f.add_argument("names", nargs="*")
+    f.add_argument("--check", action="store_true",
+                   help="write nothing; exit 1 if a stored output differs from the run")
     args = ap.parse_args(argv)
     try:
         if args.cmd == "build":
@@ -384,6 +554,11 @@ def main(argv: list[str] | None = None) -> int:
             (src,) = sources([args.name])
             path = write(src, ROOT / "build" / "solved", solved=True) if args.solved else notebook_path(src)
             run(path, save=args.save)
+        elif args.cmd == "fill":
+            status = 0
+            for src in sources(args.names):
+                status |= fill(src, check=args.check)
+            return status
     except SourceError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
