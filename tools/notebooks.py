@@ -456,9 +456,7 @@ def collect_outputs(source: Path, nb: nbformat.NotebookNode) -> list[Filled]:
             elif o.output_type != "stream":
                 problems.append(f"{o.output_type} output ({', '.join(o.get('data', {}))}): "
                                 "nbval compares it too, but [output] holds stdout only")
-        if len(stdout) > 1:
-            problems.append(f"stdout came in {len(stdout)} pieces (interleaved with other output)")
-        text = "".join(stdout)
+        text = "".join(stdout)                 # nbval joins the pieces too
         if not problems and _stored_as(text) != text:
             problems.append("stdout cannot be stored as an [output] block (it must be non-empty, "
                             "end with a newline, and not start or end with a blank line)")

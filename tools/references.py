@@ -12,7 +12,7 @@ test. Images are written with Pillow, not ``solutions.image``. The chapter noteb
 their closing renders to these (``check_image(image, "NAME.png")``); :data:`MAKERS` maps every
 such file to its maker (``tests/test_notebooks.py`` checks that none is missing).
 
-04 takes about 10 s, 06 about half a minute with Embree (longer with trimesh's own engine).
+04 takes about 10 s; 06 a few seconds with Embree (longer with trimesh's own engine).
 """
 from __future__ import annotations
 

@@ -465,9 +465,10 @@ plt.tight_layout(); plt.show()
 #
 # The article's scene with your shading and the robust offset, at 400×300 in float64, against
 # `assets/reference/04_phong.png`. That reference was **not** made with numpy or with the
-# library: it is `scalar_pixel` below (the article's formulas one pixel at a time, in plain
-# Python floats and the `math` module, with the same offset rule written out by hand) run over
-# all 120 000 pixels, which takes about ten seconds. Here we re-run it on 300 random pixels.
+# library: `python -m tools.references 04` computes the article's formulas one pixel at a time,
+# in plain Python floats and the `math` module, with the same offset rule written out by hand,
+# over all 120 000 pixels (about ten seconds). `scalar_pixel` below is the same computation,
+# written again here; we run it on 300 random pixels.
 
 # %%
 import math

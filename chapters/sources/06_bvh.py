@@ -504,7 +504,10 @@ view
 # ## Closing render, and two independent checks
 #
 # A torus and a bumpy sphere (about 18 000 triangles) rendered with your traversal at 320×240
-# in float64, against `assets/reference/06_bvh.png` (made the same way by the library). Then:
+# in float64, against `assets/reference/06_bvh.png`. That reference does not use the library's
+# intersection code: `python -m tools.references 06` takes the hits from Embree (or trimesh's
+# own ray tracer without `embreex`), casts the shadow rays with it too, and shades them with its
+# own transcription of `render_mesh` below. Then:
 #
 # 1. **brute force** gives the same primary hits, triangle for triangle (on a sample of rays;
 #    all of them would take a while), and
