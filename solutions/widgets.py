@@ -9,7 +9,6 @@ measure its own latency by moving the sliders from code (:meth:`LivePreview.meas
 from __future__ import annotations
 
 import time
-import zlib
 from typing import Callable
 
 import numpy as np
@@ -22,28 +21,9 @@ from . import image as _image
 RenderFn = Callable[..., NDArray]
 
 
-def _png_fallback(img: NDArray[np.uint8]) -> bytes:
-    """Minimal PNG writer, used only while ``solutions.image.encode_png`` is a stub."""
-    h, w, _ = img.shape
-    raw = np.concatenate([np.zeros((h, 1), np.uint8), img.reshape(h, w * 3)], axis=1).tobytes()
-
-    def chunk(tag: bytes, data: bytes) -> bytes:
-        return (len(data).to_bytes(4, "big") + tag + data
-                + zlib.crc32(tag + data).to_bytes(4, "big"))
-
-    header = w.to_bytes(4, "big") + h.to_bytes(4, "big") + bytes([8, 2, 0, 0, 0])
-    return (b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", header)
-            + chunk(b"IDAT", zlib.compress(raw, 1)) + chunk(b"IEND", b""))
-
-
 def png_bytes(img: NDArray) -> bytes:
     """PNG bytes of an (H, W, 3) float [0, 1] or uint8 image."""
-    try:
-        return _image.encode_png(img)
-    except NotImplementedError:
-        if img.dtype != np.uint8:
-            img = np.round(np.clip(img, 0.0, 1.0) * 255.0).astype(np.uint8)
-        return _png_fallback(np.ascontiguousarray(img))
+    return _image.encode_png(np.asarray(img))
 
 
 class LivePreview(widgets.VBox):
@@ -60,6 +40,7 @@ class LivePreview(widgets.VBox):
         for control in self.controls.values():
             control.observe(self._on_change, names="value")
         super().__init__([*self.controls.values(), self.image, self.label])
+        self.add_class("rt-preview")   # lets a browser test find the preview
         self.refresh()
 
     def values(self) -> dict:
@@ -70,7 +51,7 @@ class LivePreview(widgets.VBox):
         t0 = time.perf_counter()
         try:
             img = self.render_fn(width=self.width, height=self.height, **self.values())
-            self.image.value = png_bytes(np.asarray(img))
+            self.image.value = png_bytes(img)
         except Exception as exc:  # show it under the picture instead of losing it in the log
             self.label.value = f"render failed: {type(exc).__name__}: {exc}"
             raise

@@ -72,7 +72,7 @@ def _pixels(png: bytes) -> np.ndarray:
     return mpimg.imread(io.BytesIO(png), format="png")
 
 
-@pytest.mark.parametrize("chapter", ["01_rays"])
+@pytest.mark.parametrize("chapter", ["01_rays", "06_bvh"])
 def test_slider_rerenders_preview(lab, chapter):
     from playwright.sync_api import sync_playwright
 
@@ -83,7 +83,8 @@ def test_slider_rerenders_preview(lab, chapter):
         browser = p.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
         try:
             page = browser.new_page(viewport={"width": 1400, "height": 1000})
-            page.goto(f"{url}/lab/tree/{nb}?token={token}")
+            # a workspace of its own, so no notebook of another test is restored beside it
+            page.goto(f"{url}/lab/workspaces/{chapter}/tree/{nb}?reset&token={token}")
             page.wait_for_selector(".jp-Notebook", timeout=60_000)
             # A notebook whose kernelspec is unknown asks "Select Kernel"; accept the default.
             dialog = page.locator(".jp-Dialog .jp-mod-accept")
@@ -95,7 +96,7 @@ def test_slider_rerenders_preview(lab, chapter):
             page.locator(".jp-Notebook").first.click()
             page.locator(".lm-MenuBar-item", has_text="Run").first.click()
             page.locator(".lm-Menu-item", has_text="Run All Cells").first.click()
-            preview = page.locator(".rt-preview img, .widget-image").first
+            preview = page.locator(".rt-preview img").first
             preview.wait_for(timeout=120_000)
             # wait until every cell has run (the kernel is idle and no cell shows [*])
             page.wait_for_function(
@@ -106,12 +107,13 @@ def test_slider_rerenders_preview(lab, chapter):
             assert not tracebacks, f"cells raised: {tracebacks[:1]}"
             preview.scroll_into_view_if_needed()
             before = _pixels(preview.screenshot())
-            slider = page.locator(".rt-preview .widget-slider, .widget-slider").first
+            # the camera orbit slider: type a new angle into its readout, as a learner can
+            slider = page.locator(".rt-preview .widget-slider", has_text="orbit").first
             readout = slider.locator(".widget-readout").first
             old = readout.inner_text().strip()
+            new = f"{(float(old) + 90) % 360 - 180 if float(old) >= 0 else float(old) + 90:g}"
             readout.click()
             page.keyboard.press("Control+a")
-            new = str(float(old) * 0.5 + 1.0) if old.replace(".", "", 1).lstrip("-").isdigit() else "1"
             page.keyboard.type(new)
             page.keyboard.press("Enter")
             deadline = time.time() + 30

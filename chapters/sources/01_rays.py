@@ -75,8 +75,11 @@ for j in range(H_side):
     sy = (1 - 2 * (j + 0.5) / H_side) * half
     ax.annotate("", (1.6, 1.6 * sy), (0, 0), arrowprops=dict(arrowstyle="->", color="C0", lw=0.8))
     ax.plot(1, sy, "o", color="C0", ms=3)
-ax.annotate("screen at distance 1", (1.02, half * 0.95), fontsize=8)
-ax.annotate(r"$\tan(\varphi/2)$", (0.45, half * 0.62), fontsize=9, rotation=30)
+ax.annotate("screen at distance 1", (1.04, -half * 1.02), fontsize=8)
+ax.annotate("", (1.1, half), (1.1, 0), arrowprops=dict(arrowstyle="<->", color="C3", lw=1.2))
+ax.annotate(r"$\tan(\varphi/2)$", (1.13, half * 0.42), fontsize=9, color="C3",
+            bbox=dict(fc="white", ec="none", pad=0.5))
+ax.annotate(r"$\varphi/2$", (0.2, 0.04), fontsize=9)
 ax.set(title="side view: one ray per pixel row", xlabel="along forward", ylabel="along up",
        xlim=(-0.1, 1.7), aspect="equal")
 from solutions.camera import pixel_samples as ref_pixel_samples
@@ -97,12 +100,20 @@ plt.show()
 # %% [markdown]
 # ## Exercise 1: where the samples go
 #
-# Write `pixel_samples`: the `(x, y)` positions, in pixel units, of every sample of every
-# pixel, as one `(H * W * spp, 2)` array (row by row, then sample by sample). Hints:
-# `np.mgrid` gives the integer corner of every pixel; the sub-grid offsets of an
-# $n \times n$ grid are $(i + 0.5) / n$; for jittered replace the $0.5$ by a uniform random
-# number; use `np.random.default_rng(seed)` so the same call gives the same samples.
-# Check your arguments: the self-check feeds it a bad `pattern` and a non-square `spp` for grid.
+# Write `pixel_samples(width, height, spp, pattern, seed)`: the `(x, y)` positions, in pixel
+# units, of every sample of every pixel, as one float64 array of shape `(H * W * spp, 2)`:
+# pixel by pixel, row by row (x fastest), and the `spp` samples of a pixel one after another.
+# With `spp=1` and `"grid"` you get the pixel centres `(x + 0.5, y + 0.5)`.
+#
+# Hints: `np.mgrid[0:H, 0:W]` gives the integer corner of every pixel; the sub-grid offsets
+# of an $n \times n$ grid are $(i + 0.5) / n$ for $i = 0 \dots n-1$; for jittered replace the
+# $0.5$ by a uniform random number in $[0, 1)$; for random draw the whole offset uniformly.
+# Build the offsets as an `(H, W, spp, 2)` array and add the corners with broadcasting.
+# Use `np.random.default_rng(seed)` so the same call gives the same samples.
+#
+# Check your arguments: for an unknown `pattern`, or a `spp` that is not a square number with
+# `"grid"`/`"jittered"`, raise `ValueError` with a message that starts with the argument's name
+# (`"pattern: ..."`, `"spp: ..."`); the self-check tries both.
 
 # %% [exercise] camera.pixel_samples
 
@@ -113,9 +124,12 @@ pixel_samples = check("pixel_samples", pixel_samples)
 # %% [markdown]
 # ## Exercise 2: from samples to rays
 #
-# Write `primary_rays`: apply the mapping above to every sample (use your `pixel_samples`),
-# normalise, and cast to `dtype`. Every ray starts at the camera position. No Python loop over
-# pixels: the whole image is a handful of array operations.
+# Write `primary_rays(camera, width, height, spp, pattern, seed, dtype)`: apply the mapping
+# above to every sample (use your `pixel_samples`), normalise, and cast to `dtype`. Return
+# `(origins, directions)`, both `(H * W * spp, 3)`. Every ray starts at the camera position
+# (`np.broadcast_to` makes that array without copying). The camera's fields are `position`,
+# `forward`, `right`, `up`, `tan_half_fov` and `aspect` (`None` means width / height). No
+# Python loop over pixels: `sx[:, None] * camera.right + ...` builds all directions at once.
 
 # %% [exercise] camera.primary_rays
 
@@ -210,8 +224,9 @@ controls["spp"].value = 1
 # plane at its screen point $(s_x, s_y)$, and the edge $s_x\cos\theta + s_y\sin\theta < c$ is,
 # in pixel coordinates, a line $a x + b y < c'$. The area of the unit pixel square under that
 # line is the distribution function of $|a|U + |b|V$ for uniform $U, V$, a piecewise
-# quadratic, so the exact image costs nothing. (The same area from 4096 grid samples per pixel
-# agrees to $3\cdot 10^{-4}$, a second, independent check.)
+# quadratic, so the exact image costs nothing. The next cell checks the closed form against
+# a brute-force count, 1024 grid samples per pixel straight in pixel space: the printed
+# differences should be no larger than that count's own resolution (a few thousandths).
 
 # %%
 EDGE_W, EDGE_H, EDGE_C = 64, 48, 0.05
@@ -305,9 +320,10 @@ for name in EDGES:
 # - **random** is the worst at every budget: its error falls only about as
 #   $\text{spp}^{-1/2}$, because random points clump and leave gaps.
 # - For a single straight edge the **grid** wins: a regular lattice measures the area under a
-#   line very well. Its worst pixel still needs 256 spp to get within a couple of 8-bit levels,
-#   and for the nearly vertical edge it is no better than jittered until 64 spp (an $n\times n$
-#   grid can only count $n + 1$ columns crossing the edge: banding).
+#   line very well. Its worst pixel (the table) still needs the largest budget to get within a
+#   couple of 8-bit levels, and for the nearly vertical edge its RMS error is no better than
+#   jittered's over most of the range (an $n\times n$ grid can only count $n + 1$ columns
+#   crossing the edge: banding).
 # - **jittered** costs the same as grid (the time is the rays, not the pattern) and is close to
 #   it here. Its errors are noise, not structure; the next section shows why that matters.
 #
@@ -350,6 +366,11 @@ plt.tight_layout()
 plt.show()
 
 # %% [markdown]
+# Read the two numbers in the titles. Per pixel, jittered is a little *worse* than grid (its
+# samples are noisier); after the 4 × 4 blur it is clearly better, because the grid's error is
+# a stripe pattern that survives averaging: more samples per pixel average jitter's noise
+# away, while a finer grid only moves its stripes further off.
+#
 # ## Model no more than the scene needs: samples only where the pixel changes
 #
 # An 8-bit image cannot show an error below half a level ($0.5/255 \approx 0.002$), and the
@@ -396,8 +417,8 @@ print(f"adaptive sampling uses {rays_adaptive / rays_uniform:.1%} of the rays of
 # adaptive sampling uses 6.8% of the rays of uniform 256 spp
 
 # %% [markdown]
-# The adaptive image is exactly as good as the uniform one, from a fifteenth of the rays,
-# because the scene has edges in few pixels. The price is a blind spot: a feature smaller
+# The two printed lines have the same worst error and the same count of pixels off, from the
+# fraction of the rays printed below them, because the scene has edges in few pixels. The price is a blind spot: a feature smaller
 # than a pixel that none of the first samples touches (a far-away wire) is never refined.
 # Chapter 04 meets the same idea again: don't trace what the image cannot show.
 #

@@ -79,9 +79,12 @@ plt.show()
 # ## Exercise 1: the textbook quadratic
 #
 # Write `intersect_sphere_naive` exactly as the formulas above say. It must broadcast:
-# rays `(..., 3)` against centres `(..., 3)` and radii `(...)`. Return `inf` where the ray
-# misses, and compute in the inputs' dtype (no `np.float64(...)` sneaking in), so we can
-# compare precisions later.
+# rays `(..., 3)` against centres `(..., 3)` and radii `(...)`; the result `t` has the
+# broadcast shape without the last axis. Return the smaller root if it lies in
+# `(t_min, t_max)`, else the larger one if it does, else `inf` (also where $\Delta < 0$). Take
+# the square root of `np.maximum(disc, 0)` and choose with `np.where`, so misses make no
+# NaN. Compute in the inputs' dtype (no `np.float64(...)` sneaking in), so we can compare
+# precisions later. `dot(a, b)` from the prelude sums over the last axis.
 
 # %% [exercise] sphere.intersect_sphere_naive
 
@@ -94,8 +97,11 @@ intersect_sphere_naive = check("intersect_sphere_naive", intersect_sphere_naive)
 #
 # Same answer, different arithmetic: the discriminant from the perpendicular offset $\ell$,
 # and the two roots as $q/a$ and $c_0/q$ with $q = -(b' + \operatorname{sign}(b')\sqrt{\Delta'})$,
-# $b' = oc\cdot d$, $\Delta' = a(r^2 - |\ell|^2)$. A ray that starts inside the sphere returns
-# its exit distance.
+# $b' = oc\cdot d$, $\Delta' = a(r^2 - |\ell|^2)$. Same shapes and same choice of root as
+# exercise 1: the two roots are not ordered, so take `np.minimum` and `np.maximum` of them
+# first. A ray that starts inside the sphere has a negative near root and returns the far one,
+# its exit distance. Hint: `np.sign(0)` is 0, which would make $q = 0$; use
+# `np.copysign(sqrt, b')` instead.
 
 # %% [exercise] sphere.intersect_sphere
 
@@ -108,7 +114,9 @@ intersect_sphere = check("intersect_sphere", intersect_sphere)
 #
 # `nearest_sphere`: N rays against M spheres. Add an axis (`origins[:, None]`) so one call
 # of `intersect_sphere` gives all `(N, M)` distances, then `argmin` along the spheres.
-# Misses are `t = inf`, index `-1`.
+# Return `(t, index)`, both `(N,)`; misses are `t = inf`, index `-1`. `t_max` may be one number
+# per ray (shape `(N,)`, the shadow rays of chapter 04 use that): give it the same extra axis.
+# `method="naive"` uses your first function instead; anything else is a `ValueError`.
 
 # %% [exercise] sphere.nearest_sphere
 
@@ -288,8 +296,8 @@ for method, dt in VARIANTS:
 # robust float64: error invisible up to D/r = 1e+07
 
 # %% [markdown]
-# The robust form moves float32's limit from a sphere 100 radii away to one 100 000 radii
-# away: a ball of 10 cm seen from 10 km. The article's scene spans $D/r \le 10$, so float32
+# The robust form moves float32's limit by three orders of magnitude (the first two lines):
+# at the printed $D/r$, a ball of 10 cm could be seen from 10 km. The article's scene spans $D/r \le 10$, so float32
 # is plenty for it, and it costs half the memory per ray. The time it saves, on the
 # article's image:
 
@@ -315,8 +323,10 @@ print(f"float32 vs float64 on the article's scene: max difference {d8.max():.0f}
 # ## Where it breaks: a far sphere in float32
 #
 # A unit sphere 3000 radii away, seen through a narrow lens so that it fills the frame. In
-# float32 the textbook discriminant is mostly rounding noise: the sphere frays, loses hits
-# and gets speckled normals. The robust form, in the same float32, draws it cleanly.
+# float32 the textbook discriminant is mostly rounding noise, and the noise is as often
+# positive as negative: rays that pass well outside the sphere "hit" it, so it comes out
+# much too big, ringed with wrong normals. The robust form, in the same float32, draws it
+# as float64 does.
 
 # %%
 FAR = np.array([[0.0, 0.0, -3000.0]])

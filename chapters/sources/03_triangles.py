@@ -84,9 +84,12 @@ plt.show()
 # %% [markdown]
 # ## Exercise 1: Möller–Trumbore
 #
-# Vectorise the article's `intersectTriangle`: rays `(..., 3)` against vertices that
-# broadcast with them; `t = inf` on a miss; `|det| < eps` counts as parallel. Both sides of
-# the triangle count.
+# Write the formulas above as array code: rays `(..., 3)` against vertices `v0, v1, v2` that
+# broadcast with them. Return `(t, u, v)`, each of the broadcast shape without the last axis:
+# the distance and the barycentrics of the hit, and `t = inf`, `u = v = 0` on a miss.
+# A hit needs $u \ge 0$, $v \ge 0$, $u + v \le 1$ and `t_min < t < t_max`; `|a| < eps`
+# counts as parallel (a miss). Both sides of the triangle count, so do not test the sign of
+# `a`. Hint: divide by `np.where(parallel, 1, a)` so no ray divides by zero, then mask.
 
 # %% [exercise] triangle.intersect_triangle_mt
 
@@ -97,10 +100,22 @@ intersect_triangle_mt = check("intersect_triangle_mt", intersect_triangle_mt)
 # %% [markdown]
 # ## Exercise 2: the watertight test
 #
-# Follow Woop, Benthin and Wald (2013): choose $k_z$ = the axis of $d$'s largest magnitude,
-# $k_x, k_y$ the next two (swap them if $d_{k_z} < 0$ to keep the winding), shear constants
-# $S = (-d_{k_x}/d_{k_z}, -d_{k_y}/d_{k_z}, 1/d_{k_z})$; edge functions
-# $U = C_x B_y - C_y B_x$ etc. Hit if they all have the same sign and their sum is non-zero.
+# Same inputs and outputs as exercise 1 (no `eps`). Follow Woop, Benthin and Wald (2013):
+#
+# 1. **Permute.** $k_z$ = the axis of $d$'s largest magnitude (`np.argmax(np.abs(d), -1)`),
+#    $k_x = (k_z + 1) \bmod 3$, $k_y = (k_z + 2) \bmod 3$; swap $k_x, k_y$ where $d_{k_z} < 0$
+#    (keeps the winding). `np.take_along_axis` applies a per-ray permutation.
+# 2. **Shear.** With $S_x = d_{k_x}/d_{k_z}$, $S_y = d_{k_y}/d_{k_z}$, $S_z = 1/d_{k_z}$, each
+#    vertex relative to the origin, $a = \text{perm}(v_0 - o)$ (and $b$, $c$ from $v_1$, $v_2$),
+#    becomes $A_x = a_x - S_x a_z$, $A_y = a_y - S_y a_z$ (and $B$, $C$ alike).
+# 3. **Edge functions.** $U = C_x B_y - C_y B_x$, $V = A_x C_y - A_y C_x$, $W = B_x A_y - B_y A_x$.
+#    In float32, recompute in float64 the ones that came out exactly 0 (a product of two
+#    float32 numbers is exact in float64), so a rounded zero does not hide a sign.
+# 4. **Decide.** Hit if $U, V, W$ all have the same sign (all $\ge 0$ or all $\le 0$) and
+#    $\det = U + V + W \ne 0$. Then $t = S_z (U a_z + V b_z + W c_z) / \det$,
+#    $u = V / \det$, $v = W / \det$; keep `t_min < t < t_max`.
+#
+# Zero-area triangles never hit (test `cross(v1 - v0, v2 - v0)`).
 
 # %% [exercise] triangle.intersect_triangle
 
@@ -133,8 +148,8 @@ interpolate_normals = check("interpolate_normals", interpolate_normals)
 # makes its own (`make_mesh`); here one is written as an OBJ file and read back through
 # `trimesh`, as any mesh from disk would be.
 #
-# Testing every ray against every triangle is $W \cdot H \cdot F$ pair tests: 77 million for a
-# 1000-triangle mesh at 320 × 240. For *primary* rays we can do better without any tree: project
+# Testing every ray against every triangle is $W \cdot H \cdot F$ pair tests (the cell below
+# prints the count for the torus at 320 × 240). For *primary* rays we can do better without any tree: project
 # each triangle onto the screen; only the pixels inside its 2D bounding box can hit it. That
 # list of (pixel, triangle) pairs is what we test. Chapter 06 generalises this to any ray with
 # a bounding volume hierarchy.
@@ -216,6 +231,9 @@ print(f"pair tests: {pairs} instead of {320 * 240 * len(MESHES['torus'].faces)} 
 
 # %% [markdown]
 # ## Live: pick a mesh, orbit, flat or smooth, MT or watertight
+#
+# Each slider move re-projects the triangles, rebuilds the candidate pairs and intersects
+# them in float32; the cell after the preview prints what one move costs per mesh.
 
 # %%
 def preview_mesh(width, height, mesh, orbit, fov, smooth, method):
@@ -338,8 +356,9 @@ for name, mesh in MESHES.items():
           f"time MT {renders['mt ms']:.0f} ms, watertight {renders['watertight ms']:.0f} ms")
 
 # %% [markdown]
-# For opaque meshes seen by primary rays, leaks are rare to absent (a pixel in a million is
-# a ray through an edge within rounding), so Möller–Trumbore is enough and is the cheaper test.
+# For opaque meshes seen by primary rays, leaks are rare to absent (the printed counts: a
+# pixel leaks only if its ray passes an edge within rounding), so Möller–Trumbore is enough,
+# and the printed times show it is the cheaper test.
 # Where the ray must *not* escape, because it is inside a closed glass object (chapter 05) or
 # because the count of crossings decides inside from outside, use the watertight test.
 #

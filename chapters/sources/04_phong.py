@@ -10,7 +10,7 @@
 # - The Phong model as array code: one call shades every hit point of the image.
 # - Why a shadow ray started exactly on the surface hits that surface again (*shadow acne*),
 #   why the usual cure (move it `0.001` along the normal) fails at other scene scales, and an
-#   offset that works for a scene a millimetre across and for one ten thousand kilometres across.
+#   offset that works for the same scene scaled by anything from `1e-4` to `1e6`.
 # - To skip work the image cannot show: no shadow ray toward a light behind the surface.
 #
 # **What you need.** Chapters 01 (rays) and 02 (spheres). Their functions come from
@@ -68,10 +68,10 @@ def _phong_diagram():
     L = np.array([-np.sin(th_l), np.cos(th_l)])
     R = np.array([np.sin(th_l), np.cos(th_l)])
     V = np.array([-np.sin(th_v), np.cos(th_v)])
-    for vec, name, col in [((0, 1), "N", "k"), (L, "L  (to light)", "tab:orange"),
-                           (R, "R = 2(N·L)N − L", "tab:red"), (V, "V  (to eye)", "tab:blue")]:
+    for vec, name, col, ha in [((0, 1), "N ", "k", "right"), (L, "L (to light) ", "tab:orange", "right"),
+                               (R, " R = 2(N·L)N − L", "tab:red", "left"), (V, " V (to eye)", "tab:blue", "left")]:
         ax.annotate("", xy=vec, xytext=(0, 0), arrowprops=dict(arrowstyle="->", color=col, lw=2))
-        ax.text(vec[0] * 1.08, vec[1] * 1.08, name, color=col, ha="center", va="bottom")
+        ax.text(vec[0], vec[1], name, color=col, ha=ha, va="bottom")
     ax.text(-0.32, 0.45, "θ", color="tab:orange")
     ax.text(0.05, -0.2, "hit point", ha="center", va="top", fontsize=8)
     ax.set_xlim(-1.7, 1.9); ax.set_ylim(-0.3, 1.3); ax.set_aspect("equal"); ax.axis("off")
@@ -215,48 +215,66 @@ print("8-bit pixels that differ:", int(np.any(to_uint8(a) != to_uint8(b), axis=-
 # %% [markdown]
 # ## Live preview
 #
-# Move the light, change the material of the red sphere. The preview renders at 320×240 with
-# the functions you wrote above (and the library's sphere code from chapter 02).
+# Orbit the camera, move the light, change the material of the red sphere. The preview
+# renders at 320×240 with the functions you wrote above (and the library's sphere code from
+# chapter 02).
 
 # %%
 import ipywidgets as widgets
 from solutions.widgets import live_preview
 
 
-# What a slider changes decides what is recomputed: the primary hits never change, the
-# shadow rays only when a light moves, the Phong terms always. float32 is cheaper still (at
-# this scene's size the article's offset is still fine in float32; see below).
-_o, _d = primary_rays(CAMERA, 320, 240, dtype=np.float32)
-_hits = primary_hits(SPHERES, _o, _d)
-_shadow_cache = {}
+# What a slider changes decides what is recomputed: the primary hits only when the camera
+# moves, the shadow rays when the camera or a light moves, the Phong terms always. float32 is
+# cheaper still (at this scene's size the article's offset is still fine in float32; see below).
+PIVOT = np.array([0.0, 0.0, -5.0])      # the red ball: the camera orbits around it
 
 
-def preview(light_x=5.0, light_y=8.0, light_z=-2.0, ka=0.05, kd=0.7, ks=0.4, shininess=40.0,
-            width=320, height=240):
+def orbit_camera(deg):
+    """The article's camera turned by `deg` about the vertical axis through PIVOT."""
+    a = np.radians(deg)
+    rot = np.array([[np.cos(a), 0, np.sin(a)], [0, 1, 0], [-np.sin(a), 0, np.cos(a)]])
+    return Camera((CAMERA.position - PIVOT) @ rot.T + PIVOT, CAMERA.forward @ rot.T,
+                  CAMERA.right @ rot.T, CAMERA.up @ rot.T, CAMERA.tan_half_fov, CAMERA.aspect)
+
+
+_hit_cache, _shadow_cache = {}, {}
+
+
+def preview(orbit=0.0, light_x=5.0, light_y=8.0, light_z=-2.0, ka=0.05, kd=0.7, ks=0.4,
+            shininess=40.0, width=320, height=240):
+    if len(_shadow_cache) > 64:
+        _shadow_cache.clear()
+    if (orbit, width, height) not in _hit_cache:
+        o, d = primary_rays(orbit_camera(orbit), width, height, dtype=np.float32)
+        _hit_cache[orbit, width, height] = primary_hits(SPHERES, o, d)
+    hits = _hit_cache[orbit, width, height]
     s = {k: v.copy() for k, v in SPHERES.items()}
     s["ka"][0], s["kd"][0], s["ks"][0], s["shininess"][0] = ka, kd, ks, shininess
     lights = [(np.array([light_x, light_y, light_z]), LIGHTS[0][1]), LIGHTS[1]]
     shadows = []
     for pos, _ in lights:
-        key = tuple(pos)
+        key = (orbit, width, height, *pos)
         if key not in _shadow_cache:
-            _shadow_cache[key] = shadow_test(SPHERES, _hits, pos, article_start)
+            _shadow_cache[key] = shadow_test(SPHERES, hits, pos, article_start)
         shadows.append(_shadow_cache[key])
-    return shade_hits(s, lights, _hits, shadows).reshape(height, width, 3)
+    return shade_hits(s, lights, hits, shadows).reshape(height, width, 3)
 
 
 def slider(value, lo, hi, step, name):
     return widgets.FloatSlider(value=value, min=lo, max=hi, step=step, description=name)
 
 
-controls = dict(light_x=slider(5, -8, 8, 0.25, "light x"), light_y=slider(8, -1, 12, 0.25, "light y"),
+controls = dict(orbit=slider(0, -90, 90, 5, "orbit °"), light_x=slider(5, -8, 8, 0.25, "light x"), light_y=slider(8, -1, 12, 0.25, "light y"),
                 light_z=slider(-2, -10, 4, 0.25, "light z"), ka=slider(0.05, 0, 0.5, 0.01, "ka"),
                 kd=slider(0.7, 0, 1, 0.01, "kd"), ks=slider(0.4, 0, 1, 0.01, "ks"),
                 shininess=slider(40, 1, 200, 1, "shininess"))
 view = live_preview(preview, controls)
+ms_orbit = view.measure("orbit", [10.0, 20.0, 30.0, 0.0])
 ms_light = view.measure("light_x", [4.0, 3.0, 2.0, 1.0, 0.0, 5.0])
 ms_ks = view.measure("ks", [0.3, 0.5, 0.6, 0.4])
-print(f"latency at 320x240 (render + PNG), median over slider moves: moving the light {np.median(ms_light):.0f} ms,"
+print(f"latency at 320x240 (render + PNG), median over slider moves: orbiting the camera"
+      f" {np.median(ms_orbit):.0f} ms, moving the light {np.median(ms_light):.0f} ms,"
       f" changing the material {np.median(ms_ks):.0f} ms (target ≤ 100 ms)")
 view
 
@@ -366,10 +384,12 @@ def shadow_mask(scale, start, dtype):
     dist = norm(to_l)
     L = to_l / dist[:, None]
     sizes = (np.max(np.abs(C), axis=1) + R)[idx[hit]]
-    t0 = time.perf_counter()
-    origin = start(P, Nrm, L, sizes)
-    ts, _ = nearest_sphere(origin, L, C, R, t_min=0.0, t_max=dist)
-    seconds = time.perf_counter() - t0
+    seconds = np.inf
+    for _ in range(3):                  # best of 3: one timing on a busy machine is noise
+        t0 = time.perf_counter()
+        origin = start(P, Nrm, L, sizes)
+        ts, _ = nearest_sphere(origin, L, C, R, t_min=0.0, t_max=dist)
+        seconds = min(seconds, time.perf_counter() - t0)
     lit = np.zeros(W * H, bool)
     lit[hit] = np.isinf(ts) & (dot(Nrm, L) > 0)
     return idx, lit, seconds
@@ -418,9 +438,9 @@ for name in STARTS:
 # window moves with epsilon: `1e-5` fails from `1e2` up, `1e-3` from `1e4` up, and `1e-1` is
 # already too big at scale 1. The "acne" at the smallest scales has another cause: the start
 # point jumps so far that it lands inside a different object (the floor), whose surface then
-# blocks the light. The robust offset has no window: zero everywhere. In float64 the acne
-# window moves up by nine orders of magnitude (ε is 2e-16), but the leaks at small scales
-# stay: they have nothing to do with precision.
+# blocks the light. The robust offset has no window: zero everywhere. In float64 (not run
+# here) the rounding error shrinks by the ratio of the two machine epsilons, so the acne moves
+# to far larger scales; the leaks at small scales stay: they have nothing to do with precision.
 
 # %%
 fig, axes = plt.subplots(2, len(SCALES), figsize=(11, 3.4))
@@ -443,9 +463,10 @@ plt.tight_layout(); plt.show()
 # ### Speed against accuracy
 #
 # Each point is one offset choice: the time of the shadow pass (computing the start points and
-# tracing the shadow rays; fastest of the six scales) against the wrong pixels summed over all
-# six scales. The robust offset costs a few array operations more than `points + eps * normals`,
-# small next to the intersection tests, and it is the only one that is right at every scale.
+# tracing the shadow rays; best of three runs, fastest of the six scales) against the wrong
+# pixels summed over all six scales. The robust offset costs a few array operations more than
+# `points + eps * normals`, a small part of the shadow pass, whose time is mostly the
+# intersection tests; and it is the only one that is right at every scale.
 
 # %%
 fig, ax = plt.subplots(figsize=(5, 3))
@@ -467,7 +488,7 @@ plt.tight_layout(); plt.show()
 # `assets/reference/04_phong.png`. That reference was **not** made with numpy or with the
 # library: `python -m tools.references 04` computes the article's formulas one pixel at a time,
 # in plain Python floats and the `math` module, with the same offset rule written out by hand,
-# over all 120 000 pixels (about ten seconds). `scalar_pixel` below is the same computation,
+# over all 120 000 pixels (too slow to run here). `scalar_pixel` below is the same computation,
 # written again here; we run it on 300 random pixels.
 
 # %%
@@ -552,7 +573,7 @@ print(f"your render within 1 of the reference, all pixels:      {compare_images(
 #
 # The floor is a sphere of radius 100 whose centre is 101 units down. A point on it near the
 # red ball has `|p| ≈ 5`, but it was computed from numbers of size 100, and its rounding error
-# is that of 100, not of 5. Leave out `scale` and the bound is twenty times too small:
+# is that of 100, not of 5. Leave out `scale` and the bound is more than ten times too small:
 
 # %%
 # NBVAL_CHECK_OUTPUT

@@ -31,6 +31,7 @@ import matplotlib.pyplot as plt
 import solutions
 from solutions import optics as reference_optics
 from solutions.image import compare_images, encode_png, load_png, to_uint8
+from solutions.camera import look_at
 from solutions.render import render
 from solutions.scene import load_scene
 from autograder.selfcheck import check, check_image
@@ -214,7 +215,10 @@ c_big = np.random.default_rng(0).random(n)
 timings = {}
 for name, fn in [("exact", reference_optics.fresnel_dielectric), ("Schlick", reference_optics.schlick),
                  ("Schlick (article)", reference_optics.schlick_naive)]:
-    t0 = time.perf_counter(); fn(c_big, GLASS, 1.0); timings[name] = (time.perf_counter() - t0) * 1e9 / n
+    best = np.inf
+    for _ in range(3):                  # best of 3: one timing on a busy machine is noise
+        t0 = time.perf_counter(); fn(c_big, GLASS, 1.0); best = min(best, time.perf_counter() - t0)
+    timings[name] = best * 1e9 / n
 angle_form_diff = np.max(np.abs(curves["glass → air"]["exact"][below] - fresnel_angle_form(theta[below], GLASS, 1.0)))
 errs = {"exact": angle_form_diff,   # against the angle form: rounding only
         "Schlick": np.max(np.abs(curves["glass → air"]["schlick"] - curves["glass → air"]["exact"])),
@@ -228,11 +232,13 @@ ax.set_title("speed against accuracy"); ax.margins(x=0.5, y=0.3)
 plt.tight_layout(); plt.show()
 
 # %% [markdown]
-# From outside, Schlick is off by less than 0.01 over most angles and by up to about 0.04 near
-# grazing incidence (mean 0.009): the article's "within 1%" is true on average. Done right it is
-# as good from inside. In numpy it saves little time, because `cos_t` costs a few array
-# operations either way. The article's version, fed the incident cosine from inside glass, is
-# wrong by up to 0.96: it has no idea that a critical angle exists.
+# From outside (the first printed block), Schlick's mean error is under 0.01 and its worst
+# is near grazing incidence: the article's "within 1% for most angles" holds there. Done right
+# it is as good from inside (second block). The right panel shows what it saves: less than the
+# short polynomial suggests, because leaving glass it needs `cos_t` too, the same few array
+# operations as the exact formula. The article's version, fed the incident cosine from inside
+# glass, is wrong by almost the whole range (the last printed line): it has no idea that a
+# critical angle exists.
 #
 # ## Where it breaks: total internal reflection
 #
@@ -240,7 +246,8 @@ plt.tight_layout(); plt.show()
 # angle part of the light leaves; at and past it, `refract` reports TIR and all of it is
 # reflected. The article's Schlick instead reports that most of the light leaves, along a
 # direction that does not exist (its `refract` returns `null` there, so that light simply
-# vanishes from the image).
+# vanishes from the image). The table samples a few angles; the chart after it follows the
+# light over all of them.
 
 # %%
 # NBVAL_CHECK_OUTPUT
@@ -264,7 +271,31 @@ for deg in [0.0, 30.0, 41.5, 41.8, 41.9, 60.0, 89.0]:
 #  60.00°: TIR                Fresnel R = 1.000   article Schlick R = 0.070
 #  89.00°: TIR                Fresnel R = 1.000   article Schlick R = 0.919
 
+# %%
+# Light a path keeps at a glass → air surface: reflected share R plus, unless refract reports
+# TIR, the transmitted share 1 - R. The article's refract gives nothing under TIR.
+deg_all = np.linspace(0.0, 89.9, 900)
+d_all = np.stack([np.sin(np.radians(deg_all)), np.zeros_like(deg_all), np.cos(np.radians(deg_all))], -1)
+_, tir_all = refract(d_all, n_in, GLASS / 1.0)
+cos_all = -dot(d_all, n_in)
+fig, ax = plt.subplots(figsize=(6, 2.8))
+for name, R_all, style in [("exact Fresnel", fresnel_dielectric(cos_all, GLASS, 1.0), "k-"),
+                           ("Schlick, right cosine", schlick(cos_all, GLASS, 1.0), "g--"),
+                           ("Schlick as in the article", reference_optics.schlick_naive(cos_all, GLASS, 1.0), "r-")]:
+    ax.plot(deg_all, R_all + np.where(tir_all, 0.0, 1.0 - R_all), style, label=name)
+ax.axvline(crit, color="0.5", ls=":")
+ax.set(xlabel="angle of incidence inside the glass (°)", ylabel="light kept (R + T)", ylim=(0, 1.05),
+       title="glass → air: where the article's light goes missing")
+ax.legend(fontsize=8, loc="lower left")
+plt.tight_layout(); plt.show()
+
 # %% [markdown]
+# Below the critical angle every model keeps all the light, split between the two rays. Past
+# it the right models send it all into the reflected ray; the article's keeps only its Schlick
+# value and loses the rest, which shows up as glass that is too dark where rays inside it
+# meet the surface at a grazing angle. The fix is the pair you wrote: `refract` reports TIR,
+# and `schlick` (or `fresnel_dielectric`) returns 1 there.
+#
 # ## Recursion: how deep is deep enough?
 #
 # Whitted tracing spawns a reflected ray at every mirror and a reflected plus a refracted ray
@@ -373,7 +404,8 @@ print(f"time: {cut_sec * 1e3:.0f} ms with the cut, {full_sec * 1e3:.0f} ms witho
 # %% [markdown]
 # ## Live preview
 #
-# The glass ball's index of refraction, the mirror's reflectivity, and the recursion depth.
+# Orbit the camera; change the glass ball's index of refraction, the mirror's reflectivity,
+# and the recursion depth.
 # The picture is 320×240; by default one ray is traced per 2×2 pixels ("rays: half") to keep
 # it interactive in numpy, "full" traces every pixel.
 
@@ -385,17 +417,29 @@ GLASS_M = glass_scene.material_names.index("glass")
 MIRROR_M = glass_scene.material_names.index("mirror")
 
 
-def preview(reflectivity=0.85, ior=1.5, depth=6, rays="half", width=320, height=240):
+TARGET = np.array([0.0, 0.6, -1.0])     # where the scene's camera looks
+
+
+def orbit_camera(deg):
+    """The scene's camera moved by `deg` around the vertical axis through TARGET."""
+    a = np.radians(deg)
+    rot = np.array([[np.cos(a), 0, np.sin(a)], [0, 1, 0], [-np.sin(a), 0, np.cos(a)]])
+    return look_at((glass_scene.camera.position - TARGET) @ rot.T + TARGET, TARGET, vfov_deg=50)
+
+
+def preview(orbit=0.0, reflectivity=0.85, ior=1.5, depth=6, rays="half", width=320, height=240):
     mats = list(glass_scene.materials)
     mats[MIRROR_M] = replace(mats[MIRROR_M], reflectivity=reflectivity)
     mats[GLASS_M] = replace(mats[GLASS_M], ior=ior)
-    s = replace(glass_scene, materials=mats, settings=replace(glass_scene.settings, max_depth=int(depth)))
+    s = replace(glass_scene, camera=orbit_camera(orbit), materials=mats,
+                settings=replace(glass_scene.settings, max_depth=int(depth)))
     if rays == "full":
         return render(s, width, height)[0]
     return render(s, width // 2, height // 2)[0].repeat(2, axis=0).repeat(2, axis=1)
 
 
 controls = dict(
+    orbit=widgets.FloatSlider(value=0, min=-60, max=60, step=5, description="orbit °"),
     reflectivity=widgets.FloatSlider(value=0.85, min=0, max=1, step=0.05, description="mirror refl."),
     ior=widgets.FloatSlider(value=1.5, min=1.0, max=2.5, step=0.05, description="glass IOR"),
     depth=widgets.IntSlider(value=6, min=1, max=10, description="max depth"),

@@ -30,7 +30,7 @@ from matplotlib.patches import Rectangle
 import solutions
 from solutions import accel
 from solutions.aabb import intersect_aabb_naive
-from solutions.bvh import sah_cost
+from solutions.bvh import build_bvh as reference_build_bvh, sah_cost
 from solutions.camera import look_at, primary_rays
 from solutions.image import compare_images, load_png, save_png, to_uint8
 from solutions.mesh import Mesh, make_mesh, transform
@@ -67,7 +67,8 @@ plt.rcParams.update({"figure.dpi": 72, "font.size": 9})
 # **Traversal.** Each ray keeps a stack of nodes still to visit. Pop a node; if it is a leaf,
 # test its triangles and keep the nearest hit; if not, test both children and push the ones
 # hit, the nearer on top. A node whose box starts beyond the nearest hit found so far is
-# skipped. Below: slabs in 2D, and the top of a tree over a 2D cloud of little triangles.
+# skipped. Below: slabs in 2D, and the top of a tree (the library's build, the one you will
+# write in exercise 3) over a 2D cloud of little boxes.
 
 # %%
 def _slab_and_tree_diagram():
@@ -82,14 +83,14 @@ def _slab_and_tree_diagram():
     for t, col, lab in zip(ts, ["tab:blue", "tab:blue", "tab:orange", "tab:orange"], ["t₀ₓ", "t₁ₓ", "t₀ᵧ", "t₁ᵧ"]):
         p = o + t * d
         ax.plot(*p, "o", color=col); ax.text(p[0], p[1] + 0.12, lab, color=col, ha="center")
-    ax.text(1.05, 2.3, "enter = max(t₀ₓ, t₀ᵧ), exit = min(t₁ₓ, t₁ᵧ)", fontsize=8)
-    ax.set_xlim(-0.5, 3.8); ax.set_ylim(0, 2.8); ax.set_aspect("equal"); ax.axis("off"); ax.set_title("slab test")
+    ax.text(0.2, 2.55, "enter = max(t₀ₓ, t₀ᵧ), exit = min(t₁ₓ, t₁ᵧ)", fontsize=8)
+    ax.set_xlim(-0.5, 4.5); ax.set_ylim(0, 2.8); ax.set_aspect("equal"); ax.axis("off"); ax.set_title("slab test")
     ax = axes[1]
     rng = np.random.default_rng(1)
     centres = np.concatenate([rng.normal([0.3, 0.4], 0.12, (60, 2)), rng.normal([0.75, 0.7], 0.08, (40, 2)), rng.random((20, 2))])
     lo2 = np.c_[centres - 0.015, np.zeros(len(centres))]
     hi2 = np.c_[centres + 0.015, np.zeros(len(centres))]
-    tree = build_bvh(lo2, hi2, method="sah", leaf_size=4)
+    tree = reference_build_bvh(lo2, hi2, method="sah", leaf_size=4)
     ax.plot(*centres.T, ".", color="0.4", ms=4)
     level, colours = [0], ["k", "tab:red", "tab:blue", "tab:green"]
     for depth, col in enumerate(colours):
@@ -99,6 +100,8 @@ def _slab_and_tree_diagram():
         level = [c for node in level if tree.count[node] == 0 for c in (tree.left[node], tree.left[node] + 1)]
     ax.set_aspect("equal"); ax.axis("off"); ax.set_title("SAH tree, levels 0-3 (black, red, blue, green)")
     plt.show()
+
+_slab_and_tree_diagram()
 
 # %% [markdown]
 # ## Exercise 1: a safe inverse
@@ -226,9 +229,14 @@ print(f"  robust test:   misses {np.sum(truth & ~robust_hit)} of those, hits {np
 # ## Exercise 3: build the tree
 #
 # The input is one box per primitive (`prim_min`, `prim_max`, `(P, 3)`), so the tree knows
-# nothing about triangles. The output is the flat `BVH` dataclass: node 0 is the root; an
-# interior node has `count == 0` and children `left` and `left + 1`; a leaf holds
-# `order[first:first + count]`.
+# nothing about triangles. The output is the flat `BVH` dataclass, one row per node in each
+# array: `bounds_min`, `bounds_max` `(K, 3)`; `left`, `first`, `count` `(K,)`; `order` `(P,)`;
+# and the `method` and `leaf_size` used. Node 0 is the root; an interior node has
+# `count == 0` and children `left` and `left + 1`; a leaf has `left == -1` and holds the
+# primitives `order[first:first + count]`, at most `leaf_size` of them.
+# `method="median"` splits the widest axis of the centroids at their median; `method="sah"`
+# tries the bin boundaries along each axis and keeps the split of least cost $C$ (above);
+# a bad `method` or `leaf_size < 1` is a `ValueError`.
 #
 # The reference builds breadth first, one level at a time, with all nodes of a level split
 # in the same few array passes (binning centroids with `np.bincount`, `np.minimum.at`).
@@ -243,20 +251,25 @@ print(f"  robust test:   misses {np.sum(truth & ~robust_hit)} of those, hits {np
 # SELF-CHECK
 build_bvh = check("build_bvh", build_bvh)
 
-# %%
-_slab_and_tree_diagram()
-
 # %% [markdown]
 # ## Exercises 4 and 5: walk the tree
 #
 # `closest_hit` gets the rays, the tree, and an `intersect(ray_index, prim_index)` function
-# that tests pairs (so the tree code never sees a triangle). Every ray walks at once: keep an
-# array of stacks `(n_rays, depth + 1)` and a stack size per ray; each round pops one node
-# from every active ray's stack, tests leaves' primitives and interior nodes' children in one
-# batch each, and pushes what was hit, nearer child on top. Count `nodes_visited` and
-# `prims_tested` per ray.
+# that tests pairs, `(t, u, v) = intersect(ray_index, prim_index)` for two index arrays of
+# the same length (so the tree code never sees a triangle). Return `(t, prim, u, v, stats)`:
+# per ray the nearest `t` in `(t_min, t_max)` (`inf` on a miss), the primitive hit (`-1` on a
+# miss), its barycentrics, and a `TraversalStats` of per-ray counts.
 #
-# `any_hit` is the same walk with `stop_at_first`: a shadow ray needs *a* hit, not the nearest.
+# Every ray walks at once: keep an array of stacks, one row per ray, and a stack size per ray.
+# A ray's stack never holds more than one node per tree level plus one, so find the tree's
+# depth first (walk it level by level from the root) and make the rows that wide. Each round
+# pops one node from every active ray's stack, skips it if a hit nearer than its box's entry
+# distance was found meanwhile (so store that distance next to the node), tests leaves'
+# primitives and interior nodes' children in one batch each, and pushes the children hit,
+# nearer one on top. Count `nodes_visited` (boxes tested) and `prims_tested` per ray.
+#
+# `any_hit` returns `(hit, stats)`, a boolean per ray: the same walk with `stop_at_first`,
+# since a shadow ray needs *a* hit in `(t_min, t_max)`, not the nearest.
 
 # %% [exercise] bvh.closest_hit
 
@@ -388,9 +401,11 @@ ax.set_xlabel("triangles"); ax.set_ylabel("ms"); ax.set_title("build time"); ax.
 plt.tight_layout(); plt.show()
 
 # %% [markdown]
-# The tests per ray grow with the logarithm of the mesh size: the article's "10 000 triangles
-# in 25 to 40 tests" holds (nodes plus triangles). The time per ray grows a little faster than
-# that, because bigger trees are deeper and numpy pays per traversal round.
+# The tests per ray (middle) grow with the logarithm of the mesh size, a straight line on the
+# log axis: the article's "10 000 triangles in 25 to 40 tests" holds (nodes plus triangles,
+# the 15 680 row of the table). The time per ray (left) stays far below brute force's and
+# nearly flat, but noisy: with 768 rays, numpy's fixed cost per traversal round weighs as much
+# as the tests themselves.
 #
 # ## Model no more than the scene needs: no tree for a small mesh
 #
@@ -401,7 +416,9 @@ plt.tight_layout(); plt.show()
 # Here we run the same measurement (`accel.measure_crossover`: random triangle soups in front
 # of a pinhole, build included) quickly, for 1 200 rays (a 40×30 frame). Timings on a busy
 # machine wobble; the shape does not: brute force grows with the triangle count, the tree
-# barely at all.
+# barely at all. Read the crossover off the chart and compare it with the dotted line, the
+# library's constant (printed below): on this machine and at this frame size they need not
+# agree.
 
 # %%
 crossover = accel.measure_crossover(sizes=(1, 2, 4, 8, 16, 32, 64, 256), width=40, height=30, repeat=2)
@@ -566,5 +583,5 @@ except ImportError:
 # - `safe_inverse` and a slab test that keeps rays in a face, on an edge, or grazing a corner.
 # - `build_bvh`, median or SAH, that survives degenerate input, and `closest_hit` / `any_hit`
 #   that count their work.
-# - Measured: in numpy a tree pays from a handful of triangles on, and cuts a hundred thousand tests
-#   per ray to under forty.
+# - Measured: where a tree starts to pay (the crossover chart), and that it cuts a hundred
+#   thousand tests per ray to under forty.
