@@ -13,6 +13,14 @@ and a field (one per returned value, in order) is one of
     {"field": "bvh", "kind": "prop", "check": "bvh_valid", "params": {...}}
     {"field": "stats", "kind": "ignore"}
 
+A close or equal field may also name typical mistakes, so a wrong answer is told *which*
+mistake it looks like (see :func:`autograder.compare.diagnose_close`)::
+
+    "mistakes": [{"value": arr, "says": "you returned the farther of the two roots; ..."}],
+    "negated": "...", "unnormalised": "...", "swapped": "..."   # words for the generic signatures
+
+``value`` is what the mistaken code returns for this case; only public messages are shown.
+
 Special arguments are built where the function runs: ``{"__camera__": {...}}`` (a
 ``Camera``), ``{"__bvh__": {...}}`` (a ``BVH``), ``{"__tri_intersector__": {"v0", "v1",
 "v2"}}`` (a pair intersector over triangles), ``{"__dtype__": "float32"}``.
@@ -48,8 +56,18 @@ def _case(ex, name, args, expect, hint, kwargs=None, weight=1.0, repeat=False):
             "expect": expect, "hint": hint, "weight": weight, "repeat": repeat}
 
 
-def close(field, value, rtol=1e-5, atol=1e-6, either=None, where=None, any_of=None, dtype=None):
+def _named(f, mistakes, says):
+    """Attach typical mistakes (``[(value, says)]``) and the words for generic signatures."""
+    if mistakes:
+        f["mistakes"] = [{"value": np.asarray(v, F64 if f["kind"] == "close" else None), "says": t} for v, t in mistakes]
+    f.update({k: v for k, v in says.items() if v})
+    return f
+
+
+def close(field, value, rtol=1e-5, atol=1e-6, either=None, where=None, any_of=None, dtype=None,
+          mistakes=None, **says):
     f = {"field": field, "kind": "close", "value": np.asarray(value, F64), "rtol": rtol, "atol": atol}
+    _named(f, mistakes, says)
     if either is not None and np.any(either):
         f["either"] = np.asarray(either, bool)
     if where:
@@ -61,8 +79,9 @@ def close(field, value, rtol=1e-5, atol=1e-6, either=None, where=None, any_of=No
     return f
 
 
-def equal(field, value, either=None):
+def equal(field, value, either=None, mistakes=None, **says):
     f = {"field": field, "kind": "equal", "value": np.asarray(value)}
+    _named(f, mistakes, says)
     if either is not None and np.any(either):
         f["either"] = np.asarray(either, bool)
     return f
@@ -134,10 +153,18 @@ def _primary_rays(rng, public):
     for name, cam, w, h, dt in cams:
         xy = truth.pixel_centre_grid(w, h, 1)
         dirs = np.array([truth.camera_direction(cam, w, h, x, y) for x, y in xy])
+        flipped = np.array([truth.camera_direction(cam, w, h, x, h - y) for x, y in xy])
+        square = np.array([truth.camera_direction({**cam, "aspect": 1.0}, w, h, x, y) for x, y in xy])
         org = np.broadcast_to(cam["position"], dirs.shape)
         tol = 1e-6 if dt == "float64" else 2e-6
+        mis = [(flipped, "the image is upside down: pixel rows go top to bottom (y grows downwards), so "
+                         "s_y = (1 - 2y/H) tan(fov/2)"),
+               (square, "the image is stretched sideways: multiply s_x by the aspect ratio (camera.aspect, "
+                        "or W / H when it is None)")]
         out.append(_case(ex, name, [{"__camera__": cam}, w, h], [
-            close("origins", org, 0, tol, dtype=dt), close("directions", dirs, 0, tol, dtype=dt)],
+            close("origins", org, 0, tol, dtype=dt),
+            close("directions", dirs, 0, tol, dtype=dt, mistakes=[m for m in mis if not np.allclose(m[0], dirs)],
+                  unnormalised="return normalize(s_x right + s_y up + forward)")],
             "s_x = (2x/W - 1) tan(fov/2) aspect, s_y = (1 - 2y/H) tan(fov/2) at pixel centres "
             "(x + 0.5, y + 0.5); direction = normalize(s_x right + s_y up + forward); "
             "y grows downwards; return the requested dtype.",
@@ -178,7 +205,8 @@ def _sphere_batch(rng, n, scale=1.0, dtype=F64, t_min=1e-3):
 SPHERE_EDGES = [
     # name, origin, direction, centre, radius, kwargs, expected t, either, hint
     ("head-on hit", (0, 0, 0), (0, 0, -1), (0, 0, -5), 1, {}, 4.0, False,
-     "The nearer root (-b - sqrt(D)) / 2a is the visible hit."),
+     ("The nearer root (-b - sqrt(D)) / 2a is the visible hit.",
+      "The nearer root is the visible hit: the smaller of q/a and c/q, q = -(b' + sign(b') sqrt(b'^2 - a c)).")),
     ("clear miss", (0, 0, 0), (0, 0, -1), (0, 3, -5), 1, {}, INF, False,
      "D < 0 means no intersection: return inf."),
     ("tangent ray", (0, 0, 0), (0, 0, -1), (0, 1, -5), 1, {}, 5.0, True,
@@ -197,6 +225,26 @@ SPHERE_EDGES = [
      "Solve |o + t d - c|^2 = r^2 for the smallest t > t_min."),
 ]
 
+_FAR_ROOT = ("you returned the farther of the two roots; the nearest root ahead of t_min is ",
+             "(-b - sqrt(D)) / 2a when it is > t_min (else the far root (-b + sqrt(D)) / 2a, the exit)",
+             "the smaller of t0 = q/a and t1 = c/q, with q = -(b' + sign(b') sqrt(b'^2 - a c)), b' = oc.d, "
+             "c = oc.oc - r^2, when it is > t_min (else the larger one, the exit); which of q/a and c/q is "
+             "nearer depends on the sign of b', so take np.minimum / np.maximum of the pair")
+_NEAR_ONLY = ("you returned a miss where the near root is not > t_min: a ray that starts inside (or on) the sphere "
+              "hits the far root, the exit; fall back to the far root when the near one is behind t_min")
+
+
+def _sphere_mistakes(o, d, c, r, t_min, t_max, robust):
+    """Wrong answers of two typical mistakes for broadcast rays and spheres: always the far
+    root, and only the near root."""
+    shape = np.broadcast_shapes(np.shape(o), np.shape(c))[:-1]
+    ob, db, cb = (np.broadcast_to(x, shape + (3,)).reshape(-1, 3) for x in (o, d, c))
+    rb = np.broadcast_to(r, shape).reshape(-1)
+    tmax = np.broadcast_to(t_max, shape).reshape(-1)
+    roots = np.array([truth.sphere_roots(ob[i], db[i], cb[i], rb[i]) for i in range(len(ob))]).reshape(-1, 2)
+    inside = lambda t: np.where((t > t_min) & (t < tmax), t, INF).reshape(shape)
+    return [(inside(roots[:, 1]), _FAR_ROOT[0] + _FAR_ROOT[2 if robust else 1]), (inside(roots[:, 0]), _NEAR_ONLY)]
+
 
 def _spheres_common(ex, rng, public, robust):
     out = []
@@ -204,10 +252,13 @@ def _spheres_common(ex, rng, public, robust):
         for name, o, d, c, r, kw, t, either, hint in SPHERE_EDGES:
             if t is None:
                 t = truth.sphere_hit(o, d, c, r, 1e-3, INF)[0]
-            out.append(_case(ex, name, [arr([o]), arr([d]), arr([c]), arr([r])],
-                             [close("t", [t], either=[either])], hint, kwargs=kw, weight=2))
-        out.append(_case(ex, "one ray, shape (3,)", [arr((0, 0, 0)), arr((0, 0, -1)), arr((0, 0, -5)), arr(1.0)],
-                         [close("t", 4.0)], "Broadcast over leading axes: (3,) inputs give a scalar (shape ()) t."))
+            hint = hint[robust] if isinstance(hint, tuple) else hint
+            args = [arr([o]), arr([d]), arr([c]), arr([r])]
+            mis = _sphere_mistakes(*args, kw.get("t_min", 1e-3), kw.get("t_max", INF), robust)
+            out.append(_case(ex, name, args, [close("t", [t], either=[either], mistakes=mis)], hint, kwargs=kw, weight=2))
+        args = [arr((0, 0, 0)), arr((0, 0, -1)), arr((0, 0, -5)), arr(1.0)]
+        out.append(_case(ex, "one ray, shape (3,)", args, [close("t", 4.0, mistakes=_sphere_mistakes(*args, 1e-3, INF, robust))],
+                         "Broadcast over leading axes: (3,) inputs give a scalar (shape ()) t."))
         if robust:
             o, d, c, r = arr([(0.8, 0, 0)], F32), arr([(0, 0, -1)], F32), arr([(0, 0, -1e4)], F32), arr([1.0], F32)
             out.append(_case(ex, "far small sphere, float32", [o, d, c, r],
@@ -220,13 +271,16 @@ def _spheres_common(ex, rng, public, robust):
         o, d = args[0], args[1]
         cs, rs = args[2][:3], args[3][:3]
         t = np.array([[truth.sphere_hit(o[i], d[i], cs[j], rs[j], 1e-3, INF)[0] for j in range(3)] for i in range(4)])
-        out.append(_case(ex, "4 rays x 3 spheres (broadcast)", [o[:, None], d[:, None], cs[None], rs[None]],
-                         [close("t", t)], "Use broadcasting only ((N,1,3) against (1,M,3)); no Python loops."))
+        args = [o[:, None], d[:, None], cs[None], rs[None]]
+        out.append(_case(ex, "4 rays x 3 spheres (broadcast)", args,
+                         [close("t", t, mistakes=_sphere_mistakes(*args, 1e-3, INF, robust))],
+                         "Use broadcasting only ((N,1,3) against (1,M,3)); no Python loops."))
     batches = [(1.0, F64), (1.0, F32)] if public else [(10 ** rng.uniform(-2, 3), [F64, F32][i % 2]) for i in range(LIMITS.hidden_cases)]
     for scale, dt in batches:
         args, t = _sphere_batch(rng, 24, scale, dt)
+        rtol = 1e-4 if dt == F32 else 1e-5
         out.append(_case(ex, f"random rays, scale {scale:.3g}, {np.dtype(dt).name}", args,
-                         [close("t", t, 1e-4 if dt == F32 else 1e-5, 1e-6 * scale)],
+                         [close("t", t, rtol, 1e-6 * scale, mistakes=_sphere_mistakes(*args, 1e-3, INF, robust))],
                          "Random rays and spheres; the nearest root in (t_min, t_max), inf on a miss."))
     return out
 
@@ -250,7 +304,13 @@ def _nearest_sphere(rng, public):
         tt = np.array([[truth.sphere_hit(o[i], d[i], c[j], r[j], 1e-3, tmax[i])[0] for j in range(len(c))] for i in range(len(o))])
         t = tt.min(axis=1) if len(c) else np.full(len(o), INF)
         idx = np.where(np.isfinite(t), np.argmin(tt, axis=1), -1) if len(c) else np.full(len(o), -1)
-        return _case(ex, name, [o, d, c, r], [close("t", t), equal("index", idx)], hint, kwargs=kw, weight=weight)
+        first = np.argmax(np.isfinite(tt), axis=1) if len(c) else np.zeros(len(o), int)
+        t_first = tt[np.arange(len(o)), first] if len(c) else t
+        says = ("that is the first sphere in index order that the ray hits, not the nearest one: take the "
+                "smallest t over all spheres (np.min / np.argmin along the sphere axis)")
+        return _case(ex, name, [o, d, c, r], [close("t", t, mistakes=[(t_first, says)]),
+                                              equal("index", idx, mistakes=[(np.where(np.isfinite(t_first), first, -1), says)])],
+                     hint, kwargs=kw, weight=weight)
 
     if public:
         c = arr([(0, 0, -5), (0, 0, -8), (0, 0.5, -3), (4, 0, -5)])
@@ -269,6 +329,14 @@ def _nearest_sphere(rng, public):
     return out
 
 
+def _normals_field(exp, p, c, r, rtol=1e-5, atol=1e-6):
+    r = np.asarray(r, F64)[..., None]
+    return close("normals", exp, rtol, atol,
+                 mistakes=[(p / r, "the centre was not subtracted: the normal is (p - c) / r, not p / r")],
+                 negated="the normals point inward: the outward normal is (p - c) / r, not (c - p) / r",
+                 unnormalised="divide by the radius once, |p - c| = r so (p - c) / r has unit length")
+
+
 def _sphere_normals(rng, public):
     ex = "sphere_normals"
     out = []
@@ -281,11 +349,13 @@ def _sphere_normals(rng, public):
         p = (c + unit(rng, n) * r[:, None]).astype(dt)
         c, r = c.astype(dt), r.astype(dt)
         exp = np.array([truth.sphere_normal(p[i], c[i], r[i]) for i in range(n)])
-        out.append(_case(ex, f"points on {n} spheres, {np.dtype(dt).name}", [p, c, r], [close("normals", exp, 1e-5, 1e-5)], hint))
+        out.append(_case(ex, f"points on {n} spheres, {np.dtype(dt).name}", [p, c, r],
+                         [_normals_field(exp, p, c, r, 1e-5, 1e-5)], hint))
     if public:
         c = arr((1, 2, 3)); p = arr([(1, 2, 5), (1, 0, 3), (3, 2, 3)])
         out.append(_case(ex, "one sphere of radius 2, many points", [p, c, arr(2.0)],
-                         [close("normals", [(0, 0, 1), (0, -1, 0), (1, 0, 0)])], hint + " Broadcast (3,) and () against (N, 3).", weight=2))
+                         [_normals_field([(0, 0, 1), (0, -1, 0), (1, 0, 0)], p, c, arr(2.0))],
+                         hint + " Broadcast (3,) and () against (N, 3).", weight=2))
     return out
 
 
@@ -312,7 +382,10 @@ def _tri_batch(rng, n, scale=1.0, dtype=F64, t_min=1e-3):
 
 def _tri_fields(t, u, v, either=None, rtol=1e-5, atol=1e-6, dtype=None):
     return [close("t", t, rtol, atol, either=either, dtype=dtype),
-            close("u", u, 1e-4, 1e-5, where="t"), close("v", v, 1e-4, 1e-5, where="t")]
+            close("u", u, 1e-4, 1e-5, where="t",
+                  swapped="u and v are swapped: u is the weight of v1 and v the weight of v2 "
+                          "(hit = (1-u-v) v0 + u v1 + v v2)"),
+            close("v", v, 1e-4, 1e-5, where="t")]
 
 
 TRI = arr([(0, 0, -5), (1, 0, -5), (0, 1, -5)])
@@ -405,6 +478,9 @@ def _intersect_triangle(rng, public):
     return _triangles_common("intersect_triangle", rng, public, watertight=True)
 
 
+_TRI_FLIPPED = "the normals point the other way: take the cross product in that order, (v1 - v0) x (v2 - v0)"
+
+
 def _triangle_normals(rng, public):
     ex = "triangle_normals"
     out = []
@@ -413,13 +489,24 @@ def _triangle_normals(rng, public):
         dt = [F64, F32][k % 2]
         v = (rng.normal(size=(3, 10, 3)) * 10 ** rng.uniform(-1, 2)).astype(dt)
         exp = np.array([truth.triangle_normal(v[0, i], v[1, i], v[2, i]) for i in range(10)])
-        out.append(_case(ex, f"10 triangles, {np.dtype(dt).name}", list(v), [close("normals", exp, 1e-4, 1e-5)], hint))
+        out.append(_case(ex, f"10 triangles, {np.dtype(dt).name}", list(v), [close(
+            "normals", exp, 1e-4, 1e-5, negated=_TRI_FLIPPED,
+            unnormalised="normalize the cross product (its length is twice the triangle's area)")], hint))
     if public:
         v0 = arr([(0, 0, 0), (0, 0, 0), (1, 1, 1)]); v1 = arr([(1, 0, 0), (2, 0, 0), (1, 1, 1)]); v2 = arr([(0, 1, 0), (4, 0, 0), (1, 1, 1)])
         out.append(_case(ex, "xy triangle and two degenerate ones", [v0, v1, v2],
-                         [close("normals", [(0, 0, 1), (0, 0, 0), (0, 0, 0)]), prop("*", "no_nan")],
+                         [close("normals", [(0, 0, 1), (0, 0, 0), (0, 0, 0)], negated=_TRI_FLIPPED), prop("*", "no_nan")],
                          "Degenerate triangles (collinear or repeated vertices) get a zero normal, not NaN.", weight=2))
     return out
+
+
+def _interp_field(exp, n0, n1, n2, u, v, rtol=1e-5, atol=1e-6):
+    """Wrong weights: u on n0 (and 1 - u - v on n1), or u, v on n0, n1 and the rest on n2."""
+    mis = [np.array([truth.interpolate_normal(a[i], b[i], c[i], u[i], v[i]) for i in range(len(u))])
+           for a, b, c in ((n1, n0, n2), (n2, n0, n1))]
+    says = "the weights sit on the wrong normals: 1 - u - v weighs n0, u weighs n1, v weighs n2"
+    return close("normals", exp, rtol, atol, mistakes=[(m, says) for m in mis],
+                 unnormalised="normalise the blend: a mix of unit vectors is shorter than 1")
 
 
 def _interpolate_normals(rng, public):
@@ -434,13 +521,14 @@ def _interpolate_normals(rng, public):
         w = rng.dirichlet([1, 1, 1], size=10)
         u, v = w[:, 1].astype(dt), w[:, 2].astype(dt)
         exp = np.array([truth.interpolate_normal(n0[i], n1[i], n2[i], u[i], v[i]) for i in range(10)])
-        out.append(_case(ex, f"10 hits, {np.dtype(dt).name}", [n0, n1, n2, u, v], [close("normals", exp, 1e-4, 1e-5)],
+        out.append(_case(ex, f"10 hits, {np.dtype(dt).name}", [n0, n1, n2, u, v],
+                         [_interp_field(exp, n0, n1, n2, u, v, 1e-4, 1e-5)],
                          "normalize((1 - u - v) n0 + u n1 + v n2): u weighs n1, v weighs n2; unit length."))
     if public:
         n0, n1, n2 = arr([(1, 0, 0)] * 3), arr([(0, 1, 0)] * 3), arr([(0, 0, 1)] * 3)
         u, v = arr([0, 1, 0.5]), arr([0, 0, 0.5])
         out.append(_case(ex, "at the corners and an edge midpoint", [n0, n1, n2, u, v],
-                         [close("normals", [(1, 0, 0), (0, 1, 0), (0, 0.5 ** 0.5, 0.5 ** 0.5)])],
+                         [_interp_field([(1, 0, 0), (0, 1, 0), (0, 0.5 ** 0.5, 0.5 ** 0.5)], n0, n1, n2, u, v)],
                          "At u = v = 0 the normal is n0, at u = 1 it is n1; normalise the blend.", weight=2))
     return out
 
@@ -465,6 +553,29 @@ def _phong_row(n, v, l, light, albedo, kd, ks, sh):
     return truth.phong(n, v, l, light, albedo, kd, ks, sh)
 
 
+def _phong_mistakes(n, v, l, light, albedo, kd, ks, sh):
+    """Colours that typical mistakes give, per row: R with its sign flipped, Blinn-Phong's half
+    vector, albedo on the specular term, no clamp on N.L."""
+    rows = range(len(n))
+    flipped = [_phong_row(n[i], -v[i], l[i], light[i], albedo[i], kd[i], ks[i], sh[i]) for i in rows]  # (-R).V = R.(-V)
+    diff = np.array([_phong_row(n[i], v[i], l[i], light[i], albedo[i], kd[i], 0, sh[i]) for i in rows])
+    spec = np.array([_phong_row(n[i], v[i], l[i], light[i], albedo[i], 0, ks[i], sh[i]) for i in rows])
+    nl = np.sum(n * l, axis=-1)[:, None]
+    hl = np.linalg.norm(v + l, axis=-1, keepdims=True)
+    h = (v + l) / np.where(hl == 0, 1, hl)
+    blinn = diff + (ks * np.maximum(np.sum(n * h, axis=-1), 0) ** sh)[:, None] * light
+    return [(flipped, "the specular term is that of R = L - 2 (N.L) N: your reflection vector has its sign flipped "
+                      "(it points into the surface, away from the mirror direction of L), so the highlight "
+                      "lands in the wrong place; use R = 2 (N.L) N - L, the mirror image of L about N "
+                      "(R = V when the viewer sits in the mirror direction)"),
+            (diff + spec * albedo, "the highlight is tinted by the albedo: albedo colours only the diffuse term, "
+                                   "the specular term is ks max(R.V, 0)^shininess light"),
+            (blinn, "that is Blinn-Phong (N.H with the half vector H = normalize(L + V)); this exercise is Phong: "
+                    "max(R.V, 0)^shininess with R = 2 (N.L) N - L"),
+            (kd[:, None] * nl * albedo * light + spec, "the diffuse term goes negative where the light is behind "
+                                                          "the surface: clamp it, kd max(N.L, 0)")]
+
+
 def _phong(rng, public):
     ex = "phong"
     out = []
@@ -477,7 +588,9 @@ def _phong(rng, public):
         lc, al = b(light, (rows, 3)), b(albedo, (rows, 3))
         kd_, ks_, sh_ = b(kd, (rows,)), b(ks, (rows,)), b(sh, (rows,))
         exp = np.array([_phong_row(n[i], v[i], l[i], lc[i], al[i], kd_[i], ks_[i], sh_[i]) for i in range(rows)])
-        return _case(ex, name, [n, v, l, light, albedo, kd, ks, sh], [close("colour", exp, 1e-4, 1e-6)], hint, weight=weight)
+        return _case(ex, name, [n, v, l, light, albedo, kd, ks, sh],
+                     [close("colour", exp, 1e-4, 1e-6, mistakes=_phong_mistakes(n, v, l, lc, al, kd_, ks_, sh_))],
+                     hint, weight=weight)
 
     if public:
         N = arr([(0, 0, 1)] * 4)
@@ -487,7 +600,8 @@ def _phong(rng, public):
                       arr([(0.9, 0.2, 0.2)] * 4), 0.7, 0.4, 20, weight=3))
         out.append(mk("light behind the surface", arr([(0, 1, 0)]), arr([(0, 0.6, 0.8)]), arr([(0, -0.6, 0.8)]),
                       (1, 1, 1), (0.5, 0.5, 0.5), 0.8, 0.5, 10, weight=2,
-                      hint="N.L < 0: the light is behind the surface; clamp with max(N.L, 0) (and max(R.V, 0))."))
+                      hint="N.L < 0: the light is behind the surface, so the diffuse term kd max(N.L, 0) is 0; and "
+                           "here R = 2 (N.L) N - L points away from V, so the specular max(R.V, 0)^shininess is 0 too."))
     for k in range(1 if public else LIMITS.hidden_cases):
         n = unit(rng, 12)
         v = unit(rng, 12); v = np.where((np.sum(v * n, 1) < 0)[:, None], -v, v)
@@ -502,7 +616,8 @@ def _offset_fixed(rng, public):
     out = []
     for k in range(1 if public else LIMITS.hidden_cases):
         p = rng.normal(size=(6, 3)); n = unit(rng, 6)
-        out.append(_case(ex, f"default eps {k}", [p, n], [close("points", p + 1e-3 * n, 1e-9, 1e-12)],
+        out.append(_case(ex, f"default eps {k}", [p, n], [close("points", p + 1e-3 * n, 1e-9, 1e-12, mistakes=[
+            (p - 1e-3 * n, "the points moved against the normal: points + eps * normals")])],
                          "points + eps * normals, eps = 0.001 by default."))
     if public:
         p = arr([(0, 0, 0), (1, 2, 3)]); n = arr([(0, 1, 0), (0, 0, -1)])
@@ -539,6 +654,15 @@ def _optics_dirs(rng, n, dt=F64):
     return d[keep].astype(dt), nn[keep].astype(dt)
 
 
+def _reflect_field(exp, d, n, rtol=1e-5, atol=1e-6):
+    dn = np.sum(d.astype(F64) * n, axis=-1, keepdims=True)
+    return close("directions", exp, rtol, atol,
+                 mistakes=[(d + 2 * dn * n, "the component along n doubled instead of flipping: subtract it twice, "
+                                            "r = d - 2 (d.n) n")],
+                 negated="you returned -r = 2 (d.n) n - d, which heads back into the surface; r = d - 2 (d.n) n "
+                         "(the component along n flips, the rest stays)")
+
+
 def _reflect(rng, public):
     ex = "reflect"
     out = []
@@ -547,21 +671,54 @@ def _reflect(rng, public):
         dt = [F64, F32][k % 2]
         d, n = _optics_dirs(rng, 12, dt)
         out.append(_case(ex, f"random directions, {np.dtype(dt).name}", [d, n],
-                         [close("directions", [truth.reflect(d[i], n[i]) for i in range(len(d))], 1e-5, 1e-6)], hint))
+                         [_reflect_field([truth.reflect(d[i], n[i]) for i in range(len(d))], d, n, 1e-5, 1e-6)], hint))
     if public:
         d = arr([(0, 0, -1), (0.6, -0.8, 0)]); n = arr([(0, 0, 1), (0, 1, 0)])
-        out.append(_case(ex, "head-on and 45-ish degrees", [d, n], [close("directions", [(0, 0, 1), (0.6, 0.8, 0)])], hint, weight=2))
+        out.append(_case(ex, "head-on and 45-ish degrees", [d, n], [_reflect_field([(0, 0, 1), (0.6, 0.8, 0)], d, n)], hint, weight=2))
     return out
 
 
 def _refract_case(name, d, n, eta, hint, weight=1.0, either_margin=0.0):
-    rows = [truth.refract(d[i], n[i], np.broadcast_to(eta, (len(d),))[i]) for i in range(len(d))]
+    etas = np.broadcast_to(eta, (len(d),))
+    rows = [truth.refract(d[i], n[i], etas[i]) for i in range(len(d))]
     dirs = np.array([r[0] for r in rows]); tir = np.array([r[1] for r in rows])
     either = np.array([r[2] <= either_margin for r in rows])
-    fd = close("directions", dirs, 1e-4, 1e-5)
+    fd = close("directions", dirs, 1e-4, 1e-5, mistakes=_refract_mistakes(d, n, etas, dirs, tir),
+               negated="the wrong components have the opposite sign: the refracted ray must go on through the "
+                       "surface, against n; n faces the incoming ray (d.n < 0), so cos_i = -d.n > 0")
     if np.any(either):
         fd["where_not"] = either
     return _case("refract", name, [d, n, eta], [fd, equal("tir", tir, either)], hint, weight=weight)
+
+
+def _angle(a, b):
+    """Degrees between a and b."""
+    c = np.sum(a * b) / (np.linalg.norm(a) * np.linalg.norm(b))
+    return float(np.degrees(np.arccos(np.clip(c, -1, 1))))
+
+
+def _refract_mistakes(d, n, etas, dirs, tir):
+    """Directions of typical mistakes: eta inverted (n2 / n1), and the incoming direction
+    passed through under total internal reflection."""
+    d64, n64 = d.astype(F64), n.astype(F64)
+    rows = [truth.refract(d[i], n[i], 1 / F64(etas[i])) for i in range(len(d))]
+    inv, inv_tir = np.array([r[0] for r in rows]), np.array([r[1] for r in rows])
+    differ = np.flatnonzero((np.abs(inv - dirs).max(axis=-1) > 1e-6) & ~tir & ~inv_tir)
+    if np.all(etas < 1):
+        way = "entering the denser medium (eta = n1 / n2 < 1) the ray must bend toward the normal; yours bends away from it"
+    elif np.all(etas > 1):
+        way = "leaving the denser medium (eta = n1 / n2 > 1) the ray must bend away from the normal; yours bends toward it"
+    else:
+        way = "entering glass it must bend toward the normal and leaving glass away from it"
+    if len(differ):
+        i = differ[0]
+        way += (f" (at {_angle(-d64[i], n64[i]):.1f} degrees of incidence: expected {_angle(dirs[i], -n64[i]):.1f} "
+                f"degrees from -n, got {_angle(inv[i], -n64[i]):.1f})")
+    eta_text = ("the ray bends the wrong way, as with eta inverted (n2 / n1): " + way +
+                "; eta = n1 / n2 is the index of the medium the ray comes from over the one it enters (air to glass 1 / 1.5)")
+    return [(inv, eta_text),
+            (np.where(tir[:, None], d64, dirs), "under total internal reflection you returned the incoming direction d: "
+                                                 "return the mirror direction reflect(d, n) there (and tir = True)")]
 
 
 def _refract(rng, public):
@@ -600,7 +757,14 @@ def _fresnel_like(ex, fn, rng, public):
 
     def mk(name, cos_i, n1, n2, weight=1.0):
         exp = [fn(c, n1, n2)[0] for c in cos_i]
-        return _case(ex, name, [arr(cos_i), n1, n2], [close("reflectance", exp, 1e-5, 1e-6)], hint, weight=weight)
+        mis = [([fn(c, n2, n1)[0] for c in cos_i], "that is the reflectance with n1 and n2 swapped: n1 is the "
+                                                  "medium the ray comes from, n2 the one it enters")]
+        if ex == "schlick":
+            r0 = ((n1 - n2) / (n1 + n2)) ** 2
+            mis.insert(0, (r0 + (1 - r0) * (1 - arr(cos_i)) ** 5, "that is Schlick with the incident cosine; leaving "
+                                                                   "glass (n1 > n2) use cos of the transmitted angle, "
+                                                                   "and 1 under total internal reflection"))
+        return _case(ex, name, [arr(cos_i), n1, n2], [close("reflectance", exp, 1e-5, 1e-6, mistakes=mis)], hint, weight=weight)
 
     if public:
         crit_cos = math.sqrt(1 - (1 / 1.5) ** 2)
@@ -630,19 +794,20 @@ def _safe_inverse(rng, public):
     ex = "safe_inverse"
     out = []
     hint = "1 / d, with +inf for 0.0 and -inf for -0.0 (np.divide with where=, or np.errstate); keep the dtype."
+    signed = "the sign of zero was lost: 1 / -0.0 is -inf (plain 1 / d under np.errstate keeps it; np.where(d == 0, inf, ...) does not)"
     if public:
         d = arr([(0.0, -0.0, 2.0), (-4.0, 0.5, -0.0), (1e-3, -1e-3, 3.0)])
         for dt in (F64, F32):
             dd = d.astype(dt)
             exp = np.array([[truth.inverse(x, dt) for x in row] for row in dd])
             out.append(_case(ex, f"zeros of both signs, {np.dtype(dt).name}", [dd],
-                             [close("inverse", exp, 1e-6, 0, dtype=np.dtype(dt).name)], hint, weight=2))
+                             [close("inverse", exp, 1e-6, 0, dtype=np.dtype(dt).name, negated=signed)], hint, weight=2))
     for k in range(1 if public else LIMITS.hidden_cases):
         dd = unit(rng, 8)
         dd[rng.random((8, 3)) < 0.3] = 0.0
         dd[rng.random((8, 3)) < 0.15] = -0.0
         exp = np.array([[truth.inverse(x, F64) for x in row] for row in dd])
-        out.append(_case(ex, f"random directions with zeros {k}", [dd], [close("inverse", exp, 1e-6, 0)], hint))
+        out.append(_case(ex, f"random directions with zeros {k}", [dd], [close("inverse", exp, 1e-6, 0, negated=signed)], hint))
     return out
 
 

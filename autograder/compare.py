@@ -146,10 +146,7 @@ def check_close(spec, got, fields, expected_all) -> tuple[bool, str]:
     cands = [exp] + [np.asarray(a, np.float64) for a in spec.get("any_of", [])]
     ok = np.zeros(exp.shape, bool)
     for e in cands:
-        fin = np.isfinite(e)
-        with np.errstate(invalid="ignore", over="ignore"):
-            close = np.abs(g - np.where(fin, e, 0)) <= spec["atol"] + spec["rtol"] * np.abs(np.where(fin, e, 0))
-        ok |= np.where(fin, np.isfinite(g) & close, g == e)
+        ok |= _close_to(g, e, spec)
     either = np.asarray(spec.get("either", np.zeros(exp.shape, bool)), bool)
     ok |= either & np.isposinf(g)
     bad = mask & ~ok
@@ -158,7 +155,95 @@ def check_close(spec, got, fields, expected_all) -> tuple[bool, str]:
     idx = tuple(np.argwhere(bad)[0])
     n, m = int(bad.sum()), int(mask.sum())
     lead = f"{name}: {n} of {m} values wrong" if m > 1 else f"{name}: wrong"
-    return False, f"{lead}{_where(idx)}: expected {fmt(exp[idx])}, got {fmt(g[idx])}"
+    return False, f"{lead}{_where(idx)}: expected {fmt(exp[idx])}, got {fmt(g[idx])}" + _said(diagnose_close(spec, g, exp, bad))
+
+
+def _said(diagnosis: str) -> str:
+    return f" — {diagnosis}" if diagnosis else ""
+
+
+def _close_to(g, e, spec) -> np.ndarray:
+    """Elementwise: ``g`` within the field's tolerance of ``e`` (an infinity must match exactly)."""
+    e = np.asarray(e, np.float64)
+    fin = np.isfinite(e)
+    with np.errstate(invalid="ignore", over="ignore"):
+        close = np.abs(g - np.where(fin, e, 0)) <= spec["atol"] + spec["rtol"] * np.abs(np.where(fin, e, 0))
+    return np.where(fin, np.isfinite(g) & close, g == e)
+
+
+# ---------------------------------------------------------------- naming the mistake
+
+def _safe(fn):
+    """Naming a mistake is a courtesy: it must never turn a wrong answer into a crash."""
+    def wrapped(*a):
+        try:
+            return fn(*a)
+        except Exception:
+            return ""
+    wrapped.__doc__, wrapped.__name__ = fn.__doc__, fn.__name__
+    return wrapped
+
+
+def _matches_mistake(spec, g, bad, close) -> str:
+    """The ``says`` of the first of the case's ``mistakes`` (wrong answers a typical mistake
+    gives) that every wrong value equals."""
+    for m in spec.get("mistakes", ()):
+        v = np.asarray(m["value"])
+        if v.shape == g.shape and np.all(close(g, v)[bad]):
+            return m["says"]
+    return ""
+
+
+@_safe
+def diagnose_close(spec, g, exp, bad) -> str:
+    """Name the mistake behind the wrong values ``g[bad]`` from how they differ from ``exp``:
+    a known wrong answer of the case, the expected value negated, or a unit vector that points
+    the right way with the wrong length. '' when nothing fits."""
+    said = _matches_mistake(spec, g, bad, lambda a, b: _close_to(a, b, spec))
+    if said:
+        return said
+    with np.errstate(invalid="ignore", over="ignore"):
+        if np.all(exp[bad] != 0) and np.all(_close_to(g, -exp, spec)[bad]):
+            return spec.get("negated", "every wrong value is the expected one with its sign flipped")
+        if exp.ndim >= 1 and exp.shape[-1] == 3:
+            rows = bad.any(axis=-1)
+            er, gr = exp[rows], g[rows]
+            en, gn = np.linalg.norm(er, axis=-1), np.linalg.norm(gr, axis=-1)
+            if (np.all(np.isfinite(gr)) and np.all(np.abs(en - 1) < 1e-6) and np.all(gn > 0)
+                    and np.all(np.sum(gr * er, axis=-1) / gn > 1 - 1e-6)):
+                return (f"it points the right way but has length {gn[0]:.6g}, not 1: "
+                        + spec.get("unnormalised", "normalise it"))
+    return ""
+
+
+@_safe
+def diagnose_equal(spec, g, exp, bad) -> str:
+    said = _matches_mistake(spec, g, bad, lambda a, b: a == b)
+    if said:
+        return said
+    if exp.dtype.kind == "b" and np.all(bad) and exp.any() and not exp.all():
+        return "every answer is the opposite of the expected one (the test is inverted)"
+    return ""
+
+
+@_safe
+def diagnose_swap(case, fields, failed) -> str:
+    """Two failing fields of the same shape whose values are each other's expected ones (u and
+    v swapped ...); the words are the field's ``swapped``."""
+    specs = {s["field"]: s for s in case["expect"] if s["kind"] == "close" and s["field"] in failed}
+    names = list(specs)
+    for i, a in enumerate(names):
+        for b in names[i + 1:]:
+            ea, eb = (np.asarray(specs[k]["value"], np.float64) for k in (a, b))
+            ga, gb = (np.asarray(fields.get(k), np.float64) for k in (a, b))
+            if not (ea.shape == eb.shape == ga.shape == gb.shape) or np.allclose(ea, eb):
+                continue
+            fin = np.isfinite(ea) & np.isfinite(eb)
+            if not fin.any():
+                continue
+            if np.all((_close_to(ga, eb, specs[a]) & _close_to(gb, ea, specs[b]))[fin]):
+                return specs[a].get("swapped") or specs[b].get("swapped") or f"{a} and {b} are swapped"
+    return ""
 
 
 def check_equal(spec, got, fields, expected_all) -> tuple[bool, str]:
@@ -182,7 +267,7 @@ def check_equal(spec, got, fields, expected_all) -> tuple[bool, str]:
     idx = tuple(np.argwhere(bad)[0])
     n, m = int(bad.sum()), bad.size
     lead = f"{name}: {n} of {m} values wrong" if m > 1 else f"{name}: wrong"
-    return False, f"{lead}{_where(idx)}: expected {fmt(exp[idx])}, got {fmt(g[idx])}"
+    return False, f"{lead}{_where(idx)}: expected {fmt(exp[idx])}, got {fmt(g[idx])}" + _said(diagnose_equal(spec, g, exp, bad))
 
 
 # ---------------------------------------------------------------- property checks
@@ -447,6 +532,7 @@ def compare_case(case: dict, fields: dict[str, Any] | None, error: str | None = 
     partial = EXERCISES[case["exercise"]].partial
     expected_all = {s["field"]: np.asarray(s["value"]) for s in case["expect"] if "value" in s}
     results, messages, info = [], [], list(notes or [])
+    failed = set()
     for spec in case["expect"]:
         kind, name = spec["kind"], spec["field"]
         if kind == "ignore":
@@ -474,8 +560,16 @@ def compare_case(case: dict, fields: dict[str, Any] | None, error: str | None = 
         except Exception as exc:  # a malformed output must never crash grading
             ok, msg = False, f"{name}: could not be checked ({type(exc).__name__}: {exc})"
         results.append(ok)
+        if not ok:
+            failed.add(name)
         if msg:
             messages.append(msg)
+    if len(failed) > 1:
+        swap = diagnose_swap(case, fields, failed)
+        if swap:  # said once, after the first of the two fields' messages
+            k = next((i for i, m in enumerate(messages) if m.split(":")[0] in failed), None)
+            if k is not None:
+                messages[k] += f" — {swap}"
     if not results:
         score = 1.0
     elif partial:

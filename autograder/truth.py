@@ -73,13 +73,26 @@ def camera_direction(cam: dict, width: int, height: int, sx: float, sy: float) -
 
 # ---------------------------------------------------------------- spheres
 
-def sphere_hit(o, d, c, r, t_min, t_max):
-    """Nearest root in (t_min, t_max) of |o + t d - c|^2 = r^2; (t or inf, margin)."""
+def _sphere_quadratic(o, d, c, r):
+    """a, b' (= b / 2), b'^2 - a c and the scale a r^2 of |o + t d - c|^2 = r^2."""
     o, d, c, r = _v(o), _v(d), _v(c), _m(r)
     oc = _sub(o, c)
     a, b, cc = _dot(d, d), _dot(oc, d), _dot(oc, oc) - r * r
-    disc = b * b - a * cc
-    scale = a * r * r
+    return a, b, b * b - a * cc, a * r * r
+
+
+def sphere_roots(o, d, c, r) -> tuple[float, float]:
+    """Both roots (near, far) of |o + t d - c|^2 = r^2, whatever their sign; (inf, inf) if none."""
+    a, b, disc, _ = _sphere_quadratic(o, d, c, r)
+    if disc < 0:
+        return INF, INF
+    s = mp.sqrt(disc)
+    return float((-b - s) / a), float((-b + s) / a)
+
+
+def sphere_hit(o, d, c, r, t_min, t_max):
+    """Nearest root in (t_min, t_max) of |o + t d - c|^2 = r^2; (t or inf, margin)."""
+    a, b, disc, scale = _sphere_quadratic(o, d, c, r)
     if disc < 0:
         return INF, float(-disc / scale)
     s = mp.sqrt(disc)
