@@ -192,3 +192,15 @@ def test_check_image_references_exist_and_have_a_maker():
             f"{name} (used by {chapters}): no maker in tools/references.py MAKERS"
     for name, (key, maker) in references.MAKERS.items():
         assert callable(maker) and (references.OUT / name).is_file(), name
+
+
+def test_default_run_collects_shipped_and_solved_notebooks(request):
+    """A plain ``pytest`` (the README's command) must run every chapter twice: as shipped and solved."""
+    if request.config.args_source != pytest.Config.ArgsSource.TESTPATHS:
+        pytest.skip("only meaningful for a plain `pytest` run over the default paths")
+    notebooks = {Path(str(item.fspath)).relative_to(ROOT) for item in request.session.items
+                 if str(item.fspath).endswith(".ipynb")}
+    shipped = {p.parent.name for p in notebooks if p.parts[0] == "chapters"}
+    solved = {p.parent.name for p in notebooks if p.parts[:2] == ("build", "solved")}
+    assert shipped == set(CHAPTERS), f"shipped notebooks collected: {sorted(shipped)}"
+    assert solved == set(CHAPTERS), f"solved notebooks collected: {sorted(solved)}"
