@@ -34,16 +34,17 @@ def intersect_aabb(origins: Array, inv_directions: Array, box_min: Array, box_ma
     distance scaled by ``1 + 2 gamma(3)`` (Ize 2013) so rays grazing an edge are not missed.
     Takes precomputed ``inv_directions = 1 / d`` (``inf`` for zero components)."""
     # The sign bit of 1/d says which plane of each slab the ray meets first (-0.0 -> -inf
-    # counts as negative), so no min/max of the two planes is needed.
+    # counts as negative), so no min/max of the two planes is needed. (Selecting the two
+    # distances, not the planes, keeps every array the same shape: faster for broadcast boxes.)
     negative = np.signbit(inv_directions)
-    near = np.where(negative, box_max, box_min)
-    far = np.where(negative, box_min, box_max)
     with np.errstate(invalid="ignore"):
         # A zero component with the origin on that slab's plane gives 0 * inf = NaN.
         # The ray then lies in the plane, inside the closed slab, so that axis must not
         # limit the interval: np.fmax / np.fmin skip NaN, which does exactly that.
-        t_near = (near - origins) * inv_directions
-        t_far = (far - origins) * inv_directions
+        t_min_plane = (box_min - origins) * inv_directions
+        t_max_plane = (box_max - origins) * inv_directions
+    t_near = np.where(negative, t_max_plane, t_min_plane)
+    t_far = np.where(negative, t_min_plane, t_max_plane)
     t_enter = np.fmax(np.fmax(np.fmax(t_near[..., 0], t_near[..., 1]), t_near[..., 2]), t_min)
     t_exit = np.fmin(np.fmin(t_far[..., 0], t_far[..., 1]), t_far[..., 2])
     # Each t carries at most 3 roundings (subtract, multiply, and 1/d); widening the exit

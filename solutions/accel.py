@@ -17,9 +17,10 @@ from .validate import as_directions, as_vectors
 
 # Measured (2 shared cores, numpy 2.4, 320x240 primary rays at random triangle soups) with:
 #   python -c "from solutions.accel import measure_crossover; measure_crossover()"
-# The BVH won from 4 triangles on (one ray-triangle test costs ~0.4 us in numpy, a box
-# test ~0.1 us, and rays missing the root box test nothing); brute force only at 1-2.
-BRUTE_FORCE_MAX_TRIANGLES = 2
+# After the axis-major gathers the BVH won at every size, from 1 triangle on (best of 5:
+# 31 ms against 47 ms at 1, 79 against 87 at 2, 106 against 131 at 4); brute force is kept
+# for a single triangle, where a tree has nothing to split.
+BRUTE_FORCE_MAX_TRIANGLES = 1
 
 _PAIRS_PER_CHUNK = 1 << 20  # brute force: rays x triangles tested per numpy call
 
@@ -39,8 +40,9 @@ class MeshIntersector:
         self.mesh = mesh
         self.method = method
         v0, v1, v2 = mesh.triangles()
-        self._corners = np.concatenate([v0, v1, v2], axis=1)  # (F, 9): one row per face
-        n_faces = len(self._corners)
+        # (9, F): the corners of every face, axis-major (see _pair_intersector)
+        self._corners = np.ascontiguousarray(np.concatenate([v0, v1, v2], axis=1).T)
+        n_faces = self._corners.shape[1]
         if accel == "auto":
             accel = "brute" if n_faces <= BRUTE_FORCE_MAX_TRIANGLES else "bvh"
         self.accel = accel
@@ -57,14 +59,20 @@ class MeshIntersector:
         return intersect_triangle(origins, directions, v0, v1, v2, t_min=t_min, t_max=t_max)
 
     def _pair_intersector(self, origins, directions, t_min):
+        # Gathered axis-major, (3, K) and (9, K), then viewed as (K, 3): each coordinate of
+        # the pairs is contiguous, which the kernels' arithmetic runs much faster on. (The
+        # copies also matter for broadcast origins, one camera position for all rays: np.take
+        # from a non-contiguous array copies all of it first, at every call.)
+        origins, directions = origins.T.copy(), directions.T.copy()
+
         def intersect(ray, face):
-            return self._test(np.take(origins, ray, axis=0), np.take(directions, ray, axis=0),
-                              np.take(self._corners, face, axis=0), t_min)
+            return self._test(np.take(origins, ray, axis=1).T, np.take(directions, ray, axis=1).T,
+                              np.take(self._corners, face, axis=1).T, t_min)
         return intersect
 
     def _brute(self, origins, directions, t_min, t_max):
         """Every ray against every face, in chunks of rays: ``(t, face, u, v)``."""
-        n_rays, n_faces = len(origins), len(self._corners)
+        n_rays, n_faces = len(origins), self._corners.shape[1]
         t = np.full(n_rays, np.inf, dtype=origins.dtype)
         face = np.full(n_rays, -1, dtype=np.intp)
         u, v = np.zeros_like(t), np.zeros_like(t)

@@ -84,7 +84,7 @@ def build_bvh(prim_min: Array, prim_max: Array, method: str = "sah", leaf_size: 
             break
         if in_leaf.any():  # primitives in leaves are done
             keep = np.flatnonzero(~in_leaf)
-            prims, data, seg = prims[keep], data[:, keep], seg[keep]
+            prims, data, seg = prims[keep], np.take(data, keep, axis=1), seg[keep]
         lo, hi, centroid = data[0:3], data[3:6], data[6:9]
         seg = (np.cumsum(~is_leaf) - 1)[seg]
         n, nodes = n[~is_leaf], np.arange(n_split)
@@ -98,29 +98,29 @@ def build_bvh(prim_min: Array, prim_max: Array, method: str = "sah", leaf_size: 
         n_bins = int(min(bins, max(2, np.ceil(n.mean()))))
         scale = n_bins / np.where(axis_len > 0, axis_len, 1)
         prim_axis = axis[seg]
-        coord = np.where(prim_axis == 0, centroid[0], np.where(prim_axis == 1, centroid[1], centroid[2]))
+        coord = np.take_along_axis(centroid, prim_axis[None], axis=0)[0]
         b = np.minimum(((coord - axis_min[seg]) * scale[seg]).astype(np.intp), n_bins - 1)
         key = b * n_split + seg  # bin-major: row k holds bin k of every node
         count = np.bincount(key, minlength=n_bins * n_split).reshape(n_bins, n_split)
-        bin_min = np.full((3, n_bins * n_split), np.inf, dtype=lo.dtype)
-        bin_max = np.full((3, n_bins * n_split), -np.inf, dtype=lo.dtype)
-        for d in range(3):
-            np.minimum.at(bin_min[d], key, lo[d])
-            np.maximum.at(bin_max[d], key, hi[d])
-        bin_min = bin_min.reshape(3, n_bins, n_split)
-        bin_max = bin_max.reshape(3, n_bins, n_split)
-
-        # Candidate split k (1 .. n_bins-1) sends bins [0, k) left and [k, n_bins) right.
-        # Sweeping prefix and suffix unions gives both children's boxes for every k at once.
-        left_min = np.minimum.accumulate(bin_min, axis=1)[:, :-1]
-        left_max = np.maximum.accumulate(bin_max, axis=1)[:, :-1]
-        right_min = np.minimum.accumulate(bin_min[:, ::-1], axis=1)[:, -2::-1]
-        right_max = np.maximum.accumulate(bin_max[:, ::-1], axis=1)[:, -2::-1]
         n_left = np.cumsum(count, axis=0)[:-1]
         n_right = n - n_left
-        if method == "median":
+        if method == "median":  # only counts are needed; child boxes are reduced below
             cost = np.abs(n_left - n / 2)
-        else:  # surface area heuristic: half areas of the children times their counts
+        else:
+            bin_min = np.full((3, n_bins * n_split), np.inf, dtype=lo.dtype)
+            bin_max = np.full((3, n_bins * n_split), -np.inf, dtype=lo.dtype)
+            for d in range(3):
+                np.minimum.at(bin_min[d], key, lo[d])
+                np.maximum.at(bin_max[d], key, hi[d])
+            bin_min = bin_min.reshape(3, n_bins, n_split)
+            bin_max = bin_max.reshape(3, n_bins, n_split)
+            # Candidate split k (1 .. n_bins-1) sends bins [0, k) left and [k, n_bins) right.
+            # Sweeping prefix and suffix unions gives both children's boxes for every k at once.
+            left_min = np.minimum.accumulate(bin_min, axis=1)[:, :-1]
+            left_max = np.maximum.accumulate(bin_max, axis=1)[:, :-1]
+            right_min = np.minimum.accumulate(bin_min[:, ::-1], axis=1)[:, -2::-1]
+            right_max = np.maximum.accumulate(bin_max[:, ::-1], axis=1)[:, -2::-1]
+            # Surface area heuristic: half areas of the children times their counts.
             with np.errstate(invalid="ignore"):  # an empty side's box is inf - inf
                 ext_l, ext_r = left_max - left_min, right_max - right_min
                 area_l = ext_l[0] * ext_l[1] + ext_l[1] * ext_l[2] + ext_l[2] * ext_l[0]
@@ -129,9 +129,6 @@ def build_bvh(prim_min: Array, prim_max: Array, method: str = "sah", leaf_size: 
         cost = np.where((n_left > 0) & (n_right > 0), cost, np.inf)
         k = np.argmin(cost, axis=0)
         go_right = b > k[seg]
-        # Children of node j are 2j (left) and 2j+1 (right) in the next level.
-        child_min = np.stack([left_min[:, k, nodes], right_min[:, k, nodes]]).transpose(2, 0, 1).reshape(-1, 3)
-        child_max = np.stack([left_max[:, k, nodes], right_max[:, k, nodes]]).transpose(2, 0, 1).reshape(-1, 3)
 
         # All centroids in one bin (equal centroids, duplicates, a few large primitives):
         # split in half by count, in the order of the centroids along the axis.
@@ -142,12 +139,25 @@ def build_bvh(prim_min: Array, prim_max: Array, method: str = "sah", leaf_size: 
             per_node = np.bincount(seg[stuck], minlength=n_split)
             rank = np.arange(stuck.size) - (np.cumsum(per_node) - per_node)[seg[stuck]]
             go_right[stuck] = rank >= n[seg[stuck]] // 2
-            children = 2 * seg[stuck] + go_right[stuck]
-            redo = np.repeat(stuck_node, 2)
-            child_min[redo], child_max[redo] = np.inf, -np.inf
+
+        # Children of node j are 2j (left) and 2j+1 (right) in the next level. Their boxes come
+        # from the sweeps (SAH), or from a reduction over their primitives (median, stuck nodes).
+        children = 2 * seg + go_right
+        if method == "median":
+            child_min = np.full((2 * n_split, 3), np.inf, dtype=lo.dtype)
+            child_max = np.full((2 * n_split, 3), -np.inf, dtype=lo.dtype)
+            redo = slice(None)
+        else:
+            child_min = np.stack([left_min[:, k, nodes], right_min[:, k, nodes]]).transpose(2, 0, 1).reshape(-1, 3)
+            child_max = np.stack([left_max[:, k, nodes], right_max[:, k, nodes]]).transpose(2, 0, 1).reshape(-1, 3)
+            redo = np.flatnonzero(stuck_node[seg])
+            child_min[np.repeat(stuck_node, 2)], child_max[np.repeat(stuck_node, 2)] = np.inf, -np.inf
+        if method == "median" or stuck_node.any():
+            child_min, child_max = child_min.T.copy(), child_max.T.copy()  # (3, children): rows contiguous
             for d in range(3):
-                np.minimum.at(child_min[:, d], children, lo[d, stuck])
-                np.maximum.at(child_max[:, d], children, hi[d, stuck])
+                np.minimum.at(child_min[d], children[redo], lo[d, redo])
+                np.maximum.at(child_max[d], children[redo], hi[d, redo])
+            child_min, child_max = child_min.T, child_max.T
 
         seg = 2 * seg + go_right
         n = np.bincount(seg, minlength=2 * n_split)
@@ -195,9 +205,11 @@ def closest_hit(bvh: BVH, origins: Array, directions: Array, intersect: PairInte
     best_v = np.zeros(n_rays, dtype=origins.dtype)
     stats = TraversalStats(np.zeros(n_rays, dtype=np.int64), np.zeros(n_rays, dtype=np.int64))
     is_leaf = bvh.left < 0
-    # Rows to gather per ray and per node (np.take on rows is much faster than a[index]).
-    ray_rows = np.concatenate([origins, inv], axis=1)
-    node_rows = np.concatenate([bvh.bounds_min, bvh.bounds_max], axis=1)
+    # Columns to gather per ray and per node: origin and 1/d, box min and max (6 rows each).
+    # np.take is much faster than a[index], and in this axis-major layout each coordinate
+    # of a gathered batch is contiguous, which the slab test's arithmetic runs faster on.
+    ray_cols = np.concatenate([origins, inv], axis=1).T.copy()
+    node_cols = np.concatenate([bvh.bounds_min, bvh.bounds_max], axis=1).T.copy()
 
     # A ray's stack never holds more than one node per level plus one. The stacks of all
     # rays are one flat array: entry h of ray slot s is at s * width + h.
@@ -258,9 +270,9 @@ def closest_hit(bvh: BVH, origins: Array, directions: Array, intersect: PairInte
                 ray, child = active[inner], bvh.left[node[inner]]
                 k = len(ray)
                 pair_rays = np.concatenate([ray, ray])
-                r = np.take(ray_rows, pair_rays, axis=0)
-                b = np.take(node_rows, np.concatenate([child, child + 1]), axis=0)
-                hit, t_enter, _ = intersect_aabb(r[:, :3], r[:, 3:], b[:, :3], b[:, 3:], t_min,
+                r = np.take(ray_cols, pair_rays, axis=1)
+                b = np.take(node_cols, np.concatenate([child, child + 1]), axis=1)
+                hit, t_enter, _ = intersect_aabb(r[:3].T, r[3:].T, b[:3].T, b[3:].T, t_min,
                                                  np.take(best_t, pair_rays))
                 stats.nodes_visited[ray] += 2
                 t_enter = np.where(hit, t_enter, np.inf)

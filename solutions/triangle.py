@@ -93,7 +93,8 @@ def intersect_triangle(origins: Array, directions: Array, v0: Array, v1: Array, 
 
     det = U + V + W
     hit = (((U >= 0) & (V >= 0) & (W >= 0)) | ((U <= 0) & (V <= 0) & (W <= 0))) & (det != 0)
-    hit &= np.any(cross(v1 - v0, v2 - v0) != 0, axis=-1)   # zero-area triangles never hit
+    normal = cross(v1 - v0, v2 - v0)
+    hit &= (normal[..., 0] != 0) | (normal[..., 1] != 0) | (normal[..., 2] != 0)  # zero-area: no hit
     T = U * (sz * a[..., 2]) + V * (sz * b[..., 2]) + W * (sz * c[..., 2])
 
     # t = T / det; test t_min < t < t_max as T * sign(det) against t_min |det| and t_max |det|.

@@ -59,3 +59,17 @@ def test_bad_arguments():
         MeshIntersector(mesh, accel="kdtree")
     with pytest.raises(ValueError, match="method"):
         MeshIntersector(mesh, method="plucker")
+
+
+def test_broadcast_origins_match_copies():
+    """Primary rays share one origin, often as a read-only broadcast view (stride 0)."""
+    mesh = make_mesh("icosphere", subdivisions=2)
+    rng = np.random.default_rng(2)
+    d = rng.uniform(-0.3, 0.3, (400, 3)) - [0.0, 0.0, 3.0]
+    o = np.broadcast_to(np.array([0.0, 0.0, 3.0]), d.shape)
+    mi = MeshIntersector(mesh, accel="bvh")
+    t, face, u, v = mi.closest(o, d)
+    t2, face2, u2, v2 = mi.closest(o.copy(), d)
+    assert np.isfinite(t).sum() > 100
+    assert np.array_equal(t, t2) and np.array_equal(face, face2) and np.array_equal(u, u2)
+    assert np.array_equal(mi.occluded(o, d, t_max=2.5), mi.occluded(o.copy(), d, t_max=2.5))
