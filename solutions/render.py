@@ -245,11 +245,14 @@ def _article_t(h, D, a, t_min, t_max=None):
 def _pair_t(P: _Prepared, o, d, ray, sph, t_max):
     """Distance along ray ``ray[i]`` to sphere ``sph[i]`` in ``(t_min, t_max[i])``, ``inf``
     if none: the article's quadratic on ``oc = o - c`` as it writes it, or
-    ``sphere.intersect_sphere`` (robust)."""
-    ok, dk = _take(o, ray), _take(d, ray)
+    ``sphere.intersect_sphere`` (robust). ``o`` is (3, N), or (3,) for rays from one point."""
+    dk, ck = _take(d, ray), _take(P.CT, sph)
     if not P.article:
-        return intersect_sphere(ok.T, dk.T, P.centers[sph], P.radii[sph], P.t_min, t_max)
-    ok -= _take(P.CT, sph)                           # oc
+        # (K, 3) views of (3, K) arrays: with every operand in the same memory layout numpy
+        # stays on its contiguous loops (mixing layouts made this test ~1.5x slower)
+        ok = o if o.ndim == 1 else _take(o, ray).T
+        return intersect_sphere(ok, dk.T, ck.T, P.radii[sph], P.t_min, t_max)
+    ok = o[:, None] - ck if o.ndim == 1 else _take(o, ray) - ck   # oc
     h = -_dot(ok, dk)
     a = _dot(dk, dk)
     D = h * h
@@ -267,8 +270,8 @@ def _sphere_hits(P: _Prepared, o, d, o_const, t_max=None):
     tk = None if t_max is None else t_max.take(ray)
     if P.article:
         return k, ray, _article_t(h, D, a.take(ray), P.t_min, tk)
-    oo = np.broadcast_to(o_const[:, None], d.shape) if o_const is not None else o
-    return k, ray, _pair_t(P, oo, d, ray, k // n, np.inf if tk is None else tk)
+    return k, ray, _pair_t(P, o_const if o_const is not None else o, d, ray, k // n,
+                           np.inf if tk is None else tk)
 
 
 def _spheres_nearest(P: _Prepared, o, d, o_const):
@@ -298,6 +301,26 @@ def _shadow_cones(P: _Prepared, li: int, offset: float):
     return np.where(sin < 1, cos, -2.0)[:, None]
 
 
+def _in_reach(P: _Prepared, li: int, offset: float, cos, sph, t_max):
+    """Which shadow-ray x sphere pairs inside a shadow cone (:func:`_shadow_cones`) can be
+    blocked before the ray ends, given ``cos`` (the ray's cosine to the cone's axis) and
+    ``t_max`` (the distance from its hit point to the light).
+
+    Seen from light ``li`` the ray runs back along a line at most ``offset`` beside it and
+    ends at most ``t_max + offset`` along it. The sphere widened by ``offset`` covers that
+    line from ``s - h`` to ``s + h``, with ``s = dist cos`` and
+    ``h^2 = (r + offset)^2 - dist^2 + s^2``: the sphere can block only if
+    ``s - h <= t_max + offset``. This drops, e.g., the ground under a lit object: its shadow
+    cone holds nearly every shadow ray, but it lies beyond the ray's start. Widened by
+    1e-9 of ``(dist + r)^2`` for rounding, as the cones are."""
+    dist = P.cone_dist[li].take(sph)
+    r = P.radii.take(sph) + offset
+    s = dist * cos
+    g = s - t_max - offset                     # how far past the ray's start the line's closest point lies
+    h2 = r * r - dist * dist + s * s
+    return (g <= 0) | (g * g <= h2 + 1e-9 * (dist + r) ** 2)
+
+
 def _spheres_occluded(P: _Prepared, o, d, t_max, cone=None, active=None):
     """Any sphere hit in ``(t_min, t_max)``; ``cone = (light, offset, own)`` for shadow rays
     toward a point light: then only the pairs inside that sphere's shadow cone are tested,
@@ -313,15 +336,18 @@ def _spheres_occluded(P: _Prepared, o, d, t_max, cone=None, active=None):
     else:
         li, offset, own = cone
         # u_j . (p - light) / |p - light| = -u_j . d  for d the unit direction to the light
-        inside = _mat3(P.cone_axis[li], d) >= _shadow_cones(P, li, offset)
+        cos = _mat3(P.cone_axis[li], d)
+        inside = cos >= _shadow_cones(P, li, offset)
         leaving = np.flatnonzero(own >= 0)
         inside[own[leaving], leaving] = False
         if active is not None:
             inside[:, ~active] = False
         k = np.flatnonzero(inside)
-        P.shadow_sphere_tests += len(k)
-        ray = k % n
-        t = _pair_t(P, o, d, ray, k // n, t_max.take(ray))
+        ray, sph = k % n, k // n
+        reach = np.flatnonzero(_in_reach(P, li, offset, cos.ravel().take(k), sph, t_max.take(ray)))
+        ray, sph = ray.take(reach), sph.take(reach)
+        P.shadow_sphere_tests += len(ray)
+        t = _pair_t(P, o, d, ray, sph, t_max.take(ray))
     occ[ray[t < np.inf]] = True
     return occ
 

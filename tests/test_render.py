@@ -258,3 +258,35 @@ def test_inside_a_sphere_its_own_wall_blocks_the_light(shading):
     image, stats = rt.render(scene)
     np.testing.assert_allclose(image[0, 0], 0.1 * np.array(A["albedo"]), rtol=1e-12)
     assert stats.shadow_rays == 1
+
+
+def test_shadow_cone_and_reach_filters_keep_every_blocker():
+    # the shadow-ray prefilters (cone around the light, and "the sphere lies beyond the ray's
+    # start") must find exactly the blockers the unfiltered test finds, at any scale
+    import sys
+    R = sys.modules["solutions.render"]
+    rng = np.random.default_rng(7)
+    for scale in (1e-6, 1.0, 1e9):
+        centers = rng.normal(size=(8, 3)) * 3 * scale
+        radii = rng.uniform(0.3, 1.5, 8) * scale
+        centers[-1], radii[-1] = (0, -1000 * scale, 0), 1000 * scale          # a ground sphere
+        light = rng.normal(size=3) * 4 * scale + (0, 6 * scale, 0)
+        scene = parse_scene({"camera": {"position": [0, 0, 10], "look_at": [0, 0, 0]},
+                             "spheres": [{"center": list(c), "radius": float(r)} for c, r in zip(centers, radii)],
+                             "lights": [{"position": list(light)}], "render": {"shading": "phong"}})
+        P = R._Prepared(scene, True)
+        n = 6000
+        on = rng.integers(0, 8, n)
+        u = rng.normal(size=(n, 3))
+        u /= np.linalg.norm(u, axis=1, keepdims=True)
+        p = centers[on] + radii[on, None] * u                        # hit points on the spheres
+        offset = 1e-6 * scale
+        o = p + rng.uniform(-1, 1, (n, 3)) * offset / np.sqrt(3)    # shadow-ray origins near them
+        L = light - p
+        t_max = np.linalg.norm(L, axis=1)
+        d = np.ascontiguousarray((L / t_max[:, None]).T)
+        o = np.ascontiguousarray(o.T)
+        plain = R._spheres_occluded(P, o, d, t_max)
+        coned = R._spheres_occluded(P, o, d, t_max, (0, offset, np.full(n, -1)))
+        assert plain.any() and not plain.all(), scale
+        np.testing.assert_array_equal(coned, plain)

@@ -150,9 +150,11 @@ interpolate_normals = check("interpolate_normals", interpolate_normals)
 #
 # Testing every ray against every triangle is $W \cdot H \cdot F$ pair tests (the cell below
 # prints the count for the torus at 320 × 240). For *primary* rays we can do better without any tree: project
-# each triangle onto the screen; only the pixels inside its 2D bounding box can hit it. That
-# list of (pixel, triangle) pairs is what we test. Chapter 06 generalises this to any ray with
-# a bounding volume hierarchy.
+# each triangle onto the screen; only the pixels whose centre falls inside the projected
+# triangle can hit it. We list the pixels of its 2D bounding box, then keep those within a
+# pixel of the triangle by the sign of its three 2D edge functions (the idea the watertight
+# test builds on). That list of (pixel, triangle) pairs is what we test. Chapter 06
+# generalises this to any ray with a bounding volume hierarchy.
 
 # %%
 def export_and_load(mesh, name):
@@ -172,8 +174,9 @@ for name, m in MESHES.items():
     print(f"{name:10s} {len(m.vertices):5d} vertices {len(m.faces):5d} triangles")
 
 
-def candidate_pairs(camera, width, height, v0, v1, v2):
-    """(pixel, triangle) pairs whose projected bounding box covers the pixel (look_at cameras)."""
+def candidate_pairs(camera, width, height, v0, v1, v2, margin=1.0):
+    """(pixel, triangle) pairs whose pixel centre lies within `margin` pixels of the projected
+    triangle (look_at cameras): only these rays can hit it."""
     P = np.stack([v0, v1, v2], axis=1) - camera.position              # (F, 3, 3)
     z = P @ camera.forward
     sx = (P @ camera.right) / np.where(z > 1e-9, z, 1) / (camera.tan_half_fov * width / height)
@@ -191,22 +194,51 @@ def candidate_pairs(camera, width, height, v0, v1, v2):
     k = np.arange(count.sum()) - np.repeat(np.cumsum(count) - count, count)   # index inside the box
     wt = np.repeat(np.maximum(w, 1), count)
     pixel = (np.repeat(y0, count) + k // wt) * width + np.repeat(x0, count) + k % wt
-    return pixel, tri
+    # Edge functions on the screen: for edge i -> i+1, a x + b y + c is the distance (in pixels)
+    # of (x, y) from the edge's line, positive on the triangle's side. A pixel centre more than
+    # `margin` outside one edge cannot hit. Triangles reaching behind the camera, or seen
+    # edge-on, keep their whole box.
+    ex, ey = np.roll(px, -1, axis=1) - px, np.roll(py, -1, axis=1) - py
+    side = np.sign(ex[:, 0] * ey[:, 1] - ey[:, 0] * ex[:, 1])[:, None]     # winding on screen
+    length = np.hypot(ex, ey)
+    a, b = -ey * side / np.where(length > 0, length, 1), ex * side / np.where(length > 0, length, 1)
+    c = -(a * px + b * py)
+    x, y = pixel % width + 0.5, pixel // width + 0.5
+    inside = np.ones(len(pixel), bool)
+    for i in range(3):
+        inside &= a[tri, i] * x + b[tri, i] * y + c[tri, i] >= -margin
+    keep = inside | ~front[tri] | (side[tri, 0] == 0)
+    return pixel[keep], tri[keep]
 
 
-def render_mesh(mesh, camera, width, height, method="watertight", smooth=True, dtype=np.float64):
-    """Normals as colours (or background) for one ray per pixel."""
+def nearest_hits(mesh, camera, width, height, method="watertight", dtype=np.float64):
+    """Per pixel the nearest triangle hit (-1: none) and its barycentrics, and the number of
+    pair tests."""
     v0, v1, v2 = mesh.triangles()
-    o, d = primary_rays(camera, width, height, dtype=dtype)
+    _, d = primary_rays(camera, width, height, dtype=dtype)
     pixel, tri = candidate_pairs(camera, width, height, v0, v1, v2)
+    # Gather the pairs one coordinate at a time, into (3, K) and (9, K) arrays, and pass (K, 3)
+    # views of them: numpy's arithmetic runs about twice as fast on those as on gathered rows.
+    corners = np.concatenate([v0, v1, v2], axis=1).T.astype(dtype)       # (9, F)
+    dk = np.take(np.ascontiguousarray(d.T), pixel, axis=1).T
+    ck = np.take(corners, tri, axis=1).T
+    o = np.broadcast_to(camera.position.astype(dtype), dk.shape)          # every ray starts at the camera
     intersect = intersect_triangle if method == "watertight" else intersect_triangle_mt
-    t, u, v = intersect(o[pixel], d[pixel], v0[tri].astype(dtype), v1[tri].astype(dtype), v2[tri].astype(dtype))
-    best = np.full(width * height, np.inf)
+    t, u, v = intersect(o, dk, ck[:, 0:3], ck[:, 3:6], ck[:, 6:9])
+    n_pairs = len(pixel)
+    hit = np.flatnonzero(t < np.inf)                   # the nearest per pixel, among the hits
+    pixel, tri, t, u, v = pixel[hit], tri[hit], t[hit], u[hit], v[hit]
+    best = np.full(width * height, np.inf, dtype=t.dtype)
     np.minimum.at(best, pixel, t)
-    win = np.isfinite(t) & (t == best[pixel])
+    win = t == best[pixel]
     face = np.full(width * height, -1)
     bu, bv = np.zeros(width * height), np.zeros(width * height)
     face[pixel[win]], bu[pixel[win]], bv[pixel[win]] = tri[win], u[win], v[win]
+    return face, bu, bv, n_pairs
+
+
+def shade_normals(mesh, face, bu, bv, width, height, smooth=True):
+    """Normals as colours where a triangle was hit, background elsewhere."""
     image = np.broadcast_to(np.array([0.05, 0.08, 0.13]), (width * height, 3)).copy()
     hit = face >= 0
     f = mesh.faces[face[hit]]
@@ -214,9 +246,16 @@ def render_mesh(mesh, camera, width, height, method="watertight", smooth=True, d
         vn = mesh.vertex_normals
         n = interpolate_normals(vn[f[:, 0]], vn[f[:, 1]], vn[f[:, 2]], bu[hit], bv[hit])
     else:
+        v0, v1, v2 = mesh.triangles()
         n = triangle_normals(v0[face[hit]], v1[face[hit]], v2[face[hit]])
     image[hit] = 0.5 + 0.5 * n
-    return image.reshape(height, width, 3), len(pixel)
+    return image.reshape(height, width, 3)
+
+
+def render_mesh(mesh, camera, width, height, method="watertight", smooth=True, dtype=np.float64):
+    """Normals as colours (or background) for one ray per pixel, and the number of pair tests."""
+    face, bu, bv, n_pairs = nearest_hits(mesh, camera, width, height, method, dtype)
+    return shade_normals(mesh, face, bu, bv, width, height, smooth), n_pairs
 
 
 cam = look_at((0, 0.5, 3.2), (0, 0, 0), vfov_deg=45)
@@ -232,14 +271,24 @@ print(f"pair tests: {pairs} instead of {320 * 240 * len(MESHES['torus'].faces)} 
 # %% [markdown]
 # ## Live: pick a mesh, orbit, flat or smooth, MT or watertight
 #
-# Each slider move re-projects the triangles, rebuilds the candidate pairs and intersects
-# them in float32; the cell after the preview prints what one move costs per mesh.
+# A move of the camera (orbit, fov), a new mesh or method re-projects the triangles, rebuilds
+# the candidate pairs and intersects them in float32 (the leak study below finds float32 leaking
+# exactly where float64 does); flat or smooth only re-shades the last hits. The
+# cell after the preview prints what one orbit move costs per mesh.
 
 # %%
+last_hits = {}     # the hits of the last camera, mesh and method: switching normals reuses them
+
+
 def preview_mesh(width, height, mesh, orbit, fov, smooth, method):
-    a = np.radians(orbit)
-    camera = look_at((3.2 * np.sin(a), 0.5, 3.2 * np.cos(a)), (0, 0, 0), vfov_deg=fov)
-    return render_mesh(MESHES[mesh], camera, width, height, method, smooth, dtype=np.float32)[0]
+    key = (width, height, mesh, orbit, fov, method)
+    if key not in last_hits:
+        a = np.radians(orbit)
+        camera = look_at((3.2 * np.sin(a), 0.5, 3.2 * np.cos(a)), (0, 0, 0), vfov_deg=fov)
+        last_hits.clear()
+        last_hits[key] = nearest_hits(MESHES[mesh], camera, width, height, method, dtype=np.float32)
+    face, bu, bv, _ = last_hits[key]
+    return shade_normals(MESHES[mesh], face, bu, bv, width, height, smooth)
 
 
 controls = {

@@ -405,9 +405,8 @@ print(f"time: {cut_sec * 1e3:.0f} ms with the cut, {full_sec * 1e3:.0f} ms witho
 # ## Live preview
 #
 # Orbit the camera; change the glass ball's index of refraction, the mirror's reflectivity,
-# and the recursion depth.
-# The picture is 320×240; by default one ray is traced per 2×2 pixels ("rays: half") to keep
-# it interactive in numpy, "full" traces every pixel.
+# and the recursion depth. The picture is 320×240, one ray per pixel; the cell measures
+# what a move of the IOR and of the orbit slider costs.
 
 # %%
 import ipywidgets as widgets
@@ -427,15 +426,13 @@ def orbit_camera(deg):
     return look_at((glass_scene.camera.position - TARGET) @ rot.T + TARGET, TARGET, vfov_deg=50)
 
 
-def preview(orbit=0.0, reflectivity=0.85, ior=1.5, depth=6, rays="half", width=320, height=240):
+def preview(orbit=0.0, reflectivity=0.85, ior=1.5, depth=6, width=320, height=240):
     mats = list(glass_scene.materials)
     mats[MIRROR_M] = replace(mats[MIRROR_M], reflectivity=reflectivity)
     mats[GLASS_M] = replace(mats[GLASS_M], ior=ior)
     s = replace(glass_scene, camera=orbit_camera(orbit), materials=mats,
                 settings=replace(glass_scene.settings, max_depth=int(depth)))
-    if rays == "full":
-        return render(s, width, height)[0]
-    return render(s, width // 2, height // 2)[0].repeat(2, axis=0).repeat(2, axis=1)
+    return render(s, width, height)[0]
 
 
 controls = dict(
@@ -443,14 +440,12 @@ controls = dict(
     reflectivity=widgets.FloatSlider(value=0.85, min=0, max=1, step=0.05, description="mirror refl."),
     ior=widgets.FloatSlider(value=1.5, min=1.0, max=2.5, step=0.05, description="glass IOR"),
     depth=widgets.IntSlider(value=6, min=1, max=10, description="max depth"),
-    rays=widgets.Dropdown(options=["half", "full"], value="half", description="rays"),
 )
 view = live_preview(preview, controls)
-ms_half = view.measure("ior", [1.4, 1.3, 1.6, 1.5])
-ms_full = view.measure("rays", ["full"])
-controls["rays"].value = "half"
-print(f"shown at 320x240, median per slider move: {np.median(ms_half):.0f} ms tracing 160x120 rays,"
-      f" {np.median(ms_full):.0f} ms tracing 320x240 (target ≤ 100 ms)")
+ms_ior = view.measure("ior", [1.4, 1.3, 1.6, 1.5])
+ms_orbit = view.measure("orbit", [10, 20, -10, 0])
+print(f"320x240, one ray per pixel, median per slider move: {np.median(ms_ior):.0f} ms (glass IOR),"
+      f" {np.median(ms_orbit):.0f} ms (orbit) (target ≤ 100 ms)")
 view
 
 # %% [markdown]
