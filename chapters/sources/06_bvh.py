@@ -319,9 +319,37 @@ def triangle_boxes(mesh):
     return np.minimum(np.minimum(v0, v1), v2), np.maximum(np.maximum(v0, v1), v2)
 
 
+_per_mesh = {}
+
+
+def mesh_arrays(mesh, dtype=np.float64):
+    """What tracing a mesh needs that no camera move changes, computed once per mesh and dtype:
+    the corners of every triangle axis-major, ``(9, F)`` (rows: v0 xyz, v1 xyz, v2 xyz), and
+    the unit face normals ``(F, 3)``."""
+    key = (id(mesh), np.dtype(dtype))
+    if key not in _per_mesh:
+        v0, v1, v2 = (v.astype(dtype) for v in mesh.triangles())
+        corners = np.ascontiguousarray(np.concatenate([v0, v1, v2], axis=1).T)
+        _per_mesh[key] = (mesh, corners, triangle_normals(v0, v1, v2))  # keeps mesh alive: its id stays unique
+    return _per_mesh[key][1:]
+
+
 def pair_intersector(mesh, origins, directions):
-    v0, v1, v2 = mesh.triangles()
-    return lambda ray, prim: intersect_triangle(origins[ray], directions[ray], v0[prim], v1[prim], v2[prim])
+    """``intersect(ray, prim)`` for closest_hit: chapter 03's watertight test on the pairs named.
+
+    Gathers are axis-major (each coordinate of a batch contiguous, which numpy's arithmetic
+    runs much faster on), and rays that all start at one point (camera rays) pass that point
+    once and let broadcasting do the rest instead of gathering a copy per pair."""
+    corners, _ = mesh_arrays(mesh, directions.dtype)
+    d = directions.T.copy()
+    one_origin = len(origins) > 0 and bool((origins == origins[0]).all())
+    o = origins[0] if one_origin else origins.T.copy()
+
+    def intersect(ray, prim):
+        c = np.take(corners, prim, axis=1)
+        o_ray = o if one_origin else np.take(o, ray, axis=1).T
+        return intersect_triangle(o_ray, np.take(d, ray, axis=1).T, c[0:3].T, c[3:6].T, c[6:9].T)
+    return intersect
 
 
 def brute_force(mesh, origins, directions):
@@ -439,18 +467,24 @@ tiny = Mesh(np.array([[0.0, 0, 0], [1, 0, 0], [0, 1, 0]]), np.array([[0, 1, 2]])
 print(f"  1 triangles: MeshIntersector picks {accel.MeshIntersector(tiny).accel!r}")
 
 # %% [output]
-#  12 triangles: MeshIntersector picks 'bvh' (brute force up to 2)
-#  20 triangles: MeshIntersector picks 'bvh' (brute force up to 2)
+#  12 triangles: MeshIntersector picks 'bvh' (brute force up to 1)
+#  20 triangles: MeshIntersector picks 'bvh' (brute force up to 1)
 #   1 triangles: MeshIntersector picks 'brute'
 
 # %% [markdown]
 # ## Live preview
 #
-# Orbit the camera around a project-made mesh; change the leaf size and the build method. A
-# new tree is built only when its settings change. numpy pays for every round of the
-# traversal loop, so by default the preview traces one ray per 2×2 pixels ("rays: half");
-# switch to "full" for every pixel. Shading is chapter 04's Phong with a shadow
-# ray (`any_hit`) toward one light.
+# Orbit the camera around a project-made mesh; change the leaf size and the build method.
+# numpy pays for every round of the traversal loop, so by default the preview traces one ray
+# per 2×2 pixels ("rays: half"); switch to "full" for every pixel. Either way it does no more
+# work than the scene needs: a camera move changes only the rays,
+# so the tree (rebuilt only when its settings change), the triangles in the layout the pair
+# intersector gathers from and their normals are made once per mesh (`tree_for`,
+# `mesh_arrays`). The root box covers most of the screen, so `pixels_to_trace` projects every
+# *leaf* box to the screen instead: only pixels inside one walk the tree, the rest are sky.
+# Rays are float32 (the cell compares the image with float64's). Shading is chapter 04's
+# Phong with a shadow ray (`any_hit`) toward one light, cast only from hits that face it. The
+# cell prints what that saves.
 
 # %%
 import ipywidgets as widgets
@@ -468,40 +502,89 @@ def tree_for(mesh, method, leaf_size):
     return _trees[key]
 
 
+def pixels_to_trace(tree, camera, width, height):
+    """``(H, W)`` bool: the pixels whose camera ray can hit a leaf box of ``tree``.
+
+    A ray that meets no leaf box meets no triangle, so only these pixels need to walk the tree.
+    Each leaf box is projected to the screen (its 8 corners, through the camera's own pixel
+    mapping inverted) and the pixels whose centres fall in the rectangle around it are marked;
+    a box reaching behind the camera marks the whole screen."""
+    leaves = np.flatnonzero(tree.count > 0)
+    lo, hi = tree.bounds_min[leaves, None], tree.bounds_max[leaves, None]
+    pick_hi = (np.arange(8)[:, None] >> np.arange(3)) & 1 == 1          # (8, 3): the 8 corners
+    corners = np.where(pick_hi, hi, lo)                                   # (leaves, 8, 3)
+    # A ray's direction is s_x right + s_y up + forward: solve for (z s_x, z s_y, z).
+    frame = np.stack([camera.right, camera.up, camera.forward], axis=1)
+    local = np.linalg.solve(frame, (corners - camera.position).reshape(-1, 3).T).T.reshape(corners.shape)
+    z = local[..., 2]
+    aspect = camera.aspect if camera.aspect is not None else width / height
+    with np.errstate(divide="ignore", invalid="ignore"):
+        x = (local[..., 0] / z / (camera.tan_half_fov * aspect) + 1) * width / 2
+        y = (1 - local[..., 1] / z / camera.tan_half_fov) * height / 2
+    # Pixel i's ray passes through x = i + 0.5; widen by a tenth of a pixel, far more than
+    # rounding (float32 rays, the slab test's inflated boxes) can move a ray.
+    in_front = (z > 0).all(axis=1)
+    x0 = np.where(in_front, np.ceil(x.min(axis=1) - 0.6), 0).clip(0, width).astype(int)
+    x1 = np.where(in_front, np.floor(x.max(axis=1) - 0.4) + 1, width).clip(0, width).astype(int)
+    y0 = np.where(in_front, np.ceil(y.min(axis=1) - 0.6), 0).clip(0, height).astype(int)
+    y1 = np.where(in_front, np.floor(y.max(axis=1) - 0.4) + 1, height).clip(0, height).astype(int)
+    mask = np.zeros((height, width), dtype=bool)
+    for a, b, c, e in zip(y0, y1, x0, x1):   # one rectangle per leaf, not per pixel
+        mask[a:b, c:e] = True
+    return mask
+
+
 def render_mesh(mesh, camera, width, height, method="sah", leaf_size=4, dtype=np.float64, tree=None,
                 return_hits=False):
-    """Phong-shaded image of one mesh with one light and a shadow ray per lit pixel
-    (and, with ``return_hits``, the primary rays' ``(t, prim, stats)``)."""
+    """Phong-shaded image of one mesh with one light and a shadow ray per lit pixel (and, with
+    ``return_hits``, the primary rays' ``(t, prim, stats)`` per pixel and a count of the work).
+
+    No more work than the scene needs: only the pixels whose ray can hit a leaf box walk the
+    tree (``pixels_to_trace``), the rest see the sky; shadow rays leave only hits that face
+    the light. The tree, the triangles and their normals are made
+    once per mesh; a camera move only makes rays."""
     tree = tree if tree is not None else tree_for(mesh, method, leaf_size)
-    o, d = primary_rays(camera, width, height, dtype=dtype)
+    corners, normals = mesh_arrays(mesh, dtype)
+    o_all, d_all = primary_rays(camera, width, height, dtype=dtype)
+    n_pixels = len(d_all)
+    traced = np.flatnonzero(pixels_to_trace(tree, camera, width, height))
+    o, d = o_all[traced], d_all[traced]
     t, prim, _, _, stats = closest_hit(tree, o, d, pair_intersector(mesh, o, d))
-    image = np.broadcast_to(np.array([0.05, 0.08, 0.13]), (len(o), 3)).copy()
+
     hit = np.flatnonzero(prim >= 0)
-    v0, v1, v2 = mesh.triangles()
     f = prim[hit]
-    n = triangle_normals(v0[f], v1[f], v2[f])
+    n = normals[f]
     n = np.where(dot(n, d[hit])[:, None] > 0, -n, n)        # face the viewer (the mesh is closed)
     p = o[hit] + t[hit, None] * d[hit]
-    to_l = LIGHT - p
+    to_l = (LIGHT - p).astype(dtype)
     dist = norm(to_l)
     L = to_l / dist[:, None]
     facing = np.flatnonzero(dot(n, L) > 0)
-    start = offset_robust(p[facing], n[facing], L[facing], np.abs(v0).max())
+    start = offset_robust(p[facing], n[facing], L[facing], np.abs(corners[0:3]).max())
     blocked, _ = any_hit(tree, start, L[facing], pair_intersector(mesh, start, L[facing]), t_max=dist[facing])
     albedo = np.broadcast_to([0.85, 0.6, 0.3], (len(hit), 3))
     colour = ambient(albedo, 0.08)
     lit = facing[~blocked]
     colour[lit] += phong(n[lit], -d[hit][lit], L[lit], np.ones(3), albedo[lit], 0.8, 0.3, 30.0)
-    image[hit] = colour
+    image = np.broadcast_to(np.array([0.05, 0.08, 0.13]), (n_pixels, 3)).copy()
+    image[traced[hit]] = colour
     image = image.reshape(height, width, 3)
-    return (image, (t, prim, stats)) if return_hits else image
-
+    if not return_hits:
+        return image
+    # Per pixel; a ray culled by pixels_to_trace tested no node and no triangle.
+    t_px = np.full(n_pixels, np.inf, dtype=t.dtype); t_px[traced] = t
+    prim_px = np.full(n_pixels, -1, dtype=prim.dtype); prim_px[traced] = prim
+    stats_px = TraversalStats(np.zeros(n_pixels, np.int64), np.zeros(n_pixels, np.int64))
+    stats_px.nodes_visited[traced], stats_px.prims_tested[traced] = stats.nodes_visited, stats.prims_tested
+    work = dict(pixels=n_pixels, traced=len(traced), hits=len(hit), shadow=len(facing))
+    return image, (t_px, prim_px, stats_px, work)
 
 
 def preview(angle=30.0, leaf_size=4, method="sah", resolution="half", width=320, height=240):
     if resolution == "full":
-        return render_mesh(PREVIEW_MESH, orbit_camera(angle), width, height, method, int(leaf_size))
-    half = render_mesh(PREVIEW_MESH, orbit_camera(angle), width // 2, height // 2, method, int(leaf_size))
+        return render_mesh(PREVIEW_MESH, orbit_camera(angle), width, height, method, int(leaf_size), dtype=np.float32)
+    half = render_mesh(PREVIEW_MESH, orbit_camera(angle), width // 2, height // 2, method, int(leaf_size),
+                       dtype=np.float32)
     return half.repeat(2, axis=0).repeat(2, axis=1)
 
 
@@ -511,10 +594,21 @@ controls = dict(angle=widgets.FloatSlider(value=30, min=0, max=360, step=5, desc
                 resolution=widgets.Dropdown(options=["half", "full"], value="half", description="rays"))
 view = live_preview(preview, controls)
 ms_half = view.measure("angle", [35.0, 40.0, 30.0])
-ms_full = view.measure("resolution", ["full"])
+controls["resolution"].value = "full"
+ms_full = view.measure("angle", [35.0, 40.0, 45.0, 50.0, 30.0])
 controls["resolution"].value = "half"
+o_30, d_30 = primary_rays(orbit_camera(30.0), 320, 240)
+root = tree_for(PREVIEW_MESH, "sah", 4)
+in_root_box, _, _ = intersect_aabb(o_30, safe_inverse(d_30), root.bounds_min[0], root.bounds_max[0])
+image64, (_, _, _, work) = render_mesh(PREVIEW_MESH, orbit_camera(30.0), 320, 240, return_hits=True)
+levels = np.abs(to_uint8(preview(30.0, resolution="full")).astype(int) - to_uint8(image64)).max(axis=-1)
 print(f"{len(PREVIEW_MESH.faces)} triangles, shown at 320x240, median per orbit step:"
       f" {np.median(ms_half):.0f} ms tracing 160x120 rays, {np.median(ms_full):.0f} ms tracing 320x240 (target ≤ 300 ms)")
+print(f"  {work['pixels']} pixels; {in_root_box.sum()} rays hit the root box, {work['traced']} can hit a leaf box"
+      f" and walk the tree ({work['traced'] / work['pixels']:.0%}); {work['hits']} hit the mesh;"
+      f" {work['shadow']} shadow rays, from hits facing the light")
+print(f"  float32 rays against float64: {np.count_nonzero(levels)} of {levels.size} pixels differ,"
+      f" by at most {levels.max()} of 255")
 view
 
 # %% [markdown]
@@ -524,7 +618,7 @@ view
 # in float64, against `assets/reference/06_bvh.png`. That reference does not use the library's
 # intersection code: `python -m tools.references 06` takes the hits from Embree (or trimesh's
 # own ray tracer without `embreex`), casts the shadow rays with it too, and shades them with its
-# own transcription of `render_mesh` below. Then:
+# own transcription of `render_mesh` above. Then:
 #
 # 1. **brute force** gives the same primary hits, triangle for triangle (on a sample of rays;
 #    all of them would take a while), and
@@ -538,7 +632,7 @@ torus = transform(make_mesh("torus", major_radius=1.0, minor_radius=0.25, major_
 both = Mesh(np.concatenate([transform(scene_mesh, scale=0.6).vertices, torus.vertices]),
                            np.concatenate([scene_mesh.faces, torus.faces + len(scene_mesh.vertices)]))
 final_cam = orbit_camera(25, elevation_deg=25, distance=4.8)
-final, (t_b, prim_b, stats_b) = render_mesh(both, final_cam, 320, 240, return_hits=True)
+final, (t_b, prim_b, stats_b, work_b) = render_mesh(both, final_cam, 320, 240, return_hits=True)
 check_image(final, "06_bvh.png", tolerance=1)
 
 # %%
@@ -560,13 +654,14 @@ print(f"trimesh (pure numpy) and the BVH agree on hit/miss for {agree:.2%} of 15
 ray_idx = check_rays[ray_idx]
 ours = o_f[ray_idx] + t_b[ray_idx, None] * d_f[ray_idx]
 print(f"  where both hit, hit points agree within 1e-6: {np.mean(norm(ours - loc) < 1e-6):.2%}")
-print(f"  per ray: {stats_b.nodes_visited.mean():.1f} nodes visited, {stats_b.prims_tested.mean():.1f} triangles tested")
+print(f"  per pixel: {stats_b.nodes_visited.mean():.1f} nodes visited, {stats_b.prims_tested.mean():.1f} triangles tested"
+      f" ({work_b['traced']} of {work_b['pixels']} rays walk the tree)")
 
 # %% [output]
 # 17664 triangles; BVH and brute force agree on 100% of 60 sampled rays (max |Δt| 0e+00)
 # trimesh (pure numpy) and the BVH agree on hit/miss for 100.00% of 1500 sampled rays
 #   where both hit, hit points agree within 1e-6: 100.00%
-#   per ray: 17.7 nodes visited, 2.7 triangles tested
+#   per pixel: 14.1 nodes visited, 2.7 triangles tested (27137 of 76800 rays walk the tree)
 
 # %%
 try:
