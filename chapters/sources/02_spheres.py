@@ -23,6 +23,7 @@
 import time
 from pathlib import Path
 
+import matplotlib
 import matplotlib.pyplot as plt
 import mpmath
 import ipywidgets as W
@@ -352,11 +353,57 @@ for key in [("naive", np.float32), ("robust", np.float32)]:
 # robust float32: 0% of pixels wrong
 
 # %% [markdown]
-# Huge spheres are the other end of the same problem: a ground sphere of radius $10^5$ under
-# a camera one unit above it has $oc \cdot oc \approx r^2 \approx 10^{10}$, and
-# $c_0 = oc\cdot oc - r^2$ cancels in *both* forms. No rearrangement of the quadratic fixes
-# that; the fix is to model no more than the scene needs: a ground that is flat at the scale of
-# the image is a plane, one division per ray (chapter 01's floor).
+# ## Where it breaks: a huge sphere in float32
+#
+# The other end of the same problem: the article's ground is a sphere of radius 100. Make it
+# $10^6$ (top still at $y = -1$, two units below the camera) and render the same view in
+# float32. The reference is float64 on the very same float32 inputs. The maps show, per ground
+# pixel, how far each form's $t$ is from it, relative to $t$.
+
+# %%
+R_HUGE = 1e6
+HUGE_CENTERS = CENTERS.copy()
+HUGE_CENTERS[3] = [0, -1 - R_HUGE, -5]
+HUGE_RADII = np.array([1, 1, 1, R_HUGE])
+o32, d32 = primary_rays(ARTICLE_CAMERA, 160, 120, dtype=np.float32)
+c32, r32 = HUGE_CENTERS.astype(np.float32), HUGE_RADII.astype(np.float32)
+t_ref, i_ref = nearest_sphere(o32.astype(np.float64), d32.astype(np.float64),
+                              c32.astype(np.float64), r32.astype(np.float64))
+ground = i_ref == 3
+huge = {}
+fig, axs = plt.subplots(1, 2, figsize=(10, 3.6))
+for a, method in zip(axs, ("naive", "robust")):
+    t, index = nearest_sphere(o32, d32, c32, r32, method=method)
+    rel = np.full(len(t), np.nan)                                  # NaN (white): not ground
+    rel[ground] = np.abs(t[ground].astype(np.float64) - t_ref[ground]) / t_ref[ground]
+    rel[ground & (index != 3)] = 1.0                               # a lost ground hit
+    huge[method] = rel[ground]
+    im = a.imshow(np.maximum(rel, 1e-7).reshape(120, 160), cmap="magma",
+                  norm=matplotlib.colors.LogNorm(1e-5, 1e-1))
+    a.set(title=f"{method} float32, ground radius 1e6", xticks=[], yticks=[])
+fig.colorbar(im, ax=axs, label="relative error of t")
+plt.show()
+
+# %%
+# NBVAL_CHECK_OUTPUT
+for method, rel in huge.items():
+    lo, hi = np.percentile(rel, [1, 99])
+    print(f"{method:6s} float32: {np.mean(rel > 1e-3):.1%} of ground pixels off by > 1e-3, "
+          f"{np.sum(rel == 1.0)} lost; 1st-99th percentile {lo:.0e} to {hi:.0e}")
+
+# %% [output]
+# naive  float32: 60.2% of ground pixels off by > 1e-3, 0 lost; 1st-99th percentile 4e-05 to 1e-02
+# robust float32: 0.1% of ground pixels off by > 1e-3, 0 lost; 1st-99th percentile 6e-04 to 6e-04
+
+# %% [markdown]
+# Both forms compute $c_0 = oc\cdot oc - r^2$, two numbers near $r^2$ whose true difference
+# is tiny beside them; no rearrangement removes that cancellation. But $c_0$ is the same for
+# every camera ray, so in the robust form it shifts the whole ground by a hair: a flat map and
+# a narrow percentile range. The naive form adds noise of its own to each ray (its
+# discriminant and $-b - \sqrt\Delta$ cancel as well), worst under the camera: the rings. No
+# ground hit is lost here; the damage is wrong distances, and chapter 04 starts shadow rays
+# from these points. The real fix is to model no more than the scene needs: a ground that is
+# flat at the scale of the image is a plane, one division per ray (chapter 01's floor).
 #
 # ## Closing render
 #
