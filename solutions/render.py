@@ -29,7 +29,8 @@ bounding box. Two shading modes (``scene.settings.shading``):
   give nothing.
 
 Both modes share reflection, refraction and Fresnel (``solutions.optics``), offsets
-(``solutions.offset``, fixed or robust per ``settings.offset``) and meshes
+(``solutions.offset``, fixed or robust per ``settings.offset``; on smooth meshes shadow rays
+start lifted toward the curved surface, see :func:`_shadow_points`) and meshes
 (``solutions.accel.MeshIntersector``, built once per scene and cached on it). Transparent
 objects cast full shadows (the classic Whitted simplification).
 """
@@ -439,6 +440,32 @@ def _normals(P: _Prepared, p, d, obj, face, u, v):
     return n, shade_n, scale, outside
 
 
+def _shadow_points(P: _Prepared, p, obj, face, u, v, outside):
+    """Where shadow rays start (before the offset): the hit point, except on smooth meshes.
+
+    There the shading normal can face a light the flat triangle faces away from, so a shadow
+    ray from the triangle itself would hit the mesh it leaves: a faceted, too-dark terminator.
+    Instead the point is lifted toward the curved surface the vertex normals describe
+    (Hanika 2021, "Hacking the shadow terminator"): for each corner ``c_i`` with normal
+    ``n_i`` (turned to the side the ray came from), ``p += w_i max(0, (c_i - p).n_i) n_i``,
+    ``w_i`` the barycentric weights. Zero at the corners and where the surface is concave.
+    Returns ``p`` itself (not a copy) when nothing is lifted."""
+    ps = p
+    for j, m in enumerate(P.meshes):
+        mi = np.flatnonzero(obj == P.M + j) if m["smooth"] else ()
+        if len(mi) == 0:
+            continue
+        mesh = m["mesh"]
+        corner = mesh.faces[face[mi]]                                        # (K, 3 corners)
+        cn = mesh.vertex_normals[corner] * np.where(outside[mi], 1.0, -1.0)[:, None, None]
+        w = np.stack([1 - u[mi] - v[mi], u[mi], v[mi]], axis=1)              # (K, 3 corners)
+        height = np.einsum("kcj,kcj->kc", mesh.vertices[corner] - _take(p, mi).T[:, None], cn)
+        if ps is p:
+            ps = p.copy()
+        ps[:, mi] += np.einsum("kc,kcj->jk", w * np.maximum(height, 0), cn)
+    return ps
+
+
 def _offset(P: _Prepared, p, n, scale, side: float):
     """Secondary-ray origins: off the surface to the side of ``side * n``."""
     if P.fixed:
@@ -446,10 +473,11 @@ def _offset(P: _Prepared, p, n, scale, side: float):
     return offset_robust(p.T, n.T, (n * side).T, scale).T
 
 
-def _shade(P: _Prepared, stats: RenderStats, p, d, n, sn, so, mat, obj, outside, scale):
+def _shade(P: _Prepared, stats: RenderStats, p, d, sn, ps, so, mat, obj, outside, scale):
     """Local colour (3, N): ambient plus every light whose shadow ray is clear.
 
-    A light with ``N.L <= 0`` is behind the surface: no shadow ray is cast (unless
+    Shadow rays run from ``so`` (``ps``, see :func:`_shadow_points`, offset) toward the light.
+    A light with ``N.L <= 0`` (shading normal) is behind the surface: no shadow ray is cast (unless
     ``skip_back_lights`` is off, which only matters for "article" shading, whose un-clamped
     specular can still be positive there)."""
     nh = p.shape[1]
@@ -468,7 +496,7 @@ def _shade(P: _Prepared, stats: RenderStats, p, d, n, sn, so, mat, obj, outside,
     # whether they surely sit outside the sphere they leave: the robust offset is made to,
     # a fixed one only if it exceeds the hit points' rounding error (else acne is real, and
     # the own sphere must be tested, as the article does).
-    error = 16 * np.finfo(np.float64).eps * max(np.max(np.abs(p), initial=0.0), np.max(scale, initial=0.0))
+    error = 16 * np.finfo(np.float64).eps * max(np.max(np.abs(ps), initial=0.0), np.max(scale, initial=0.0))
     offset = P.eps * (1 + 1e-9) if P.fixed else error * 1.01
     safe = not P.fixed or P.eps > 4 * error
     own = np.where((obj < P.M) & outside, obj, -1) if safe else np.full(nh, -1)   # -1: none
@@ -477,8 +505,13 @@ def _shade(P: _Prepared, stats: RenderStats, p, d, n, sn, so, mat, obj, outside,
         ld = np.sqrt(_dot(Ld, Ld))
         Ld *= 1 / ld
         ndl = _dot(sn, Ld)
+        Sd, sd = Ld, ld                        # shadow-ray direction and length
+        if ps is not p:
+            Sd = P.LP[li][:, None] - ps
+            sd = np.sqrt(_dot(Sd, Sd))
+            Sd *= 1 / sd
         if not P.skip_back:
-            lit = ~_occluded(P, so, Ld, ld, (li, offset, np.where(ndl > 0, own, -1)))
+            lit = ~_occluded(P, so, Sd, sd, (li, offset, np.where(ndl > 0, own, -1)))
             stats.shadow_rays += nh
         else:
             front = ndl > 0
@@ -487,12 +520,12 @@ def _shade(P: _Prepared, stats: RenderStats, p, d, n, sn, so, mat, obj, outside,
             stats.shadow_rays_skipped += nh - n_front
             if n_front >= 0.75 * nh:
                 # few to skip: leave them in the batch, untested, rather than compact it
-                lit = ~_occluded(P, so, Ld, ld, (li, offset, own), None if n_front == nh else front)
+                lit = ~_occluded(P, so, Sd, sd, (li, offset, own), None if n_front == nh else front)
                 lit &= front
             else:
                 test = np.flatnonzero(front)
                 lit = np.zeros(nh, bool)
-                lit[test] = ~_occluded(P, _take(so, test), _take(Ld, test), _take(ld, test),
+                lit[test] = ~_occluded(P, _take(so, test), _take(Sd, test), _take(sd, test),
                                        (li, offset, _take(own, test)))
         if P.article:
             # the article's  max(N.L, 0)  and  max(R.V, 0)^shininess,  R = 2 (N.L) N - L,
@@ -588,7 +621,9 @@ def _wavefront(P: _Prepared, stats: RenderStats, d, n_samples, o=None, o_const=N
         mat = _take(P.obj_mat, obj)
         n, sn, scale, outside = _normals(P, p, d, obj, face, u, v)
         so = _offset(P, p, n, scale, 1.0)
-        col = _shade(P, stats, p, d, n, sn, so, mat, obj, outside, scale)
+        ps = _shadow_points(P, p, obj, face, u, v, outside)
+        shadow_o = so if ps is p else _offset(P, ps, n, scale, 1.0)
+        col = _shade(P, stats, p, d, sn, ps, shadow_o, mat, obj, outside, scale)
 
         r = _take(P.reflectivity, mat)
         w_local = 1 - r

@@ -290,3 +290,59 @@ def test_shadow_cone_and_reach_filters_keep_every_blocker():
         coned = R._spheres_occluded(P, o, d, t_max, (0, offset, np.full(n, -1)))
         assert plain.any() and not plain.all(), scale
         np.testing.assert_array_equal(coned, plain)
+
+
+def _terminator_pixels(render, margin):
+    """A smooth-shaded low-poly sphere (icosphere, 80 faces, radius 1) lit from the side, light
+    near grazing across the visible face. Ground truth without the renderer: each pixel's ray
+    meets the mesh (brute force over the faces), its shading normal is interpolated here from
+    the vertex normals, and the true sphere the mesh stands for is intersected analytically.
+    Returns (pixels that must be lit, those of them in shadow): the shading normal faces the
+    light by more than ``margin``, and so does the true sphere's normal where the ray meets
+    it, so its straight line to the light clears the (convex) sphere; in shadow means the
+    pixel shows ambient only."""
+    from solutions.mesh import make_mesh
+    from solutions.triangle import intersect_triangle_mt
+
+    light = np.array([10.0, 1.5, -0.5])
+    mat = {"albedo": [0.8, 0.8, 0.8], "ka": 0.1, "kd": 0.9, "ks": 0.0}
+    scene = parse_scene({
+        "camera": {"position": [0, 0, 3.2], "look_at": [0, 0, 0], "vfov_deg": 45},
+        "materials": {"m": mat},
+        "meshes": [{"make": "icosphere", "subdivisions": 1, "radius": 1, "smooth": True, "material": "m"}],
+        "lights": [{"position": list(light), "colour": [1, 1, 1]}], "sky": [0, 0, 0],
+        "render": {"width": 96, "height": 96, "max_depth": 1, "shading": "phong", "offset": "robust"}})
+    image, _ = render(scene)
+
+    mesh = make_mesh("icosphere", subdivisions=1, radius=1)
+    o, d = rt.primary_rays(scene.camera, 96, 96)
+    o, d = np.broadcast_to(o, d.shape), d / np.linalg.norm(d, axis=1, keepdims=True)
+    v0, v1, v2 = (mesh.vertices[mesh.faces[:, i]] for i in range(3))
+    t, u, v = intersect_triangle_mt(o[:, None], d[:, None], v0, v1, v2)        # (pixels, faces)
+    f = np.argmin(t, axis=1)
+    px = np.arange(len(d))
+    hit = np.isfinite(t[px, f])
+    u, v = u[px, f][:, None], v[px, f][:, None]
+    vn = mesh.vertex_normals[mesh.faces[f]]
+    sn = (1 - u - v) * vn[:, 0] + u * vn[:, 1] + v * vn[:, 2]
+    sn /= np.linalg.norm(sn, axis=1, keepdims=True)
+    p = o + np.where(hit, t[px, f], 0)[:, None] * d
+    to_light = light - p
+    to_light /= np.linalg.norm(to_light, axis=1, keepdims=True)
+    b = np.einsum("ij,ij->i", o, d)                                   # unit sphere at the origin
+    q = o + (-b - np.sqrt(np.maximum(b * b - np.einsum("ij,ij->i", o, o) + 1, 0)))[:, None] * d
+    q_light = light - q
+    q_light /= np.linalg.norm(q_light, axis=1, keepdims=True)
+    must_be_lit = hit & (np.einsum("ij,ij->i", sn, to_light) > margin) & \
+        (np.einsum("ij,ij->i", q, q_light) > margin)
+    ambient_only = np.all(np.abs(image.reshape(-1, 3) - 0.1 * np.array(mat["albedo"])) < 1e-9, axis=1)
+    return int(must_be_lit.sum()), int((must_be_lit & ambient_only).sum())
+
+
+def test_smooth_mesh_terminator_is_not_shadowed_by_its_own_facets():
+    # Shadow rays from a smooth mesh start on the flat triangle; where the shading normal
+    # faces the light but the facet does not, they used to hit the mesh itself, giving a
+    # faceted, too-dark terminator. Lifted toward the curved surface (Hanika 2021) they clear it.
+    candidates, dark = _terminator_pixels(rt.render, margin=0.05)
+    assert candidates > 500
+    assert dark == 0, f"{dark} of {candidates} pixels facing the light are in shadow"
