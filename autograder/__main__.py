@@ -55,12 +55,14 @@ def main(argv=None) -> int:
     rows = grade_batch(a.paths, a.out, a.chapter, a.jobs, seed, limits_with(a.timeout), a.regrade,
                        progress=not a.quiet, images=not a.no_images)
     el = time.monotonic() - t0
-    total = sum(r.get("score", 0) for r in rows)
+    if not rows:
+        print(f"no submissions (.ipynb or .py files) found in {' '.join(a.paths)}", file=sys.stderr)
+        return 1
     if not a.quiet:
         for r in rows:
             print(f"{r['id']}: {r.get('score', 0):.1f} / {r.get('max_score', 0):.1f}  {r.get('status', '')}")
         print(f"{len(rows)} submission(s) in {el:.1f} s; results in {a.out}/", file=sys.stderr)
-    return 0 if rows or total >= 0 else 1
+    return 0
 
 
 if __name__ == "__main__":

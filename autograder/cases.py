@@ -40,13 +40,11 @@ from functools import lru_cache
 import numpy as np
 
 from . import truth
+from .codec import decode, encode
 from .config import CASES_DIR, CHAPTERS, EXERCISES, LIMITS, PUBLIC_SEED
 
 F64, F32 = np.float64, np.float32
 INF = np.inf
-
-
-from .codec import decode, encode  # noqa: E402,F401
 
 
 # ---------------------------------------------------------------- helpers
@@ -329,7 +327,7 @@ def _nearest_sphere(rng, public):
     return out
 
 
-def _normals_field(exp, p, c, r, rtol=1e-5, atol=1e-6):
+def _normals_field(exp, p, r, rtol=1e-5, atol=1e-6):
     r = np.asarray(r, F64)[..., None]
     return close("normals", exp, rtol, atol,
                  mistakes=[(p / r, "the centre was not subtracted: the normal is (p - c) / r, not p / r")],
@@ -350,11 +348,11 @@ def _sphere_normals(rng, public):
         c, r = c.astype(dt), r.astype(dt)
         exp = np.array([truth.sphere_normal(p[i], c[i], r[i]) for i in range(n)])
         out.append(_case(ex, f"points on {n} spheres, {np.dtype(dt).name}", [p, c, r],
-                         [_normals_field(exp, p, c, r, 1e-5, 1e-5)], hint))
+                         [_normals_field(exp, p, r, 1e-5, 1e-5)], hint))
     if public:
         c = arr((1, 2, 3)); p = arr([(1, 2, 5), (1, 0, 3), (3, 2, 3)])
         out.append(_case(ex, "one sphere of radius 2, many points", [p, c, arr(2.0)],
-                         [_normals_field([(0, 0, 1), (0, -1, 0), (1, 0, 0)], p, c, arr(2.0))],
+                         [_normals_field([(0, 0, 1), (0, -1, 0), (1, 0, 0)], p, arr(2.0))],
                          hint + " Broadcast (3,) and () against (N, 3).", weight=2))
     return out
 

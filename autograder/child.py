@@ -76,7 +76,7 @@ def _alarm(_sig, _frame):
 
 def _install_audit(taskdir: str, blocked_files: set[str]):
     import os as _os
-    real, join = _os.path.realpath, _os.path.join
+    real = _os.path.realpath
     allowed = real(taskdir) + _os.sep
     deny_events = {"os.system", "os.exec", "os.posix_spawn", "os.spawn", "os.fork", "os.forkpty",
                    "subprocess.Popen", "pty.spawn", "socket.connect", "socket.bind", "os.startfile"}
@@ -106,8 +106,6 @@ def _install_audit(taskdir: str, blocked_files: set[str]):
             pid = args[0]
             if pid not in (mypid, 0):
                 raise PermissionError("signalling other processes is not allowed while grading")
-        elif event == "os.chdir":
-            pass
     sys.addaudithook(hook)
 
 
@@ -317,7 +315,6 @@ def main(taskdir: str) -> None:
         os._exit(0)
 
     cases = task["cases"]
-    classes_for_args = classes
     deadline_each = float(task["limits"]["case_timeout_s"])
     for i in range(int(task.get("start", 0)), len(cases)):
         _progress(prog, f"case {i}")
@@ -333,7 +330,7 @@ def main(taskdir: str) -> None:
             except ValueError:
                 pass
             if error is None:
-                fields, notes, error, ni = call_case(fn, case, classes_for_args, "<cell")
+                fields, notes, error, ni = call_case(fn, case, classes, "<cell")
         except _Timeout:
             error, status = f"time limit: a single case took more than {deadline_each:g} s (endless loop?)", "timeout"
         finally:

@@ -5,6 +5,7 @@ import numpy as np
 
 
 def encode(x):
+    """``x`` as JSON-ready data: arrays become ``{"__nd__", "dtype", "shape"}``, numpy scalars Python ones."""
     if isinstance(x, np.ndarray):
         return {"__nd__": x.tolist(), "dtype": str(x.dtype), "shape": list(x.shape)}
     if isinstance(x, dict):
@@ -17,6 +18,7 @@ def encode(x):
 
 
 def decode(x):
+    """The inverse of :func:`encode`."""
     if isinstance(x, dict):
         if "__nd__" in x:
             return np.array(x["__nd__"], dtype=x["dtype"]).reshape(x["shape"])

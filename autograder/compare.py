@@ -14,9 +14,6 @@ import numpy as np
 
 from .config import EXERCISES
 
-INF = np.inf
-
-
 class OutputError(Exception):
     """The returned value cannot be graded at all (wrong arity, not numbers ...)."""
 
@@ -43,7 +40,7 @@ def _record(name: str, x: Any, notes: list[str]) -> dict[str, np.ndarray]:
         raise OutputError(f"{name}: expected a {name} object, got {type(x).__name__}")
     out = {}
     for k, v in items.items():
-        if isinstance(v, (str, int, float, bool)) and not isinstance(v, (list, tuple)):
+        if isinstance(v, (str, int, float, bool)):
             continue  # settings such as method, leaf_size
         out[str(k)] = _as_numeric(f"{name}.{k}", v, notes)
     return out
@@ -306,7 +303,8 @@ def prop_samples_jittered(got, p, fields, case):
     off, msg = _samples_common(got, p, fields)
     if off is None:
         return False, msg
-    spp = int(p["spp"]); n = int(round(spp ** 0.5))
+    spp = int(p["spp"])
+    n = int(round(spp ** 0.5))
     cells = np.minimum((off * n).astype(int), n - 1)
     idx = (cells[:, 1] * n + cells[:, 0]).reshape(-1, spp)
     for k, row in enumerate(idx):
@@ -372,7 +370,7 @@ def prop_offset_robust(got, p, fields, case):
                            f"leaves on the {'front' if side[i] > 0 else 'back'} (use the sign of dot(directions, normals))")
         if abs(along[i]) < u * mag[i]:
             return False, f"point {i}: moved by {abs(along[i]):.3g}, less than the rounding error bound {u * mag[i]:.3g} of the hit point"
-        if np.linalg.norm(delta[i]) > 4096 * u * mag[i] + 0:
+        if np.linalg.norm(delta[i]) > 4096 * u * mag[i]:
             return False, (f"point {i}: moved by {np.linalg.norm(delta[i]):.3g}, far more than a few ulps of "
                            f"max(|p|, scale) = {mag[i]:.3g}; thin objects would leak light")
     return True, ""
@@ -584,7 +582,7 @@ def compare_case(case: dict, fields: dict[str, Any] | None, error: str | None = 
 def compare_images(got: np.ndarray, expected: np.ndarray, tolerance: int = 1) -> dict:
     """Per-pixel comparison of uint8 images: fraction of pixels within ``tolerance`` on every
     channel, max and mean absolute difference, PSNR, and a diff image (grey = equal, red = off)."""
-    g = np.asarray(got); e = np.asarray(expected)
+    g, e = np.asarray(got), np.asarray(expected)
     if g.shape != e.shape:
         return {"fraction_ok": 0.0, "max_diff": 255, "mean_abs": 255.0, "psnr": 0.0, "diff": None,
                 "error": f"image shape {g.shape}, expected {e.shape}"}
@@ -594,10 +592,11 @@ def compare_images(got: np.ndarray, expected: np.ndarray, tolerance: int = 1) ->
     vis = (0.3 * e.astype(float).mean(axis=-1, keepdims=True)).repeat(3, -1).astype(np.uint8)
     vis[off] = np.array([255, 0, 0], np.uint8) * np.clip(0.4 + diff.max(-1)[off, None] / 64, 0, 1)
     return {"fraction_ok": float(1 - off.mean()), "max_diff": int(diff.max()), "mean_abs": float(diff.mean()),
-            "psnr": float("inf") if mse == 0 else float(10 * np.log10(255 ** 2 / mse)), "diff": vis.astype(np.uint8)}
+            "psnr": float("inf") if mse == 0 else float(10 * np.log10(255 ** 2 / mse)), "diff": vis}
 
 
 def to_uint8(image: np.ndarray) -> np.ndarray:
+    """Float image in [0, 1] (NaN as 0) to uint8; uint8 input is returned unchanged."""
     a = np.asarray(image)
     if a.dtype == np.uint8:
         return a

@@ -82,12 +82,6 @@ EXERCISES: dict[str, Exercise] = {e.name: e for e in [
     _E("any_hit", "06_bvh", "bvh", ("hit", "stats"), prelude=("BVH", "TraversalStats")),
 ]}
 
-CHAPTERS: dict[str, Chapter] = {}
-for _e in EXERCISES.values():
-    CHAPTERS.setdefault(_e.chapter, Chapter(_e.chapter, ()))
-    c = CHAPTERS[_e.chapter]
-    CHAPTERS[_e.chapter] = Chapter(c.name, c.exercises + (_e.name,), c.images, c.hidden_share)
-
 _PHONG = (("shading", "phong"), ("offset", "robust"))
 IMAGE_CHECKS: dict[str, tuple[ImageCheck, ...]] = {
     "01_rays": (ImageCheck("01_article", "article.json", _PHONG),),
@@ -97,9 +91,9 @@ IMAGE_CHECKS: dict[str, tuple[ImageCheck, ...]] = {
     "05_reflection": (ImageCheck("05_glass", "glass.json", _PHONG),),
     "06_bvh": (ImageCheck("06_meshes", "meshes.json"),),
 }
-for _ch, _imgs in IMAGE_CHECKS.items():
-    c = CHAPTERS[_ch]
-    CHAPTERS[_ch] = Chapter(c.name, c.exercises, _imgs, c.hidden_share)
+CHAPTERS: dict[str, Chapter] = {
+    ch: Chapter(ch, tuple(e.name for e in EXERCISES.values() if e.chapter == ch), IMAGE_CHECKS.get(ch, ()))
+    for ch in dict.fromkeys(e.chapter for e in EXERCISES.values())}
 
 
 @dataclass(frozen=True)
@@ -116,18 +110,9 @@ class Limits:
 LIMITS = Limits()
 
 
-def chapter_of(name: str) -> str:
-    return EXERCISES[name].chapter
-
-
 def chapter_key(arg: str) -> str:
     """``"2"``, ``"02"`` or ``"02_spheres"`` -> ``"02_spheres"``."""
     for ch in CHAPTERS:
         if arg == ch or arg.zfill(2) == ch[:2]:
             return ch
     raise ValueError(f"unknown chapter {arg!r}; one of {', '.join(CHAPTERS)}")
-
-
-def exercise_points(name: str) -> float:
-    return EXERCISES[name].points
-

@@ -42,6 +42,7 @@ def _syntax(src: str, name: str) -> str:
 
 
 def from_notebook(path: str | Path) -> tuple[list[Cell], dict]:
+    """The exercise cells of a notebook and its metadata; ``ValueError`` if it is not readable JSON."""
     try:
         nb = json.loads(Path(path).read_text(encoding="utf-8", errors="replace"))
     except (json.JSONDecodeError, OSError) as exc:
@@ -99,6 +100,7 @@ def _split_python(src: str) -> list[Cell]:
 
 
 def extract(path: str | Path) -> tuple[list[Cell], dict]:
+    """The exercise cells of a ``.ipynb`` or ``.py`` submission, and the notebook's metadata (``{}`` for ``.py``)."""
     path = Path(path)
     if path.suffix == ".ipynb":
         return from_notebook(path)

@@ -26,7 +26,7 @@ import numpy as np
 
 from . import cases as C
 from .compare import compare_case, unflatten
-from .config import CHAPTERS, EXERCISES, LIMITS, ROOT, SCENES_DIR, Limits, chapter_key
+from .config import CHAPTERS, EXERCISES, LIMITS, REFERENCE_DIR, ROOT, SCENES_DIR, Limits, chapter_key
 from .extract import Cell, extract
 
 SOLUTIONS_DIR = str(ROOT / "solutions")
@@ -37,6 +37,7 @@ SIGNALS = {signal.SIGSEGV: "a segmentation fault (SIGSEGV)", signal.SIGKILL: "be
 
 
 def atomic_write(path: str | Path, data: bytes | str) -> None:
+    """Write ``data`` to ``path`` via a temp file and a rename, so readers never see half a file."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix="." + path.name, suffix=".tmp")
@@ -71,6 +72,17 @@ def _child_env(taskdir: str) -> dict:
     return env
 
 
+def _runnable(cells: list[Cell]) -> list[dict]:
+    """The cells the child runs (those that parse), with their index in the submission."""
+    return [{"name": c.name, "source": c.source, "index": i} for i, c in enumerate(cells) if not c.error]
+
+
+def _child_limits(limits: Limits) -> dict:
+    """The limits the child process applies to itself."""
+    return {"memory_mb": limits.memory_mb, "file_bytes": limits.file_bytes, "output_bytes": limits.output_bytes,
+            "cell_timeout_s": limits.cell_timeout_s, "case_timeout_s": limits.timeout_s}
+
+
 def _exit_reason(rc: int | None) -> str:
     if rc is None:
         return "ran past the time limit"
@@ -87,7 +99,7 @@ def run_exercise(cells: list[Cell], exercise: str, cases: list[dict], limits: Li
     bad_cells = {} if bad_cells is None else bad_cells
     ex = EXERCISES[exercise]
     blocked = blocked or sorted({EXERCISES[e].module for e in CHAPTERS[ex.chapter].exercises})
-    good = [{"name": c.name, "source": c.source, "index": i} for i, c in enumerate(cells) if not c.error]
+    good = _runnable(cells)
     out = RunOutcome([None] * len(cases))
     for i, err in bad_cells.items():
         out.cell_errors[cells[i].name] = err
@@ -97,9 +109,7 @@ def run_exercise(cells: list[Cell], exercise: str, cases: list[dict], limits: Li
     try:
         task = {"exercise": exercise, "module": ex.module, "prelude": list(ex.prelude), "blocked": blocked,
                 "solutions_dir": SOLUTIONS_DIR, "cells": good, "cases": [_strip(c) for c in cases],
-                "limits": {"memory_mb": limits.memory_mb, "file_bytes": limits.file_bytes,
-                           "output_bytes": limits.output_bytes, "cell_timeout_s": limits.cell_timeout_s,
-                           "case_timeout_s": limits.timeout_s},
+                "limits": _child_limits(limits),
                 "start": 0, "skip_cells": [k for k, c in enumerate(good) if c["index"] in bad_cells]}
         restarts = 0
         while True:
@@ -225,7 +235,6 @@ def reference_image(check) -> np.ndarray:
     """``assets/reference/grade_<name>.png`` if committed, else the reference pipeline's render
     (made once, in this trusted process, and cached)."""
     from .selfcheck import load_reference
-    from .config import REFERENCE_DIR
     if (REFERENCE_DIR / check.reference).exists():
         return load_reference(check.reference)
     with _ref_lock:
@@ -256,18 +265,17 @@ def run_image(cells: list[Cell], chapter: str, check, limits: Limits = LIMITS, b
     """Render the check's scene in a child with the learner's functions; compare here."""
     from .compare import compare_images, to_uint8
     exs = list(CHAPTERS[chapter].exercises)
-    good = [{"name": c.name, "source": c.source, "index": i} for i, c in enumerate(cells) if not c.error]
+    good = _runnable(cells)
     prelude: dict[str, list[str]] = {}
     for e in exs:
-        prelude.setdefault(EXERCISES[e].module, [])
-        prelude[EXERCISES[e].module] = sorted(set(prelude[EXERCISES[e].module]) | set(EXERCISES[e].prelude))
+        m = EXERCISES[e].module
+        prelude[m] = sorted(set(prelude.get(m, ())) | set(EXERCISES[e].prelude))
     task = {"mode": "image", "exercise": check.name, "exercises": exs, "module": EXERCISES[exs[0]].module,
             "exercise_modules": {e: EXERCISES[e].module for e in exs}, "prelude": [], "prelude_by_module": prelude,
             "blocked": sorted({EXERCISES[e].module for e in exs}), "solutions_dir": SOLUTIONS_DIR, "cells": good,
             "cases": [], "scene": str(SCENES_DIR / check.scene), "settings": [list(kv) for kv in check.settings],
             "size": list(check.size), "skip_cells": [k for k, c in enumerate(good) if c["index"] in (bad_cells or {})],
-            "limits": {"memory_mb": limits.memory_mb, "file_bytes": limits.file_bytes, "output_bytes": limits.output_bytes,
-                       "cell_timeout_s": limits.cell_timeout_s, "case_timeout_s": limits.timeout_s}}
+            "limits": _child_limits(limits)}
     res = {"name": check.name, "max_score": check.points, "score": 0.0, "fraction_ok": 0.0, "message": "", "diff": None,
            "got": None}
     taskdir = tempfile.mkdtemp(prefix=f"grade-image-{check.name}-")
@@ -310,6 +318,7 @@ def run_image(cells: list[Cell], chapter: str, check, limits: Limits = LIMITS, b
 # ---------------------------------------------------------------- one submission
 
 def detect_chapter(path: Path, cells: list[Cell]) -> str:
+    """The chapter from the file name (``02_...``), else the one most of the exercise cells belong to."""
     for ch in CHAPTERS:
         if path.name.startswith(ch) or path.name.startswith(ch[:3]):
             return ch
@@ -321,7 +330,7 @@ def detect_chapter(path: Path, cells: list[Cell]) -> str:
     return best
 
 
-def _points(chapter: str, exercise: str, public: list[dict], hidden: list[dict]) -> tuple[float, float]:
+def _points(chapter: str, exercise: str, hidden: list[dict]) -> tuple[float, float]:
     p = EXERCISES[exercise].points
     share = CHAPTERS[chapter].hidden_share if hidden else 0.0
     return p * (1 - share), p * share
@@ -369,9 +378,10 @@ def grade_submission(path: str | Path, chapter: str | None = None, hidden_seed: 
 
 def grade_exercise(cells: list[Cell], ex: str, chapter: str, hidden_seed: int | None, limits: Limits,
                    bad_cells: dict | None = None) -> dict:
+    """Grade one exercise on its public (and, with a seed, hidden) cases: score, per-case results, feedback."""
     public = C.public_cases(ex)
     hidden = C.hidden_cases(ex, hidden_seed) if hidden_seed is not None else []
-    pub_pts, hid_pts = _points(chapter, ex, public, hidden)
+    pub_pts, hid_pts = _points(chapter, ex, hidden)
     mine = [c for c in cells if c.name == ex]
     syntax = [c.error for c in mine if c.error]
     res = {"name": ex, "max_score": pub_pts + hid_pts, "score": 0.0, "public": [], "hidden_passed": 0,
@@ -417,6 +427,7 @@ def grade_exercise(cells: list[Cell], ex: str, chapter: str, hidden_seed: int | 
 # ---------------------------------------------------------------- writing results
 
 def exercise_text(e: dict) -> str:
+    """The plain-text feedback of one graded exercise (as in ``feedback.md`` and ``results.json``)."""
     lines = list(e["feedback"])
     if e["status"] == "graded":
         ok = sum(c["ok"] for c in e["public"])
@@ -439,6 +450,7 @@ def exercise_text(e: dict) -> str:
 
 
 def results_json(report: dict) -> dict:
+    """The report in Gradescope's ``results.json`` format."""
     tests = []
     for name, e in report["exercises"].items():
         tests.append({"name": f"{report['chapter']}: {name}", "score": round(e["score"], 3),
@@ -455,6 +467,7 @@ def results_json(report: dict) -> dict:
 
 
 def feedback_md(report: dict) -> str:
+    """The report as Markdown for the learner."""
     out = [f"# Feedback: {Path(report['submission']).name}", "",
            f"**Chapter {report.get('chapter')}: {report.get('score', 0):.1f} / {report.get('max_score', 0):.1f} points**", ""]
     for n in report["notes"]:
@@ -480,6 +493,7 @@ def feedback_md(report: dict) -> str:
 
 
 def write_outputs(report: dict, out_dir: Path) -> None:
+    """Write the image checks' PNGs, ``feedback.md`` and, last, ``results.json`` into ``out_dir``."""
     from .selfcheck import _png
     for name, im in report.get("images", {}).items():
         if im.get("diff") is not None:
@@ -492,6 +506,7 @@ def write_outputs(report: dict, out_dir: Path) -> None:
 # ---------------------------------------------------------------- batches
 
 def find_submissions(paths: list[str]) -> list[tuple[str, Path]]:
+    """``(id, file)`` for every submission in ``paths`` (files, or folders of files or of per-learner folders); ids made unique."""
     subs = []
     for p in map(Path, paths):
         if p.is_dir():
@@ -539,6 +554,7 @@ class Progress:
 def grade_batch(paths: list[str], out: str, chapter: str | None = None, jobs: int = 1,
                 hidden_seed: int | None = None, limits: Limits = LIMITS, regrade: bool = False,
                 progress: bool = True, images: bool = True) -> list[dict]:
+    """Grade every submission in ``paths`` into ``out`` (resuming unless ``regrade``); returns one gradebook row each."""
     subs = find_submissions(paths)
     out_dir = Path(out)
     single = len(subs) == 1 and not Path(paths[0]).is_dir()
@@ -584,6 +600,7 @@ def _summary_from(path: Path) -> dict:
 
 
 def write_gradebook(rows: list[dict], path: Path) -> None:
+    """One CSV row per submission: totals and the score of every exercise."""
     fixed = ["id", "path", "chapter", "score", "max_score", "status", "seconds"]
     extra = [e for e in EXERCISES if any(e in r for r in rows)]
     buf = io.StringIO()
@@ -595,4 +612,5 @@ def write_gradebook(rows: list[dict], path: Path) -> None:
 
 
 def limits_with(timeout: float | None = None) -> Limits:
+    """The default limits, with ``timeout`` seconds per exercise if given."""
     return replace(LIMITS, timeout_s=timeout) if timeout else LIMITS

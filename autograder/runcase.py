@@ -27,6 +27,7 @@ def pair_intersector(v0, v1, v2, origins, directions) -> Callable:
 
 
 def build_args(case: dict, classes: dict[str, type]) -> tuple[list, dict]:
+    """The case's ``(args, kwargs)``, special arguments built with ``classes`` and arrays copied."""
     args = list(case["args"])
 
     def one(x):

@@ -27,6 +27,7 @@ MAX_SHOWN = 4
 
 
 def reference(name: str) -> Callable:
+    """The reference implementation of exercise ``name`` from ``solutions``."""
     ex = EXERCISES[name]
     return getattr(importlib.import_module(f"solutions.{ex.module}"), name)
 
@@ -39,7 +40,7 @@ def _classes(name: str) -> dict[str, type]:
 
 def run_public(name: str, fn: Callable) -> tuple[list[dict], bool]:
     """Results of every public case: ``[{"case", "score", "ok", "messages", "info"}]``."""
-    results, not_impl = [], False
+    results = []
     classes = _classes(name)
     for case in _cases.public_cases(name):
         fields, notes, error, ni = call_case(fn, case, classes)
@@ -48,7 +49,7 @@ def run_public(name: str, fn: Callable) -> tuple[list[dict], bool]:
         r = compare_case(case, fields, error, notes)
         r["case"] = case
         results.append(r)
-    return results, not_impl
+    return results, False
 
 
 def _ref_name(name: str) -> str:
@@ -92,6 +93,7 @@ def _png(image: np.ndarray) -> bytes:
 
 
 def load_reference(reference: str) -> np.ndarray:
+    """``assets/reference/<reference>`` as (H, W, 3) uint8."""
     from PIL import Image
     return np.asarray(Image.open(os.path.join(REFERENCE_DIR, reference)).convert("RGB"))
 

@@ -24,6 +24,7 @@ PairIntersector = Callable[[NDArray[np.intp], NDArray[np.intp]], tuple[Array, Ar
 
 @dataclass
 class BVH:
+    """A flat tree of K nodes over P primitives (see the module docstring for the layout)."""
     bounds_min: NDArray  # (K, 3)
     bounds_max: NDArray  # (K, 3)
     left: NDArray[np.int32]   # (K,) first child of an interior node, -1 for a leaf

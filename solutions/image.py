@@ -156,7 +156,8 @@ def load_png(path: str) -> NDArray[np.uint8]:
 def compare_images(got: NDArray, expected: NDArray, tolerance: int = 1) -> dict:
     """Per-pixel comparison of two uint8 images: ``{"fraction_ok", "max_diff", "mean_abs",
     "psnr", "diff"}`` where a pixel is ok if every channel is within ``tolerance`` and
-    ``diff`` is an (H, W, 3) uint8 image that shows where they differ."""
+    ``diff`` is a uint8 image of the same shape that shows where they differ. Float images
+    are converted with :func:`to_uint8` first."""
     a, b = to_uint8(got), to_uint8(expected)
     if a.shape != b.shape:
         raise ValueError(f"images differ in shape: got {a.shape}, expected {b.shape}")

@@ -37,7 +37,7 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
-from .camera import Camera, from_basis, look_at
+from .camera import SAMPLING_PATTERNS, Camera, from_basis, look_at
 from .mesh import Mesh, load_mesh, make_mesh, transform
 
 
@@ -241,7 +241,7 @@ def _settings(r: _Reader, s) -> RenderSettings:
     for key in ("width", "height", "spp", "max_depth", "seed"):
         if key in s:
             kw[key] = r.integer(s[key], f"render.{key}", minimum=0 if key in ("max_depth", "seed") else 1)
-    choices = {"pattern": ("grid", "jittered", "random"), "shading": SHADING_MODES,
+    choices = {"pattern": SAMPLING_PATTERNS, "shading": SHADING_MODES,
                "offset": OFFSET_MODES, "fresnel": FRESNEL_MODES}
     for key, options in choices.items():
         if key in s:

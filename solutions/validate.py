@@ -10,13 +10,10 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-FLOAT_DTYPES = (np.float32, np.float64)
-
-
 def float_dtype(*arrays: ArrayLike) -> np.dtype:
     """The dtype to compute in: float32 only if every floating input is float32."""
-    kinds = [np.asarray(a).dtype for a in arrays]
-    if kinds and all(k == np.float32 for k in kinds if k.kind == "f") and any(k.kind == "f" for k in kinds):
+    floats = [k for k in (np.asarray(a).dtype for a in arrays) if k.kind == "f"]
+    if floats and all(k == np.float32 for k in floats):
         return np.dtype(np.float32)
     return np.dtype(np.float64)
 
@@ -47,7 +44,7 @@ def as_scalars(name: str, a: ArrayLike, dtype: np.dtype | type | None = None,
                positive: bool = False) -> NDArray[np.floating]:
     """Return ``a`` as a finite float array (any shape), optionally strictly positive."""
     try:
-        arr = np.asarray(a, dtype=dtype if dtype is not None else None)
+        arr = np.asarray(a, dtype=dtype)
     except Exception as exc:
         raise TypeError(f"{name}: cannot be read as numbers ({exc})") from None
     if arr.dtype.kind not in "fiub":

@@ -44,6 +44,7 @@ class LivePreview(widgets.VBox):
         self.refresh()
 
     def values(self) -> dict:
+        """The current value of every control, by name."""
         return {name: c.value for name, c in self.controls.items()}
 
     def refresh(self) -> float:

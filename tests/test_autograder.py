@@ -127,3 +127,11 @@ def test_extract_notebook_and_python(tmp_path):
     cells = extract(bad)[0]
     assert [c.name for c in cells if not c.error] == ["schlick"]
     assert any("SyntaxError" in c.error for c in cells)
+
+
+def test_cli_says_when_it_finds_no_submission(tmp_path, capsys):
+    from autograder.__main__ import main
+
+    (tmp_path / "empty").mkdir()
+    assert main(["grade", str(tmp_path / "empty"), "--out", str(tmp_path / "out"), "--quiet"]) == 1
+    assert "no submissions" in capsys.readouterr().err
