@@ -5,12 +5,14 @@ building and walking a tree (see :func:`measure_crossover` for how it was measur
 """
 from __future__ import annotations
 
+import os
 import time
+from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 from numpy.typing import NDArray
 
-from .bvh import TraversalStats, any_hit, build_bvh, closest_hit
+from .bvh import TraversalStats, build_bvh, closest_hit
 from .mesh import Mesh
 from .triangle import intersect_triangle, intersect_triangle_mt
 from .validate import as_directions, as_vectors
@@ -23,16 +25,22 @@ from .validate import as_directions, as_vectors
 BRUTE_FORCE_MAX_TRIANGLES = 1
 
 _PAIRS_PER_CHUNK = 1 << 20  # brute force: rays x triangles tested per numpy call
+# Each thread gets at least this many rays; smaller batches stay on one thread. Measured
+# (2 cores, 260k-triangle bumpy sphere): two threads lose below ~40k rays (GIL contention
+# between the many small numpy calls), win 1.27x at 64k and 1.4-1.9x at 512x512.
+THREADED_MIN_RAYS = 1 << 15
 
 
 class MeshIntersector:
     """Closest-hit and any-hit queries on one mesh.
 
     ``accel`` is ``"auto"`` (brute force up to the crossover, BVH above), ``"bvh"`` or
-    ``"brute"``; ``method`` is ``"watertight"`` or ``"mt"`` (Moller-Trumbore)."""
+    ``"brute"``; ``method`` is ``"watertight"`` or ``"mt"`` (Moller-Trumbore). BVH queries
+    on large batches run on ``threads`` threads (default ``os.cpu_count()``, 1: none), one
+    contiguous slice of rays each; numpy releases the GIL in most of the traversal's work."""
 
     def __init__(self, mesh: Mesh, accel: str = "auto", method: str = "watertight",
-                 bvh_method: str = "sah", leaf_size: int = 4):
+                 bvh_method: str = "sah", leaf_size: int = 4, threads: int | None = None):
         if accel not in ("auto", "bvh", "brute"):
             raise ValueError(f"accel: expected 'auto', 'bvh' or 'brute', got {accel!r}")
         if method not in ("watertight", "mt"):
@@ -50,7 +58,24 @@ class MeshIntersector:
         if accel == "bvh":
             self.bvh = build_bvh(np.minimum(np.minimum(v0, v1), v2), np.maximum(np.maximum(v0, v1), v2),
                                  method=bvh_method, leaf_size=leaf_size)
+        self.threads = threads or os.cpu_count() or 1
         self.last_stats: TraversalStats | None = None
+
+    def _traverse(self, o, d, t_min, t_max, stop_at_first):
+        """:func:`closest_hit` over the BVH, split into one slice of rays per thread."""
+        n = min(self.threads, len(o) // THREADED_MIN_RAYS) if self.threads > 1 else 1
+        if n <= 1:
+            return closest_hit(self.bvh, o, d, self._pair_intersector(o, d, t_min), t_min, t_max,
+                               stop_at_first=stop_at_first)
+        bounds = np.linspace(0, len(o), n + 1).astype(int)
+        with ThreadPoolExecutor(n) as pool:
+            parts = list(pool.map(lambda s: closest_hit(
+                self.bvh, o[s], d[s], self._pair_intersector(o[s], d[s], t_min), t_min, t_max[s],
+                stop_at_first=stop_at_first), [slice(a, b) for a, b in zip(bounds[:-1], bounds[1:])]))
+        t, face, u, v = (np.concatenate(a) for a in zip(*(p[:4] for p in parts)))
+        stats = TraversalStats(np.concatenate([p[4].nodes_visited for p in parts]),
+                               np.concatenate([p[4].prims_tested for p in parts]))
+        return t, face, u, v, stats
 
     def _test(self, origins, directions, corners, t_min, t_max=np.inf):
         v0, v1, v2 = corners[..., 0:3], corners[..., 3:6], corners[..., 6:9]
@@ -107,8 +132,7 @@ class MeshIntersector:
         if self.accel == "brute":
             t, face, u, v, self.last_stats = self._brute(o, d, t_min, t_max)
         else:
-            t, face, u, v, self.last_stats = closest_hit(self.bvh, o, d, self._pair_intersector(o, d, t_min),
-                                                         t_min, t_max)
+            t, face, u, v, self.last_stats = self._traverse(o, d, t_min, t_max, stop_at_first=False)
         return t, face, u, v
 
     def occluded(self, origins: NDArray, directions: NDArray, t_min: float = 0.0,
@@ -118,8 +142,8 @@ class MeshIntersector:
         if self.accel == "brute":
             t, _, _, _, self.last_stats = self._brute(o, d, t_min, t_max)
             return np.isfinite(t)
-        hit, self.last_stats = any_hit(self.bvh, o, d, self._pair_intersector(o, d, t_min), t_min, t_max)
-        return hit
+        _, face, _, _, self.last_stats = self._traverse(o, d, t_min, t_max, stop_at_first=True)
+        return face >= 0
 
 
 def measure_crossover(sizes=(1, 2, 4, 8, 16, 32, 64, 128, 256, 512, 1024, 4096),

@@ -73,3 +73,20 @@ def test_broadcast_origins_match_copies():
     assert np.isfinite(t).sum() > 100
     assert np.array_equal(t, t2) and np.array_equal(face, face2) and np.array_equal(u, u2)
     assert np.array_equal(mi.occluded(o, d, t_max=2.5), mi.occluded(o.copy(), d, t_max=2.5))
+
+
+@pytest.mark.parametrize("kind", ["closest", "occluded"])
+def test_threads_match_single_thread(kind, monkeypatch):
+    """Slicing the rays over threads changes nothing: results and per-ray stats are identical."""
+    monkeypatch.setattr(accel, "THREADED_MIN_RAYS", 500)
+    mesh = make_mesh("icosphere", subdivisions=3)
+    o, d = rays(3001, seed=3)
+    t_max = np.random.default_rng(4).uniform(0.5, 5, len(o))
+    out = {}
+    for threads in (1, 2):
+        mi = MeshIntersector(mesh, accel="bvh", threads=threads)
+        res = mi.closest(o, d, t_min=1e-3) if kind == "closest" else (mi.occluded(o, d, 1e-3, t_max),)
+        out[threads] = (*res, mi.last_stats.nodes_visited, mi.last_stats.prims_tested)
+    assert np.isfinite(out[1][0]).sum() > 500 if kind == "closest" else out[1][0].sum() > 500
+    for a, b in zip(out[1], out[2]):
+        assert a.dtype == b.dtype and np.array_equal(a, b)
