@@ -103,9 +103,10 @@ def pixel_samples(width: int, height: int, spp: int = 1, pattern: str = "grid",
         cell = (np.stack(np.meshgrid(np.arange(n), np.arange(n), indexing="xy"), -1).reshape(spp, 2))
         jitter = rng.random((height, width, spp, 2)) if pattern == "jittered" else 0.5
         offsets = (cell + jitter) / n
-    ys, xs = np.mgrid[0:height, 0:width]
-    base = np.stack([xs, ys], -1)[:, :, None, :].astype(np.float64)
-    return (base + offsets).reshape(-1, 2)
+    x = np.arange(width, dtype=np.float64)[None, :, None] + offsets[..., 0]
+    y = np.arange(height, dtype=np.float64)[:, None, None] + offsets[..., 1]
+    x, y = np.broadcast_arrays(x, y)   # (height, width, spp) each; grid offsets broadcast
+    return np.stack([x, y], axis=-1).reshape(-1, 2)
 
 
 def primary_rays(camera: Camera, width: int, height: int, spp: int = 1, pattern: str = "grid",
@@ -120,7 +121,10 @@ def primary_rays(camera: Camera, width: int, height: int, spp: int = 1, pattern:
     aspect = camera.aspect if camera.aspect is not None else width / height
     sx = (2.0 * xy[:, 0] / width - 1.0) * camera.tan_half_fov * aspect
     sy = (1.0 - 2.0 * xy[:, 1] / height) * camera.tan_half_fov
-    d = sx[:, None] * camera.right + sy[:, None] * camera.up + camera.forward
-    directions = normalize(d).astype(dtype, copy=False)
+    # One coordinate at a time: numpy runs long rows much faster than (N, 3) broadcasts.
+    dx, dy, dz = (sx * camera.right[k] + sy * camera.up[k] + camera.forward[k] for k in range(3))
+    length = np.sqrt(dx * dx + dy * dy + dz * dz)
+    length[length == 0] = 1
+    directions = np.stack([dx / length, dy / length, dz / length], axis=-1).astype(dtype, copy=False)
     origins = np.broadcast_to(camera.position.astype(dtype), directions.shape)
     return origins, directions
