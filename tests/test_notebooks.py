@@ -50,8 +50,7 @@ def test_built_notebooks_in_sync_with_sources():
 
 def _source(chapter: str) -> Path:
     path = nbt.SOURCES / f"{chapter}.py"
-    if not path.exists():
-        pytest.skip(f"{chapter}: source not written yet")
+    assert path.exists(), f"{chapter}: no source {path.name} in chapters/sources"
     return path
 
 

@@ -199,12 +199,8 @@ def test_shadow_lesson_scenes_show_acne_and_leaks():
 
 
 def test_mesh_scene_renders():
-    pytest.importorskip("solutions.accel")
     scene = rt.load_scene("assets/scenes/meshes.json")
-    try:
-        image, stats = rt.render(scene, 64, 48)
-    except NotImplementedError:
-        pytest.skip("solutions.accel is not written yet")
+    image, stats = rt.render(scene, 64, 48)
     assert set(stats.accel) == {0, 1, 2, 3}
     assert set(stats.accel.values()) <= {"brute", "bvh"}
     assert np.isfinite(image).all()
