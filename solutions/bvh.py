@@ -56,8 +56,10 @@ def build_bvh(prim_min: Array, prim_max: Array, method: str = "sah", leaf_size: 
     if leaf_size < 1 or bins < 2:
         raise ValueError(f"leaf_size must be >= 1 and bins >= 2, got {leaf_size}, {bins}")
     n_prims = len(lo)
-    # Rows: box min (xyz), box max, centroid; one column per primitive still being split.
-    data = np.concatenate([lo.T, hi.T, (lo.T + hi.T) * 0.5])
+    # Box min, box max and centroid of the primitives still being split, one column per
+    # primitive: each coordinate is a contiguous row, which the passes below run along.
+    lo, hi = lo.T.copy(), hi.T.copy()
+    centroid = (lo + hi) * 0.5
     # The tree grows one level at a time (breadth first). Every primitive still in a node to
     # be split knows that node's position `seg` in the level; per-node sums, minima and
     # maxima are scatter reductions over `seg` (np.bincount, np.minimum.at), so a level costs
@@ -65,10 +67,11 @@ def build_bvh(prim_min: Array, prim_max: Array, method: str = "sah", leaf_size: 
     prims = np.arange(n_prims)
     seg = np.zeros(n_prims, dtype=np.intp)
     leaf_of = np.zeros(n_prims, dtype=np.intp)  # the leaf node of each primitive
-    box_min = np.full((1, 3), np.inf, dtype=lo.dtype)
-    box_max = np.full((1, 3), -np.inf, dtype=lo.dtype)
+    # Boxes of the level's nodes, one column per node (row d: coordinate d).
+    box_min = np.full((3, 1), np.inf, dtype=lo.dtype)
+    box_max = np.full((3, 1), -np.inf, dtype=lo.dtype)
     if n_prims:
-        box_min, box_max = lo.min(axis=0, keepdims=True), hi.max(axis=0, keepdims=True)
+        box_min, box_max = lo.min(axis=1, keepdims=True), hi.max(axis=1, keepdims=True)
     n = np.array([n_prims])
     level_first = 0
     levels = []  # per level: (bounds_min, bounds_max, left, count) of its nodes
@@ -78,32 +81,39 @@ def build_bvh(prim_min: Array, prim_max: Array, method: str = "sah", leaf_size: 
         n_split = int(np.count_nonzero(~is_leaf))
         left = np.full(level_size, -1, dtype=np.int32)
         left[~is_leaf] = level_first + level_size + 2 * np.arange(n_split)
-        levels.append((box_min, box_max, left, np.where(is_leaf, n, 0)))
-        in_leaf = is_leaf[seg]
-        leaf_of[prims[in_leaf]] = level_first + seg[in_leaf]
-        if n_split == 0:
-            break
-        if in_leaf.any():  # primitives in leaves are done
+        levels.append((box_min.T, box_max.T, left, np.where(is_leaf, n, 0)))
+        if n_split < level_size:  # primitives in leaves are done: drop them, renumber the rest
+            in_leaf = is_leaf[seg]
+            leaf_of[prims[in_leaf]] = level_first + seg[in_leaf]
+            if n_split == 0:
+                break
             keep = np.flatnonzero(~in_leaf)
-            prims, data, seg = prims[keep], np.take(data, keep, axis=1), seg[keep]
-        lo, hi, centroid = data[0:3], data[3:6], data[6:9]
-        seg = (np.cumsum(~is_leaf) - 1)[seg]
-        n, nodes = n[~is_leaf], np.arange(n_split)
+            prims = prims[keep]
+            lo, hi, centroid = (np.take(a, keep, axis=1) for a in (lo, hi, centroid))
+            seg = (np.cumsum(~is_leaf) - 1)[seg[keep]]
+            n, box_min, box_max = n[~is_leaf], box_min[:, ~is_leaf], box_max[:, ~is_leaf]
+        nodes = np.arange(n_split)
 
         # Bin the centroids of each node into n_bins slabs of its box, along its widest axis.
-        node_min, node_max = box_min[~is_leaf].T, box_max[~is_leaf].T
-        axis = np.argmax(node_max - node_min, axis=0)
-        axis_min, axis_len = node_min[axis, nodes], node_max[axis, nodes] - node_min[axis, nodes]
+        axis = np.argmax(box_max - box_min, axis=0)
+        axis_min = box_min[axis, nodes]
+        axis_len = box_max[axis, nodes] - axis_min
         # Near the leaves most nodes hold a handful of primitives: fewer bins keep the
         # per-bin arrays (n_bins x nodes) no larger than the primitives themselves.
         n_bins = int(min(bins, max(2, np.ceil(n.mean()))))
         scale = n_bins / np.where(axis_len > 0, axis_len, 1)
-        prim_axis = axis[seg]
-        coord = np.take_along_axis(centroid, prim_axis[None], axis=0)[0]
-        b = np.minimum(((coord - axis_min[seg]) * scale[seg]).astype(np.intp), n_bins - 1)
+        # Per-primitive gathers use np.take, much faster than fancy indexing. The centroid
+        # coordinate along the node's axis, centroid[axis[seg[i]], i], is one flat gather.
+        coord = np.take(centroid, np.take(axis, seg) * len(seg) + np.arange(len(seg)))
+        b = (coord - np.take(axis_min, seg)) * np.take(scale, seg)
+        b = np.minimum(b.astype(np.intp), n_bins - 1)
         key = b * n_split + seg  # bin-major: row k holds bin k of every node
-        count = np.bincount(key, minlength=n_bins * n_split).reshape(n_bins, n_split)
-        n_left = np.cumsum(count, axis=0)[:-1]
+        # Prefix sums over the bins, as one whole-level step per bin (np.cumsum along axis 0
+        # is several times slower): n_left[i] primitives of each node lie in bins 0..i.
+        n_left = np.bincount(key, minlength=n_bins * n_split).reshape(n_bins, n_split)
+        for i in range(1, n_bins):
+            n_left[i] += n_left[i - 1]
+        n_left = n_left[:-1]
         n_right = n - n_left
         if method == "median":  # only counts are needed; child boxes are reduced below
             cost = np.abs(n_left - n / 2)
@@ -115,54 +125,61 @@ def build_bvh(prim_min: Array, prim_max: Array, method: str = "sah", leaf_size: 
                 np.maximum.at(bin_max[d], key, hi[d])
             bin_min = bin_min.reshape(3, n_bins, n_split)
             bin_max = bin_max.reshape(3, n_bins, n_split)
-            # Candidate split k (1 .. n_bins-1) sends bins [0, k) left and [k, n_bins) right.
-            # Sweeping prefix and suffix unions gives both children's boxes for every k at once.
-            left_min = np.minimum.accumulate(bin_min, axis=1)[:, :-1]
-            left_max = np.maximum.accumulate(bin_max, axis=1)[:, :-1]
-            right_min = np.minimum.accumulate(bin_min[:, ::-1], axis=1)[:, -2::-1]
-            right_max = np.maximum.accumulate(bin_max[:, ::-1], axis=1)[:, -2::-1]
+            # Candidate split k (0 .. n_bins-2) sends bins 0..k left and k+1.. right. Sweeping
+            # prefix and suffix unions gives both children's boxes for every k at once: bins
+            # 0..i in left_min[:, i], bins i.. in right_min[:, i] (again one step per bin).
+            right_min, right_max = bin_min.copy(), bin_max.copy()
+            left_min, left_max = bin_min, bin_max  # swept in place
+            for i in range(1, n_bins):
+                np.minimum(left_min[:, i - 1], left_min[:, i], out=left_min[:, i])
+                np.maximum(left_max[:, i - 1], left_max[:, i], out=left_max[:, i])
+                j = n_bins - 1 - i
+                np.minimum(right_min[:, j + 1], right_min[:, j], out=right_min[:, j])
+                np.maximum(right_max[:, j + 1], right_max[:, j], out=right_max[:, j])
             # Surface area heuristic: half areas of the children times their counts.
             with np.errstate(invalid="ignore"):  # an empty side's box is inf - inf
-                ext_l, ext_r = left_max - left_min, right_max - right_min
+                ext_l = left_max[:, :-1] - left_min[:, :-1]
+                ext_r = right_max[:, 1:] - right_min[:, 1:]
                 area_l = ext_l[0] * ext_l[1] + ext_l[1] * ext_l[2] + ext_l[2] * ext_l[0]
                 area_r = ext_r[0] * ext_r[1] + ext_r[1] * ext_r[2] + ext_r[2] * ext_r[0]
                 cost = area_l * n_left + area_r * n_right
         cost = np.where((n_left > 0) & (n_right > 0), cost, np.inf)
         k = np.argmin(cost, axis=0)
-        go_right = b > k[seg]
+        go_right = b > np.take(k, seg)
 
         # All centroids in one bin (equal centroids, duplicates, a few large primitives):
         # split in half by count, in the order of the centroids along the axis.
         stuck_node = ~np.isfinite(cost[k, nodes])
         if stuck_node.any():
             stuck = np.flatnonzero(stuck_node[seg])
-            stuck = stuck[np.lexsort((coord[stuck], seg[stuck]))]
-            per_node = np.bincount(seg[stuck], minlength=n_split)
-            rank = np.arange(stuck.size) - (np.cumsum(per_node) - per_node)[seg[stuck]]
-            go_right[stuck] = rank >= n[seg[stuck]] // 2
+            by_coord = stuck[np.lexsort((coord[stuck], seg[stuck]))]
+            per_node = np.bincount(seg[by_coord], minlength=n_split)
+            rank = np.arange(stuck.size) - (np.cumsum(per_node) - per_node)[seg[by_coord]]
+            go_right[by_coord] = rank >= n[seg[by_coord]] // 2
 
         # Children of node j are 2j (left) and 2j+1 (right) in the next level. Their boxes come
         # from the sweeps (SAH), or from a reduction over their primitives (median, stuck nodes).
-        children = 2 * seg + go_right
-        if method == "median":
-            child_min = np.full((2 * n_split, 3), np.inf, dtype=lo.dtype)
-            child_max = np.full((2 * n_split, 3), -np.inf, dtype=lo.dtype)
-            redo = slice(None)
-        else:
-            child_min = np.stack([left_min[:, k, nodes], right_min[:, k, nodes]]).transpose(2, 0, 1).reshape(-1, 3)
-            child_max = np.stack([left_max[:, k, nodes], right_max[:, k, nodes]]).transpose(2, 0, 1).reshape(-1, 3)
-            redo = np.flatnonzero(stuck_node[seg])
-            child_min[np.repeat(stuck_node, 2)], child_max[np.repeat(stuck_node, 2)] = np.inf, -np.inf
-        if method == "median" or stuck_node.any():
-            child_min, child_max = child_min.T.copy(), child_max.T.copy()  # (3, children): rows contiguous
-            for d in range(3):
-                np.minimum.at(child_min[d], children[redo], lo[d, redo])
-                np.maximum.at(child_max[d], children[redo], hi[d, redo])
-            child_min, child_max = child_min.T, child_max.T
-
         seg = 2 * seg + go_right
         n = np.bincount(seg, minlength=2 * n_split)
-        box_min, box_max = child_min, child_max
+        if method == "median":
+            box_min = np.full((3, 2 * n_split), np.inf, dtype=lo.dtype)
+            box_max = np.full((3, 2 * n_split), -np.inf, dtype=lo.dtype)
+            redo = slice(None)
+        else:
+            # The sweeps at node j's split k: flat column k * n_split + j of the (3, bins x nodes)
+            # arrays; the right child's bins start one bin (n_split columns) later.
+            at_k = k * n_split + nodes
+            box_min = np.stack([np.take(left_min.reshape(3, -1), at_k, axis=1),
+                                np.take(right_min.reshape(3, -1), at_k + n_split, axis=1)], axis=2).reshape(3, -1)
+            box_max = np.stack([np.take(left_max.reshape(3, -1), at_k, axis=1),
+                                np.take(right_max.reshape(3, -1), at_k + n_split, axis=1)], axis=2).reshape(3, -1)
+            if stuck_node.any():
+                redo = stuck
+                box_min[:, np.repeat(stuck_node, 2)], box_max[:, np.repeat(stuck_node, 2)] = np.inf, -np.inf
+        if method == "median" or stuck_node.any():
+            for d in range(3):
+                np.minimum.at(box_min[d], seg[redo], lo[d, redo])
+                np.maximum.at(box_max[d], seg[redo], hi[d, redo])
         level_first += level_size
 
     box_min, box_max, left, count = (np.concatenate(parts) for parts in zip(*levels))
@@ -191,9 +208,11 @@ def closest_hit(bvh: BVH, origins: Array, directions: Array, intersect: PairInte
                 batch_size: int = 1 << 18) -> tuple[Array, NDArray[np.intp], Array, Array, TraversalStats]:
     """Nearest hit for every ray: ``(t, prim, u, v, stats)``; ``prim = -1`` on a miss.
 
-    All rays walk the tree together, each with its own stack of nodes still to visit.
-    ``stop_at_first`` ends a ray at its first hit (any-hit queries). Rays are traced in
-    batches of ``batch_size`` to bound the memory of the stacks."""
+    All rays walk the tree together. Each ray is at one node; at an interior node it tests
+    both children, goes on to the nearer child it hits and pushes the farther onto its own
+    stack; after a leaf, or when it misses both children, it pops. ``stop_at_first`` ends a
+    ray at its first hit (any-hit queries). Rays are traced in batches of ``batch_size`` to
+    bound the memory of the stacks."""
     origins = as_vectors("origins", origins).reshape(-1, 3)
     directions = as_directions("directions", directions, dtype=origins.dtype).reshape(-1, 3)
     if len(origins) != len(directions):
@@ -206,14 +225,18 @@ def closest_hit(bvh: BVH, origins: Array, directions: Array, intersect: PairInte
     best_v = np.zeros(n_rays, dtype=origins.dtype)
     stats = TraversalStats(np.zeros(n_rays, dtype=np.int64), np.zeros(n_rays, dtype=np.int64))
     is_leaf = bvh.left < 0
-    # Columns to gather per ray and per node: origin and 1/d, box min and max (6 rows each).
-    # np.take is much faster than a[index], and in this axis-major layout each coordinate
-    # of a gathered batch is contiguous, which the slab test's arithmetic runs faster on.
+    # What is gathered per ray and per node, axis-major: origin and 1/d of each ray (6 rows),
+    # and the boxes of both children of each interior node (min of left, min of right, max
+    # of left, max of right: 12 rows). np.take is much faster than a[index], and gathered
+    # this way each coordinate of a batch is contiguous, which the slab test runs faster on.
     ray_cols = np.concatenate([origins, inv], axis=1).T.copy()
-    node_cols = np.concatenate([bvh.bounds_min, bvh.bounds_max], axis=1).T.copy()
+    first_child = np.where(is_leaf, 0, bvh.left)
+    second_child = np.where(is_leaf, 0, bvh.left + 1)
+    child_cols = np.concatenate([bvh.bounds_min[first_child], bvh.bounds_min[second_child],
+                                 bvh.bounds_max[first_child], bvh.bounds_max[second_child]], axis=1).T.copy()
 
-    # A ray's stack never holds more than one node per level plus one. The stacks of all
-    # rays are one flat array: entry h of ray slot s is at s * width + h.
+    # A ray's stack never holds more than one node per level. The stacks of all rays are
+    # one flat array: entry h of ray slot s is at s * width + h.
     width, level = 1, np.array([0])
     while level.size:
         width += 1
@@ -226,27 +249,19 @@ def closest_hit(bvh: BVH, origins: Array, directions: Array, intersect: PairInte
 
     for start in range(0, n_rays, batch_size):
         rays = np.arange(start, min(n_rays, start + batch_size))
-        hit, t_enter, _ = intersect_aabb(origins[start:start + batch], inv[start:start + batch],
-                                         bvh.bounds_min[0], bvh.bounds_max[0], t_min,
-                                         best_t[start:start + batch])
+        hit, _, _ = intersect_aabb(origins[start:start + batch], inv[start:start + batch],
+                                   bvh.bounds_min[0], bvh.bounds_max[0], t_min, best_t[start:start + batch])
         stats.nodes_visited[rays] += 1
-        active = rays[hit]
-        stack[(active - start) * width] = 0
-        stack_t[(active - start) * width] = t_enter[hit]
-        size[active - start] = 1
+        active = rays[hit]  # the rays still walking, and the node each one is at
+        node = np.zeros(active.size, dtype=np.int32)
+        size[:] = 0
         while active.size:
-            # Pop one node per ray; skip it if a hit nearer than its box was found meanwhile.
-            slot = active - start
-            size[slot] -= 1
-            top = slot * width + size[slot]
-            node = np.take(stack, top)
-            wanted = np.take(stack_t, top) <= np.take(best_t, active)
-            leaf = np.flatnonzero(wanted & is_leaf[node])
-            inner = np.flatnonzero(wanted & ~is_leaf[node])
+            leaf = is_leaf[node]
+            pop = np.flatnonzero(leaf)  # rays that take their next node from their stack
 
             # Leaves: test the ray against each primitive of its leaf, keep the nearest hit.
-            if leaf.size:
-                ray, node_l = active[leaf], node[leaf]
+            if pop.size:
+                ray, node_l = active[pop], node[pop]
                 count, first = bvh.count[node_l], bvh.first[node_l]
                 column = np.arange(count.max())
                 valid = column < count[:, None]
@@ -265,28 +280,42 @@ def closest_hit(bvh: BVH, origins: Array, directions: Array, intersect: PairInte
                 if stop_at_first:
                     size[ray - start] = 0
 
-            # Interior nodes: test both children; push the farther (if both are hit), then
-            # the nearer, so the nearer is popped next.
+            # Interior nodes: test both children; step to the nearer one hit and push the
+            # farther if both are hit. A ray that hits neither pops.
+            inner = np.flatnonzero(~leaf)
             if inner.size:
-                ray, child = active[inner], bvh.left[node[inner]]
-                k = len(ray)
-                pair_rays = np.concatenate([ray, ray])
-                r = np.take(ray_cols, pair_rays, axis=1)
-                b = np.take(node_cols, np.concatenate([child, child + 1]), axis=1)
-                hit, t_enter, _ = intersect_aabb(r[:3].T, r[3:].T, b[:3].T, b[3:].T, t_min,
-                                                 np.take(best_t, pair_rays))
+                ray, parent = active[inner], node[inner]
+                r = np.take(ray_cols, ray, axis=1)
+                b = np.take(child_cols, parent, axis=1)
+                # (2 children, k rays, 3 axes) views of the boxes; the ray broadcasts
+                hit, t_enter, _ = intersect_aabb(r[:3].T, r[3:].T, b[:6].reshape(2, 3, -1).transpose(0, 2, 1),
+                                                 b[6:].reshape(2, 3, -1).transpose(0, 2, 1), t_min,
+                                                 best_t[ray])
                 stats.nodes_visited[ray] += 2
                 t_enter = np.where(hit, t_enter, np.inf)
-                right_nearer = t_enter[k:] < t_enter[:k]
-                near, far = child + right_nearer, child + ~right_nearer
-                both, one = hit[:k] & hit[k:], hit[:k] | hit[k:]
-                base = (ray - start) * width + size[ray - start]
-                stack[base[both]] = far[both]
-                stack_t[base[both]] = np.maximum(t_enter[:k], t_enter[k:])[both]
-                stack[(base + both)[one]] = near[one]
-                stack_t[(base + both)[one]] = np.minimum(t_enter[:k], t_enter[k:])[one]
-                size[ray - start] += one.astype(np.intp) + both
-            active = active[size[active - start] > 0]
+                right_nearer = t_enter[1] < t_enter[0]
+                node[inner] = bvh.left[parent] + right_nearer
+                both = hit[0] & hit[1]
+                slot = ray[both] - start
+                stack[slot * width + size[slot]] = bvh.left[parent[both]] + ~right_nearer[both]
+                stack_t[slot * width + size[slot]] = np.maximum(t_enter[0], t_enter[1])[both]
+                size[slot] += 1
+                pop = np.concatenate([pop, inner[~(hit[0] | hit[1])]])
+
+            # Pop, skipping nodes farther than a hit found since they were pushed; a ray
+            # whose stack is empty is done.
+            done = np.zeros(active.size, dtype=bool)
+            while pop.size:
+                slot = active[pop] - start
+                empty = size[slot] == 0
+                done[pop[empty]] = True
+                pop, slot = pop[~empty], slot[~empty]
+                size[slot] -= 1
+                top = slot * width + size[slot]
+                node[pop] = stack[top]
+                pop = pop[stack_t[top] > best_t[active[pop]]]
+            if done.any():
+                active, node = active[~done], node[~done]
     best_t[best_prim < 0] = np.inf  # it still holds t_max where nothing was hit
     return best_t, best_prim, best_u, best_v, stats
 

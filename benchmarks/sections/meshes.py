@@ -24,6 +24,34 @@ def agreement(got, ref) -> tuple[float, float, float]:
     return float(same), float(np.mean(rel <= 1e-5)) if both.any() else 1.0, float(rel.max(initial=0))
 
 
+def exact_t(o, d, v0, v1, v2) -> float:
+    """Distance along the ray to the plane of the triangle, in 50-digit arithmetic (mpmath):
+    an oracle independent of both engines."""
+    import mpmath as mp
+    with mp.workdps(50):
+        o, d, a, b, c = ([mp.mpf(float(x)) for x in p] for p in (o, d, v0, v1, v2))
+        e1, e2 = [b[i] - a[i] for i in range(3)], [c[i] - a[i] for i in range(3)]
+        n = [e1[1] * e2[2] - e1[2] * e2[1], e1[2] * e2[0] - e1[0] * e2[2], e1[0] * e2[1] - e1[1] * e2[0]]
+        return float(sum((a[i] - o[i]) * n[i] for i in range(3)) / sum(d[i] * n[i] for i in range(3)))
+
+
+def disputed_t(setup, got, ref, limit: int = 200) -> tuple[int, float, float]:
+    """For the rays both engines hit whose t differ by more than 1e-5 relative: how many,
+    and the largest relative error of each engine's t against :func:`exact_t` of the triangle
+    it reported (at most ``limit`` rays are checked)."""
+    (t, face), (t_ref, face_ref) = got, ref
+    both = (face >= 0) & (face_ref >= 0)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        far = np.flatnonzero(both & (np.abs(t - t_ref) > 1e-5 * np.abs(t_ref)))
+    tri = setup.mesh.vertices[setup.mesh.faces]
+    err = {"ours": 0.0, "ref": 0.0}
+    for i in far[:limit]:
+        for key, tt, f in (("ours", t, face), ("ref", t_ref, face_ref)):
+            exact = exact_t(setup.origins[i], setup.directions[i], *tri[f[i]])
+            err[key] = max(err[key], abs(float(tt[i]) - exact) / abs(exact))
+    return len(far), err["ours"], err["ref"]
+
+
 def subset(n: int, k: int) -> np.ndarray:
     """``k`` ray indices spread evenly over the image (the first rows alone would all miss)."""
     return np.linspace(0, n - 1, k).astype(np.intp) if k < n else np.arange(n)
@@ -85,6 +113,11 @@ def measure_mesh(sec, ctx, tab, setup, source, chart, top):
                        "≥ 99.99 %", agree[0] >= 0.9999)
             sec.figure(f"SAH t within 1e-5 rel. of Embree, {label(source)} {faces:,}",
                        f"{100 * agree[1]:.4f} % (max {agree[2]:.1e})", "all", agree[1] == 1.0)
+            count, ours_err, embree_err = disputed_t(setup, t.result, ref)
+            if count:
+                sec.figure(f"rays where SAH and Embree t differ > 1e-5, {label(source)} {faces:,}: "
+                           "error against exact (mpmath) t", f"{count}: ours {ours_err:.1e}, Embree {embree_err:.1e}",
+                           "ours ≤ 1e-5", ours_err <= 1e-5)
     if ref is None:
         sec.note("Embree (embreex): not installed; no agreement figures")
 
