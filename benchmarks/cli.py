@@ -8,7 +8,7 @@ import time
 from pathlib import Path
 
 from .context import Context
-from .report import Section, machine, markdown
+from .report import Section, machine, markdown, summary_table
 from .sections import ALIASES, ALL
 from .workloads import DEFAULT_SOURCE, Scale
 
@@ -57,7 +57,26 @@ def main(argv: list[str] | None = None) -> int:
     print(f"\ntotal {total:.1f} s")
     if out is not None:
         write(out, sections, a, argv, total)
+        if out.resolve() == HERE and not chosen and not a.quick:
+            update_readme(HERE.parent / "README.md", sections)
     return 0
+
+
+README_START = "<!-- benchmarks: start (written by python -m benchmarks) -->"
+README_END = "<!-- benchmarks: end -->"
+
+
+def update_readme(readme: Path, sections: list[Section]) -> None:
+    """Replace the README's headline-figures block with this run's summary (a full run only)."""
+    text = readme.read_text()
+    if README_START not in text or README_END not in text:
+        print(f"{readme}: no benchmark block to update")
+        return
+    head, rest = text.split(README_START, 1)
+    _, tail = rest.split(README_END, 1)
+    block = "\n".join([README_START, "", *summary_table(sections), "", README_END])
+    readme.write_text(head + block + tail)
+    print(f"updated the figures in {readme}")
 
 
 def write(out: Path, sections: list[Section], a, argv, total: float) -> None:

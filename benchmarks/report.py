@@ -135,14 +135,19 @@ def machine() -> str:
             f"numpy {np.__version__}")
 
 
-def markdown(sections: list[Section], header: list[str]) -> str:
-    """The whole report: a summary of headline figures against targets, then each section."""
-    out = ["# Benchmarks", "", *header, "", "## Summary", "",
-           "| section | figure | measured | target | met |", "|---|---|---|---|---|"]
+def summary_table(sections: list[Section]) -> list[str]:
+    """Markdown rows: every headline figure beside its target."""
+    out = ["| section | figure | measured | target | met |", "|---|---|---|---|---|"]
     for s in sections:
         for f in s.figures:
             met = "–" if f.met is None else ("yes" if f.met else "**no**")
             out.append(f"| {s.title} | {f.name} | {f.value} | {f.target or '–'} | {met} |")
+    return out
+
+
+def markdown(sections: list[Section], header: list[str]) -> str:
+    """The whole report: a summary of headline figures against targets, then each section."""
+    out = ["# Benchmarks", "", *header, "", "## Summary", "", *summary_table(sections)]
     for s in sections:
         out += ["", f"## {s.title}", "", f"Target: {s.target}", ""]
         for t in s.tables:

@@ -24,3 +24,21 @@ def test_unknown_section_is_refused():
     r = subprocess.run([sys.executable, "-m", "benchmarks", "nosuchsection"], cwd=ROOT,
                        capture_output=True, text=True, timeout=60)
     assert r.returncode == 2 and "unknown section" in r.stderr
+
+
+def test_readme_block_is_replaced_and_the_rest_kept(tmp_path):
+    from benchmarks.cli import README_END, README_START, update_readme
+    from benchmarks.report import Section
+    sec = Section("k", "1. Thing", "fast")
+    sec.figure("speed", "2.0×", "≥ 1×", True)
+    readme = tmp_path / "README.md"
+    readme.write_text(f"# Title\n\nbefore\n{README_START}\nold figures\n{README_END}\nafter\n")
+    update_readme(readme, [sec])
+    text = readme.read_text()
+    assert "old figures" not in text
+    assert "| 1. Thing | speed | 2.0× | ≥ 1× | yes |" in text
+    assert text.startswith("# Title\n\nbefore\n") and text.endswith(f"{README_END}\nafter\n")
+    plain = tmp_path / "PLAIN.md"
+    plain.write_text("no markers\n")
+    update_readme(plain, [sec])
+    assert plain.read_text() == "no markers\n"
