@@ -15,10 +15,11 @@ reflectivity ``r``, transparency ``tau`` and Fresnel reflectance ``F`` the weigh
 brightest local colour or the sky (the bound the weight cutoff uses).
 
 Every sphere test starts with one fused pass for all spheres (the per-sphere constants folded
-into two einsums, no input checks) that keeps only the ray-sphere pairs that can have a root
-ahead; the roots are then found for those few pairs. A shadow ray toward a point light is
-tested only against the spheres whose shadow cone (apex at the light) contains it, and never
-against the sphere it leaves outward. Meshes are tested only for rays that meet their
+into einsums, no input checks) that keeps only the ray-sphere pairs that can have a root
+ahead; the roots are then found for those few pairs. A primary ray is tested only against
+the spheres whose cone from the camera contains it; a shadow ray toward a point light only
+against those whose shadow cone (apex at the light) contains it, and never against the
+sphere it leaves outward. Meshes are tested only for rays that meet their
 bounding box. Two shading modes (``scene.settings.shading``):
 
 - ``"article"``: the article's formulas exactly: its quadratic with ``t > t_min`` roots
@@ -45,37 +46,13 @@ from numpy.typing import NDArray
 from .aabb import intersect_aabb, safe_inverse
 from .camera import primary_rays
 from .offset import offset_fixed, offset_robust
+from .memory import keep_freed_memory
 from .optics import fresnel_dielectric, reflect, refract, schlick
 from .scene import Scene
 from .shading import ambient, phong
 from .sphere import intersect_sphere
 from .triangle import interpolate_normals
 from .validate import as_directions, as_vectors
-
-_MALLOC_TUNED = False
-
-
-def _keep_freed_memory() -> None:
-    """Ask glibc to keep freed memory for reuse instead of handing it back to the system.
-
-    A bounce allocates and frees arrays of a few MB; by default glibc returns them to the
-    system at once (``mmap``/``munmap`` and heap trimming), so every bounce page-faults its
-    memory in again, which measured here cost more than the tracing itself (article scene:
-    ~85 ms instead of ~28 ms). Raising the mmap threshold to 32 MiB (its dynamic maximum
-    anyway) and the trim threshold to 128 MiB keeps at most that much memory resident.
-    Process-wide, done once, and only on glibc; elsewhere a no-op."""
-    global _MALLOC_TUNED
-    if _MALLOC_TUNED:
-        return
-    _MALLOC_TUNED = True
-    try:
-        import ctypes
-        libc = ctypes.CDLL("libc.so.6")
-        libc.mallopt(-3, 32 << 20)      # M_MMAP_THRESHOLD
-        libc.mallopt(-1, 128 << 20)     # M_TRIM_THRESHOLD
-    except (OSError, AttributeError):
-        pass
-
 
 CHUNK_RAYS = 1 << 18        # samples per wavefront; bounds memory for big images / many spp
 CUT_BUDGET = 0.5 / 255      # per sample: total radiance the cutoff may drop (< half an 8-bit level)
@@ -117,8 +94,8 @@ def _mat3(m, a):
 
 
 def _take(a, i):
-    """Gather along the last axis (np.take is several times faster than fancy indexing)."""
-    return np.take(a, i, axis=-1)
+    """Gather along the last axis (take is several times faster than fancy indexing)."""
+    return a.take(i, axis=-1)
 
 
 class _Prepared:
@@ -191,52 +168,61 @@ def _mesh_entry(scene: Scene, i: int) -> dict:
 # --- intersection ---------------------------------------------------------------------------
 
 def _sphere_candidates(P: _Prepared, o, d, a, o_const, slack: bool):
-    """Flat (sphere-major) indices ``k`` of the ray-sphere pairs that can have a root ahead,
-    with ``h = d.(c - o)`` (minus half the article's ``b``) and ``D = h^2 - a c`` there.
+    """The ray-sphere pairs ``(sph, ray)`` (sphere-major) that may have a root, with
+    ``h = d.(c - o)`` (minus half the article's ``b``) and ``D = h^2 - a c`` there.
 
     A pair can hit only if ``D >= 0`` and either the origin is inside the sphere (``c < 0``)
-    or the centre is ahead (``h > 0``); otherwise both roots are ``<= 0``. The dense part is
-    two einsums over (M, N) with the constants folded in (``h = [C, -1].[d, o.d]``,
-    ``a c = [-2C, |C|^2 - r^2, 1].[a o, a, a |o|^2]``) and three passes for ``D``; the roots
-    are computed only for the few candidates. With ``slack`` the tests are widened by a
-    bound on their rounding error, so that no pair a robust test would hit is dropped."""
-    if o_const is not None:
-        oc = P.centers - o_const
-        h = _mat3(oc, d)
-        ac = (np.einsum("ij,ij->i", oc, oc) - P.radii ** 2)[:, None] * a
-    else:
-        h = np.einsum("mk,kn->mn", P.Cm1, np.concatenate([d, _dot(o, d)[None]]))
-        ao = o * a
-        ac = np.einsum("mk,kn->mn", P.C5, np.concatenate([ao, a[None], _dot(ao, o)[None]]))
-    D = h * h
-    D -= ac
+    or the centre is ahead (``h > 0``); the root test rejects the other pairs kept. Rays from
+    one point need one einsum over (M, N) for ``h``: outside a sphere they can only meet it
+    inside the cone from the point around it, ``h >= sqrt(a c)`` (with the smallest ``a``,
+    less a margin for rounding). Other rays need two einsums with the constants folded in
+    (``h = [C, -1].[d, o.d]``, ``a c = [-2C, |C|^2 - r^2, 1].[a o, a, a |o|^2]``) and three
+    passes for ``D >= 0``. With ``slack`` the tests are widened by a bound on their rounding
+    error, so that no pair a robust test would hit is dropped."""
+    n = d.shape[1]
     tol = tol_h = 0.0
     if slack:
         size = (np.max(np.abs(o_const if o is None else o), initial=0.0) + P.extent) * np.sqrt(np.max(a, initial=1.0))
         tol_h = 16 * np.finfo(np.float64).eps * size
         tol = tol_h * size * 4
-    k = np.flatnonzero(D >= -tol)
-    hk = h.ravel().take(k)
-    ahead = hk > -tol_h
-    if ac.shape == D.shape:
-        ahead |= ac.ravel().take(k) < tol
-    elif np.any(ac < tol):                   # the common origin is inside (or on) a sphere
-        ahead |= (ac[:, 0] < tol).take(k // d.shape[1])
-    k = k[ahead]
-    return k, hk[ahead], D.ravel().take(k)
+    if o_const is not None:
+        oc = P.centers - o_const
+        c = np.einsum("ij,ij->i", oc, oc) - P.radii ** 2
+        h = _mat3(oc, d)
+        ca = c * np.min(a, initial=1.0)
+        g = ca - tol
+        away = g > 1e-6 * (np.abs(ca) + tol) + tol_h ** 2     # else no cone: the point is in or at it
+        cone = np.where(away, np.sqrt(np.maximum(g, 0)) * (1 - 1e-9), -np.inf)
+        k = np.flatnonzero(h >= cone[:, None])
+        sph, ray = k // n, k % n
+        h = h.ravel().take(k)
+        D = h * h
+        D -= c.take(sph) * a.take(ray)
+    else:
+        h = np.einsum("mk,kn->mn", P.Cm1, np.concatenate([d, _dot(o, d)[None]]))
+        ao = o * a
+        ac = np.einsum("mk,kn->mn", P.C5, np.concatenate([ao, a[None], _dot(ao, o)[None]]))
+        D = h * h
+        D -= ac
+        k = np.flatnonzero(D >= -tol)
+        sph, ray = k // n, k % n
+        h, D = h.ravel().take(k), D.ravel().take(k)
+    return sph, ray, h, D
 
 
 def _article_t(h, D, a, t_min, t_max=None):
     """The article's root choice ``t1 > t_min ? t1 : t2`` from ``h = -b/2`` and
     ``D = (b^2 - 4ac)/4``; ``inf`` where there is none in ``(t_min, t_max)``."""
-    miss = D < 0
     s = np.sqrt(np.maximum(D, 0))
     t = h - s
-    t2 = h + s
     t /= a
-    t2 /= a
-    np.copyto(t, t2, where=~(t > t_min))
-    miss |= ~(t > t_min)
+    miss = ~(t > t_min)
+    if miss.any():
+        t2 = h + s
+        t2 /= a
+        np.copyto(t, t2, where=miss)
+        miss = ~(t > t_min)
+    miss |= D < 0
     if t_max is not None:
         miss |= ~(t < t_max)
     t[miss] = np.inf
@@ -262,17 +248,15 @@ def _pair_t(P: _Prepared, o, d, ray, sph, t_max):
 
 
 def _sphere_hits(P: _Prepared, o, d, o_const, t_max=None):
-    """Candidate pairs ``k`` (see :func:`_sphere_candidates`), their rays and the distance
-    ``t`` of each (``inf``: no root in ``(t_min, t_max)``)."""
-    n = d.shape[1]
+    """Candidate pairs ``(sph, ray)`` (see :func:`_sphere_candidates`) and the distance ``t``
+    of each (``inf``: no root in ``(t_min, t_max)``)."""
     a = _dot(d, d)
-    k, h, D = _sphere_candidates(P, o, d, a, o_const, slack=not P.article)
-    ray = k % n
+    sph, ray, h, D = _sphere_candidates(P, o, d, a, o_const, slack=not P.article)
     tk = None if t_max is None else t_max.take(ray)
     if P.article:
-        return k, ray, _article_t(h, D, a.take(ray), P.t_min, tk)
-    return k, ray, _pair_t(P, o_const if o_const is not None else o, d, ray, k // n,
-                           np.inf if tk is None else tk)
+        return sph, ray, _article_t(h, D, a.take(ray), P.t_min, tk)
+    return sph, ray, _pair_t(P, o_const if o_const is not None else o, d, ray, sph,
+                             np.inf if tk is None else tk)
 
 
 def _spheres_nearest(P: _Prepared, o, d, o_const):
@@ -281,12 +265,10 @@ def _spheres_nearest(P: _Prepared, o, d, o_const):
     idx = np.full(n, -1, np.int64)
     if P.M == 0:
         return best, idx
-    k, ray, t = _sphere_hits(P, o, d, o_const)
-    ok = np.flatnonzero(t < np.inf)
-    k, ray, t = k[ok], ray[ok], t[ok]
+    sph, ray, t = _sphere_hits(P, o, d, o_const)
     np.minimum.at(best, ray, t)
-    win = np.flatnonzero(t == best.take(ray))[::-1]     # reversed: on a tie the first sphere wins
-    idx[ray.take(win)] = k.take(win) // n
+    win = np.flatnonzero((t == best.take(ray)) & (t < np.inf))[::-1]     # reversed: first sphere wins a tie
+    idx[ray.take(win)] = sph.take(win)
     return best, idx
 
 
@@ -339,14 +321,14 @@ def _spheres_occluded(P: _Prepared, o, d, t_max, cone=None, active=None):
         # u_j . (p - light) / |p - light| = -u_j . d  for d the unit direction to the light
         cos = _mat3(P.cone_axis[li], d)
         inside = cos >= _shadow_cones(P, li, offset)
-        leaving = np.flatnonzero(own >= 0)
-        inside[own[leaving], leaving] = False
-        if active is not None:
-            inside[:, ~active] = False
+        inside &= np.arange(P.M)[:, None] != own
         k = np.flatnonzero(inside)
         ray, sph = k % n, k // n
-        reach = np.flatnonzero(_in_reach(P, li, offset, cos.ravel().take(k), sph, t_max.take(ray)))
-        ray, sph = ray.take(reach), sph.take(reach)
+        test = _in_reach(P, li, offset, cos.ravel().take(k), sph, t_max.take(ray))
+        if active is not None:
+            test &= active.take(ray)
+        test = np.flatnonzero(test)
+        ray, sph = ray.take(test), sph.take(test)
         P.shadow_sphere_tests += len(ray)
         t = _pair_t(P, o, d, ray, sph, t_max.take(ray))
     occ[ray[t < np.inf]] = True
@@ -402,18 +384,17 @@ def _occluded(P: _Prepared, o, d, t_max, cone=None, active=None):
 def _normals(P: _Prepared, p, d, obj, face, u, v):
     """Geometric and shading normals (3, N), both turned to face the incoming ray, the
     object-size scale for robust offsets, and whether each ray arrives from outside."""
-    n = np.empty_like(p)
-    sph = obj < P.M
-    smooth = any(m["smooth"] for m in P.meshes)
-    shade_n = np.empty_like(n) if smooth else n
-    if P.M:
-        si = np.flatnonzero(sph) if P.meshes else slice(None)
-        ns = _take(p, si) if P.meshes else p.copy()
-        ns -= _take(P.CT, obj[si])
-        ns *= 1 / np.sqrt(_dot(ns, ns))                   # the article's normalise(): scale by 1/length
+    if P.meshes:
+        n = np.empty_like(p)
+        si = np.flatnonzero(obj < P.M)
+        ns = _take(p, si) - _take(P.CT, obj[si])
+    else:
+        n = ns = p - _take(P.CT, obj)
+    ns *= 1 / np.sqrt(_dot(ns, ns))                       # the article's normalise(): scale by 1/length
+    if P.meshes:
         n[:, si] = ns
-        if smooth:
-            shade_n[:, si] = ns
+    smooth = any(m["smooth"] for m in P.meshes)
+    shade_n = n.copy() if smooth else n
     scale = _take(P.sphere_scale, np.minimum(obj, P.M - 1)) if P.M else np.zeros(len(obj))
     if P.meshes:
         for j, m in enumerate(P.meshes):
@@ -468,9 +449,10 @@ def _shadow_points(P: _Prepared, p, obj, face, u, v, outside):
 
 def _offset(P: _Prepared, p, n, scale, side: float):
     """Secondary-ray origins: off the surface to the side of ``side * n``."""
+    to = n if side > 0 else -n
     if P.fixed:
-        return offset_fixed(p.T, (n * side).T, P.eps).T
-    return offset_robust(p.T, n.T, (n * side).T, scale).T
+        return offset_fixed(p.T, to.T, P.eps).T
+    return offset_robust(p.T, n.T, to.T, scale).T
 
 
 def _shade(P: _Prepared, stats: RenderStats, p, d, sn, ps, so, mat, obj, outside, scale):
@@ -489,14 +471,16 @@ def _shade(P: _Prepared, stats: RenderStats, p, d, sn, ps, so, mat, obj, outside
     if L == 0 or nh == 0:
         return col
     if P.article:
-        nv = _dot(sn, d)                       # N.d = -(N.V), V = -d
+        nv2 = -2 * _dot(sn, d)                 # 2 N.V,  V = -d
         sh = _take(P.shininess, mat)
-        diffs, specs = np.empty((L, nh)), np.empty((L, nh))
+        diffs, specs = np.zeros((L, nh)), np.zeros((L, nh))     # 0 where unlit
     # How far shadow-ray origins sit from their hit points (for the shadow cones), and
     # whether they surely sit outside the sphere they leave: the robust offset is made to,
     # a fixed one only if it exceeds the hit points' rounding error (else acne is real, and
-    # the own sphere must be tested, as the article does).
-    error = 16 * np.finfo(np.float64).eps * max(np.max(np.abs(ps), initial=0.0), np.max(scale, initial=0.0))
+    # the own sphere must be tested, as the article does). |p| is at most the scale of the
+    # object hit (up to rounding, which the 1% covers); a lifted point's can exceed it.
+    size = max(np.max(scale, initial=0.0), 0.0 if ps is p else np.max(np.abs(ps), initial=0.0))
+    error = 16 * np.finfo(np.float64).eps * size
     offset = P.eps * (1 + 1e-9) if P.fixed else error * 1.01
     safe = not P.fixed or P.eps > 4 * error
     own = np.where((obj < P.M) & outside, obj, -1) if safe else np.full(nh, -1)   # -1: none
@@ -510,35 +494,23 @@ def _shade(P: _Prepared, stats: RenderStats, p, d, sn, ps, so, mat, obj, outside
             Sd = P.LP[li][:, None] - ps
             sd = np.sqrt(_dot(Sd, Sd))
             Sd *= 1 / sd
+        front = ndl > 0
         if not P.skip_back:
-            lit = ~_occluded(P, so, Sd, sd, (li, offset, np.where(ndl > 0, own, -1)))
+            lit = ~_occluded(P, so, Sd, sd, (li, offset, np.where(front, own, -1)))
             stats.shadow_rays += nh
         else:
-            front = ndl > 0
             n_front = int(np.count_nonzero(front))
             stats.shadow_rays += n_front
             stats.shadow_rays_skipped += nh - n_front
-            if n_front >= 0.75 * nh:
-                # few to skip: leave them in the batch, untested, rather than compact it
-                lit = ~_occluded(P, so, Sd, sd, (li, offset, own), None if n_front == nh else front)
-                lit &= front
-            else:
-                test = np.flatnonzero(front)
-                lit = np.zeros(nh, bool)
-                lit[test] = ~_occluded(P, _take(so, test), _take(Sd, test), _take(sd, test),
-                                       (li, offset, _take(own, test)))
+            lit = ~_occluded(P, so, Sd, sd, (li, offset, own), None if n_front == nh else front)
+            lit &= front
         if P.article:
             # the article's  max(N.L, 0)  and  max(R.V, 0)^shininess,  R = 2 (N.L) N - L,
-            # with R.V = L.d - 2 (N.L)(N.d)
-            diff = diffs[li]
-            np.maximum(ndl, 0, out=diff)
-            diff *= lit
-            rv = ndl * nv
-            rv *= -2
+            # with R.V = L.d + 2 (N.L)(N.V); set only where positive (and lit): pow(0, n) is slow
+            np.copyto(diffs[li], ndl, where=lit & front)
+            rv = ndl * nv2
             rv += _dot(Ld, d)
-            np.maximum(rv, 0, out=rv)
-            np.power(rv, sh, out=specs[li])
-            specs[li] *= lit
+            np.power(rv, sh, out=specs[li], where=lit & (rv > 0))
         else:
             k = np.flatnonzero(lit)
             if len(k) == 0:
@@ -589,10 +561,10 @@ def _weight(w, factor, m):
     return _take(factor, m) if w is None else _take(w, m) * _take(factor, m)
 
 
-def _wavefront(P: _Prepared, stats: RenderStats, d, n_samples, o=None, o_const=None, cutoff=True):
-    """Colour (3, n_samples) of rays ``d`` (3, N) from ``o`` (3, N) or the point ``o_const``;
-    ray ``i`` belongs to sample ``i``."""
-    acc = np.zeros((3, n_samples))
+def _wavefront(P: _Prepared, stats: RenderStats, d, acc, o=None, o_const=None, cutoff=True):
+    """Add to ``acc`` (3, N) the colour of rays ``d`` (3, N) from ``o`` (3, N) or the point
+    ``o_const``; ray ``i`` belongs to sample ``i``."""
+    n_samples = acc.shape[1]
     pix = np.arange(n_samples)
     w = None                                    # path weights; None: all 1 (primary rays)
     budget = np.full(n_samples, CUT_BUDGET) if cutoff else None
@@ -674,13 +646,12 @@ def _wavefront(P: _Prepared, stats: RenderStats, d, n_samples, o=None, o_const=N
                 o, d, pix, w = _take(o, k), _take(d, k), _take(pix, k), _take(w, k)
     if d.shape[1]:                              # traceRay(depth >= MAX_DEPTH) returns the sky
         _accumulate(acc, pix, np.broadcast_to(sky, (3, len(pix))) if w is None else sky * w)
-    return acc
 
 
 def trace(scene: Scene, origins: NDArray, directions: NDArray, *, cutoff: bool = True,
           skip_back_lights: bool = True) -> tuple[NDArray, RenderStats]:
     """Colour (N, 3) float64 seen along each ray."""
-    _keep_freed_memory()
+    keep_freed_memory()
     t0 = time.perf_counter()
     o = as_vectors("origins", origins, np.float64).reshape(-1, 3)
     d = as_directions("directions", directions, np.float64).reshape(-1, 3)
@@ -694,8 +665,9 @@ def trace(scene: Scene, origins: NDArray, directions: NDArray, *, cutoff: bool =
     out = np.empty((len(d), 3))
     for s in range(0, len(d), CHUNK_RAYS):
         e = min(s + CHUNK_RAYS, len(d))
-        acc = _wavefront(P, stats, np.ascontiguousarray(d[s:e].T), e - s,
-                         o=np.ascontiguousarray(o[s:e].T), cutoff=cutoff)
+        acc = np.zeros((3, e - s))
+        _wavefront(P, stats, np.ascontiguousarray(d[s:e].T), acc, o=np.ascontiguousarray(o[s:e].T),
+                   cutoff=cutoff)
         out[s:e] = acc.T
     stats.accel = {i: m["accel"] for i, m in enumerate(P.meshes)}
     stats.shadow_sphere_tests = P.shadow_sphere_tests
@@ -711,7 +683,7 @@ def render(scene: Scene, width: int | None = None, height: int | None = None,
     ``cutoff=False`` traces every path to ``max_depth``; ``skip_back_lights=False`` also casts
     shadow rays toward lights behind the surface (only "article" shading can use them: its
     specular term does not vanish there)."""
-    _keep_freed_memory()
+    keep_freed_memory()
     t0 = time.perf_counter()
     s = scene.settings
     W, H = width or s.width, height or s.height
@@ -721,11 +693,11 @@ def render(scene: Scene, width: int | None = None, height: int | None = None,
     n = len(dirs)
     stats = RenderStats(primary_rays=n)
     cam = np.asarray(scene.camera.position, np.float64)
-    out = np.empty((3, n))
+    out = np.zeros((3, n))
     for start in range(0, n, CHUNK_RAYS):
         stop = min(start + CHUNK_RAYS, n)
-        out[:, start:stop] = _wavefront(P, stats, np.ascontiguousarray(dirs[start:stop].T), stop - start,
-                                        o_const=cam, cutoff=cutoff)
+        _wavefront(P, stats, np.ascontiguousarray(dirs[start:stop].T), out[:, start:stop], o_const=cam,
+                   cutoff=cutoff)
     image = out.T.reshape(H, W, n_spp, 3)
     image = image[:, :, 0] if n_spp == 1 else image.mean(axis=2)
     stats.accel = {i: m["accel"] for i, m in enumerate(P.meshes)}
