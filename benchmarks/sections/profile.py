@@ -95,6 +95,30 @@ def run(sec, ctx):
         sec.note(f"Embree in the same run: {embree / 1e6:.2f}M rays/s (one thread). Even with no "
                  f"bookkeeping at all, the numpy kernels for the nodes and triangles a ray visits "
                  f"cost {1e9 * (box_total + tri_total) / n:,.0f} ns per ray on one thread.")
+    bars = {"ours (SAH BVH)": n / timed[f"{threads} threads"].median, "kernels-only ceiling": ceiling}
+    if "embree" in timed:
+        bars["Embree (1 thread)"] = timed["embree"].rate(n)
+    split = {"slab tests": box_total, "triangle tests": tri_total, "stacks, gathers, compaction": rest}
+    sec.chart("profile.png", "left: where one thread's traversal time goes; right: rays/s of ours, of the "
+              "kernels alone, and of Embree", lambda axes: draw(axes, split, bars), ncols=2)
     box32, tri32 = kernel_costs(setup, ctx.runs, np.float32)
     sec.note(f"The same kernels in float32: {1e9 * box32:.0f} ns per box and {1e9 * tri32:.0f} ns per "
              f"triangle pair (float64: {1e9 * box_s:.0f} and {1e9 * tri_s:.0f}).")
+
+
+def draw(axes, split, bars):
+    left, right = axes
+    bottom = 0.0
+    for i, (name, seconds) in enumerate(split.items()):
+        left.bar(["one thread"], [1e3 * seconds], bottom=[bottom], color=f"C{i}", label=name)
+        bottom += 1e3 * seconds
+    left.set_ylabel("ms")
+    left.legend(fontsize=8)
+    names = list(bars)
+    right.bar(names, list(bars.values()), color=["C0", "C2", "C7"][:len(names)])
+    if "Embree (1 thread)" in bars:
+        right.axhline(bars["Embree (1 thread)"] / 3, color="k", ls="--", lw=1, label="target: 1/3 of Embree")
+        right.legend(fontsize=8)
+    right.set_yscale("log")
+    right.set_ylabel("rays / s")
+    right.tick_params(axis="x", labelrotation=15)
