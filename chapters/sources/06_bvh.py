@@ -677,6 +677,37 @@ except ImportError:
     print("embreex not installed: pip install embreex for the Embree check")
 
 # %% [markdown]
+# ## How fast is this, next to what you would use instead?
+#
+# Your traversal is the library's: the project's benchmarks (`python -m benchmarks`, see the
+# README) time it against Intel Embree (through `embreex`), Mitsuba 3 and trimesh on meshes of
+# 260 000 and a million triangles, and write `benchmarks/REPORT.md`. The cell shows the
+# figures of its last run, and the chart of where a numpy traversal's time goes: the slab and
+# triangle arithmetic a ray needs is a small part; most of it is the bookkeeping of walking
+# every ray at once (stacks, gathers, compaction), which Embree does in registers. The middle
+# bar is what numpy would reach with no bookkeeping at all, from the same counts of nodes and
+# triangles per ray: even that stays well below Embree, so a faster numpy tracer needs less
+# work per ray (fewer nodes, fewer triangles), not only less overhead.
+
+# %%
+from pathlib import Path
+import solutions
+
+bench = Path(solutions.__file__).resolve().parent.parent / "benchmarks"
+if (bench / "REPORT.md").exists():
+    wanted = ("vs Embree,", "SAH build", "ceiling", "differ")   # of the report's summary table
+    for line in (bench / "REPORT.md").read_text().split("## 1.")[0].splitlines():
+        cells = [c.strip() for c in line.strip("|").split("|")]
+        if len(cells) == 5 and any(w in cells[1] for w in wanted):
+            print(f"{cells[1]}: {cells[2]}" + (f"  (target {cells[3]})" if cells[3] != "–" else ""))
+    from IPython.display import Image, display
+    for chart in ("profile.png", "meshes_rays.png"):
+        if (bench / "report" / chart).exists():
+            display(Image(filename=str(bench / "report" / chart), width=640))
+else:
+    print("benchmarks/REPORT.md is not here (an installed copy of the library): see the project's README")
+
+# %% [markdown]
 # ## What you have now
 #
 # - `safe_inverse` and a slab test that keeps rays in a face, on an edge, or grazing a corner.
