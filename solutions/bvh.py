@@ -208,7 +208,7 @@ def closest_hit(bvh: BVH, origins: Array, directions: Array, intersect: PairInte
                 batch_size: int = 1 << 18) -> tuple[Array, NDArray[np.intp], Array, Array, TraversalStats]:
     """Nearest hit for every ray: ``(t, prim, u, v, stats)``; ``prim = -1`` on a miss.
 
-    All rays walk the tree together. Each ray is at one node; at an interior node it tests
+    All rays walk the tree together, one node per round. At an interior node a ray tests
     both children, goes on to the nearer child it hits and pushes the farther onto its own
     stack; after a leaf, or when it misses both children, it pops. ``stop_at_first`` ends a
     ray at its first hit (any-hit queries). Rays are traced in batches of ``batch_size`` to
@@ -225,97 +225,109 @@ def closest_hit(bvh: BVH, origins: Array, directions: Array, intersect: PairInte
     best_v = np.zeros(n_rays, dtype=origins.dtype)
     stats = TraversalStats(np.zeros(n_rays, dtype=np.int64), np.zeros(n_rays, dtype=np.int64))
     is_leaf = bvh.left < 0
+    left = bvh.left.astype(np.intp)  # node numbers are indices: np.take converts any other type
     # What is gathered per ray and per node, axis-major: origin and 1/d of each ray (6 rows),
-    # and the boxes of both children of each interior node (min of left, min of right, max
-    # of left, max of right: 12 rows). np.take is much faster than a[index], and gathered
-    # this way each coordinate of a batch is contiguous, which the slab test runs faster on.
+    # and the boxes of both children of each node (min of left, min of right, max of left,
+    # max of right: 12 rows). np.take is much faster than a[index], and gathered this way
+    # each coordinate of a batch is contiguous, which the slab test runs faster on. A leaf
+    # gets two empty boxes (min +inf, max -inf), which every ray misses: a ray at a leaf
+    # needs no case of its own, it pops like a ray that missed both children.
     ray_cols = np.concatenate([origins, inv], axis=1).T.copy()
-    first_child = np.where(is_leaf, 0, bvh.left)
-    second_child = np.where(is_leaf, 0, bvh.left + 1)
-    child_cols = np.concatenate([bvh.bounds_min[first_child], bvh.bounds_min[second_child],
-                                 bvh.bounds_max[first_child], bvh.bounds_max[second_child]], axis=1).T.copy()
+    inner = np.flatnonzero(~is_leaf)
+    child_cols = np.full((12, len(left)), np.inf, dtype=bvh.bounds_min.dtype)
+    child_cols[6:] = -np.inf
+    child_cols[:, inner] = np.concatenate([bvh.bounds_min[left[inner]], bvh.bounds_min[left[inner] + 1],
+                                           bvh.bounds_max[left[inner]], bvh.bounds_max[left[inner] + 1]], axis=1).T
 
-    # A ray's stack never holds more than one node per level. The stacks of all rays are
-    # one flat array: entry h of ray slot s is at s * width + h.
-    width, level = 1, np.array([0])
+    def test_children(ray, node, t_max):
+        """Slab test of each ray against both children of its node: hit, t_enter (2, k)."""
+        r = np.take(ray_cols, ray, axis=1)
+        b = np.take(child_cols, node, axis=1)
+        # (2 children, k rays, 3 axes) views of the boxes; the ray broadcasts
+        hit, t_enter, _ = intersect_aabb(r[:3].T, r[3:].T, b[:6].reshape(2, 3, -1).transpose(0, 2, 1),
+                                         b[6:].reshape(2, 3, -1).transpose(0, 2, 1), t_min, t_max)
+        return hit, t_enter
+
+    # The stacks of all rays are one flat array, level-major: entry h of ray slot s is at
+    # h * batch + s. Entry 0 is a sentinel (node -1, never skipped): a ray that pops it is
+    # done. Each ray keeps `top`, the position of its next free entry. A stack never holds
+    # more than one node per level, plus the sentinel, plus one entry written above the top.
+    width, level = 2, np.array([0])
     while level.size:
         width += 1
         level = bvh.left[level[~is_leaf[level]]]
         level = np.concatenate([level, level + 1])
     batch = min(n_rays, batch_size)
-    stack = np.zeros(batch * width, dtype=np.int32)
-    stack_t = np.zeros(batch * width, dtype=best_t.dtype)
-    size = np.zeros(batch, dtype=np.intp)
+    stack = np.empty(batch * width, dtype=np.intp)
+    stack_t = np.empty(batch * width, dtype=best_t.dtype)
+    stack[:batch], stack_t[:batch] = -1, -np.inf
+    chunk = 1 << 15  # rays per slab test call: its many temporaries then stay in the cache
 
     for start in range(0, n_rays, batch_size):
         rays = np.arange(start, min(n_rays, start + batch_size))
-        hit, _, _ = intersect_aabb(origins[start:start + batch], inv[start:start + batch],
-                                   bvh.bounds_min[0], bvh.bounds_max[0], t_min, best_t[start:start + batch])
+        r = ray_cols[:, start:start + batch]
+        hit, _, _ = intersect_aabb(r[:3].T, r[3:].T, bvh.bounds_min[0], bvh.bounds_max[0], t_min,
+                                   best_t[start:start + batch])
         stats.nodes_visited[rays] += 1
-        active = rays[hit]  # the rays still walking, and the node each one is at
-        node = np.zeros(active.size, dtype=np.int32)
-        size[:] = 0
-        while active.size:
-            leaf = is_leaf[node]
-            pop = np.flatnonzero(leaf)  # rays that take their next node from their stack
-
+        ray = rays[hit]  # the rays still walking, the node each one is at, its stack top
+        node = np.zeros(ray.size, dtype=np.intp)
+        top = ray - start + batch
+        rounds = 0
+        while ray.size:
+            rounds += 1
+            first_child = np.take(left, node)
+            at = np.flatnonzero(first_child < 0)
             # Leaves: test the ray against each primitive of its leaf, keep the nearest hit.
-            if pop.size:
-                ray, node_l = active[pop], node[pop]
-                count, first = bvh.count[node_l], bvh.first[node_l]
-                column = np.arange(count.max())
+            if at.size:
+                r_leaf, node_l = ray[at], node[at]
+                count, first = np.take(bvh.count, node_l), np.take(bvh.first, node_l)
+                column = np.arange(max(1, count.max()))
                 valid = column < count[:, None]
                 slots = (first[:, None] + column)[valid]
-                t, u, v = intersect(np.broadcast_to(ray[:, None], valid.shape)[valid], bvh.order[slots])
-                stats.prims_tested[ray] += count
+                t, u, v = intersect(np.broadcast_to(r_leaf[:, None], valid.shape)[valid], np.take(bvh.order, slots))
+                stats.prims_tested[r_leaf] += count
+                stats.nodes_visited[r_leaf] -= 2  # no box is tested in a leaf's round (see below)
                 t_all = np.full(valid.shape, np.inf, dtype=best_t.dtype)
-                u_all, v_all = np.zeros_like(t_all), np.zeros_like(t_all)
-                t_all[valid], u_all[valid], v_all[valid] = np.where(t > t_min, t, np.inf), u, v
-                rows, j = np.arange(len(ray)), np.argmin(t_all, axis=1)
-                closer = t_all[rows, j] < best_t[ray]
-                ray, rows, j = ray[closer], rows[closer], j[closer]
-                best_t[ray] = t_all[rows, j]
-                best_prim[ray] = bvh.order[first[rows] + j]
-                best_u[ray], best_v[ray] = u_all[rows, j], v_all[rows, j]
+                t_all[valid] = np.where(t > t_min, t, np.inf)
+                rows, j = np.arange(len(r_leaf)), np.argmin(t_all, axis=1)
+                closer = np.flatnonzero(t_all[rows, j] < best_t[r_leaf])
+                r_hit, rows, j = r_leaf[closer], rows[closer], j[closer]
+                pair = (np.cumsum(count) - count)[rows] + j  # position in t, u, v
+                best_t[r_hit] = t_all[rows, j]
+                best_prim[r_hit] = bvh.order[first[rows] + j]
+                best_u[r_hit], best_v[r_hit] = u[pair], v[pair]
                 if stop_at_first:
-                    size[ray - start] = 0
+                    top[at[closer]] = r_hit - start + batch  # empty the stack
 
-            # Interior nodes: test both children; step to the nearer one hit and push the
-            # farther if both are hit. A ray that hits neither pops.
-            inner = np.flatnonzero(~leaf)
-            if inner.size:
-                ray, parent = active[inner], node[inner]
-                r = np.take(ray_cols, ray, axis=1)
-                b = np.take(child_cols, parent, axis=1)
-                # (2 children, k rays, 3 axes) views of the boxes; the ray broadcasts
-                hit, t_enter, _ = intersect_aabb(r[:3].T, r[3:].T, b[:6].reshape(2, 3, -1).transpose(0, 2, 1),
-                                                 b[6:].reshape(2, 3, -1).transpose(0, 2, 1), t_min,
-                                                 best_t[ray])
-                stats.nodes_visited[ray] += 2
-                t_enter = np.where(hit, t_enter, np.inf)
-                right_nearer = t_enter[1] < t_enter[0]
-                node[inner] = bvh.left[parent] + right_nearer
-                both = hit[0] & hit[1]
-                slot = ray[both] - start
-                stack[slot * width + size[slot]] = bvh.left[parent[both]] + ~right_nearer[both]
-                stack_t[slot * width + size[slot]] = np.maximum(t_enter[0], t_enter[1])[both]
-                size[slot] += 1
-                pop = np.concatenate([pop, inner[~(hit[0] | hit[1])]])
+            # Test both children; step to the nearer one hit and push the farther if both
+            # are hit. A ray that hits neither pops.
+            bt = np.take(best_t, ray)
+            parts = [test_children(ray[s:s + chunk], node[s:s + chunk], bt[s:s + chunk])
+                     for s in range(0, ray.size, chunk)]
+            hit, t_enter = (np.concatenate(p, axis=1) for p in zip(*parts))
+            # Right if its box is entered first, a missed box counting as entered at +inf: the
+            # same as comparing np.where(hit, t_enter, np.inf), without its cost. (A box hit
+            # at +inf, possible when 1/d overflows, then ties with a miss, as it would there.)
+            right_nearer = hit[1] & (t_enter[1] < np.inf) & (~hit[0] | (t_enter[1] < t_enter[0]))
+            node = first_child + right_nearer
+            # Written above the top of every stack, kept (top moved up) where both are hit.
+            stack[top] = first_child + ~right_nearer
+            stack_t[top] = np.maximum(t_enter[0], t_enter[1])
+            top += batch * (hit[0] & hit[1])
 
-            # Pop, skipping nodes farther than a hit found since they were pushed; a ray
-            # whose stack is empty is done.
-            done = np.zeros(active.size, dtype=bool)
+            # Pop, skipping nodes farther than a hit found since they were pushed.
+            pop = np.flatnonzero(~(hit[0] | hit[1]))
             while pop.size:
-                slot = active[pop] - start
-                empty = size[slot] == 0
-                done[pop[empty]] = True
-                pop, slot = pop[~empty], slot[~empty]
-                size[slot] -= 1
-                top = slot * width + size[slot]
-                node[pop] = stack[top]
-                pop = pop[stack_t[top] > best_t[active[pop]]]
+                below = top[pop] - batch
+                top[pop] = below
+                node[pop] = np.take(stack, below)
+                pop = pop[np.take(stack_t, below) > bt[pop]]
+            done = node < 0  # popped the sentinel
             if done.any():
-                active, node = active[~done], node[~done]
+                # Every round tests two boxes but a leaf's (leaves took theirs back above).
+                stats.nodes_visited[ray[done]] += 2 * rounds
+                keep = ~done
+                ray, node, top = ray[keep], node[keep], top[keep]
     best_t[best_prim < 0] = np.inf  # it still holds t_max where nothing was hit
     return best_t, best_prim, best_u, best_v, stats
 
