@@ -479,9 +479,9 @@ print(f"  1 triangles: MeshIntersector picks {accel.MeshIntersector(tiny).accel!
 # ## Live preview
 #
 # Orbit the camera around a project-made mesh; change the leaf size and the build method.
-# numpy pays for every round of the traversal loop, so by default the preview traces one ray
-# per 2×2 pixels ("rays: half"); switch to "full" for every pixel. Either way it does no more
-# work than the scene needs: a camera move changes only the rays,
+# It traces a ray per pixel; on a slow machine switch "rays" to "half" (a ray per 2×2
+# pixels, about a third of the time). Either way it does no more work than the scene needs:
+# a camera move changes only the rays,
 # so the tree (rebuilt only when its settings change), the triangles in the layout the pair
 # intersector gathers from and their normals are made once per mesh (`tree_for`,
 # `mesh_arrays`). The root box covers most of the screen, so `pixels_to_trace` projects every
@@ -584,7 +584,7 @@ def render_mesh(mesh, camera, width, height, method="sah", leaf_size=4, dtype=np
     return image, (t_px, prim_px, stats_px, work)
 
 
-def preview(angle=30.0, leaf_size=4, method="sah", resolution="half", width=320, height=240):
+def preview(angle=30.0, leaf_size=4, method="sah", resolution="full", width=320, height=240):
     if resolution == "full":
         return render_mesh(PREVIEW_MESH, orbit_camera(angle), width, height, method, int(leaf_size), dtype=np.float32)
     half = render_mesh(PREVIEW_MESH, orbit_camera(angle), width // 2, height // 2, method, int(leaf_size),
@@ -595,19 +595,19 @@ def preview(angle=30.0, leaf_size=4, method="sah", resolution="half", width=320,
 controls = dict(angle=widgets.FloatSlider(value=30, min=0, max=360, step=5, description="orbit (°)"),
                 leaf_size=widgets.IntSlider(value=4, min=1, max=16, description="leaf size"),
                 method=widgets.Dropdown(options=["sah", "median"], value="sah", description="build"),
-                resolution=widgets.Dropdown(options=["half", "full"], value="half", description="rays"))
+                resolution=widgets.Dropdown(options=["full", "half"], value="full", description="rays"))
 view = live_preview(preview, controls)
-ms_half = view.measure("angle", [35.0, 40.0, 30.0])
-controls["resolution"].value = "full"
 ms_full = view.measure("angle", [35.0, 40.0, 45.0, 50.0, 30.0])
 controls["resolution"].value = "half"
+ms_half = view.measure("angle", [35.0, 40.0, 30.0])
+controls["resolution"].value = "full"
 o_30, d_30 = primary_rays(orbit_camera(30.0), 320, 240)
 root = tree_for(PREVIEW_MESH, "sah", 4)
 in_root_box, _, _ = intersect_aabb(o_30, safe_inverse(d_30), root.bounds_min[0], root.bounds_max[0])
 image64, (_, _, _, work) = render_mesh(PREVIEW_MESH, orbit_camera(30.0), 320, 240, return_hits=True)
 levels = np.abs(to_uint8(preview(30.0, resolution="full")).astype(int) - to_uint8(image64)).max(axis=-1)
 print(f"{len(PREVIEW_MESH.faces)} triangles, shown at 320x240, median per orbit step:"
-      f" {np.median(ms_half):.0f} ms tracing 160x120 rays, {np.median(ms_full):.0f} ms tracing 320x240 (target ≤ 300 ms)")
+      f" {np.median(ms_full):.0f} ms tracing 320x240 rays (target ≤ 300 ms), {np.median(ms_half):.0f} ms tracing 160x120")
 print(f"  {work['pixels']} pixels; {in_root_box.sum()} rays hit the root box, {work['traced']} can hit a leaf box"
       f" and walk the tree ({work['traced'] / work['pixels']:.0%}); {work['hits']} hit the mesh;"
       f" {work['shadow']} shadow rays, from hits facing the light")
