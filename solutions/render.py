@@ -45,8 +45,8 @@ from numpy.typing import NDArray
 
 from .aabb import intersect_aabb, safe_inverse
 from .camera import primary_rays
-from .offset import offset_fixed, offset_robust
 from .memory import keep_freed_memory
+from .offset import offset_fixed, offset_robust
 from .optics import fresnel_dielectric, reflect, refract, schlick
 from .scene import Scene
 from .shading import ambient, phong
@@ -506,11 +506,12 @@ def _shade(P: _Prepared, stats: RenderStats, p, d, sn, ps, so, mat, obj, outside
             lit &= front
         if P.article:
             # the article's  max(N.L, 0)  and  max(R.V, 0)^shininess,  R = 2 (N.L) N - L,
-            # with R.V = L.d + 2 (N.L)(N.V); set only where positive (and lit): pow(0, n) is slow
+            # with R.V = L.d + 2 (N.L)(N.V); pow only where R.V > 0 (pow(0, n) is slow), or
+            # where the exponent is 0 (max(R.V, 0)^0 = 1 for any R.V)
             np.copyto(diffs[li], ndl, where=lit & front)
             rv = ndl * nv2
             rv += _dot(Ld, d)
-            np.power(rv, sh, out=specs[li], where=lit & (rv > 0))
+            np.power(rv, sh, out=specs[li], where=lit & ((rv > 0) | (sh == 0)))
         else:
             k = np.flatnonzero(lit)
             if len(k) == 0:

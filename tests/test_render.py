@@ -74,6 +74,25 @@ def _axis_scene(shading, spheres, materials, lights, sky=(0.1, 0.2, 0.3), max_de
 A = {"albedo": [0.5, 0.25, 0.125], "ka": 0.1, "kd": 0.6, "ks": 0.3, "shininess": 7}
 
 
+def test_shininess_zero_gives_full_specular_even_where_r_dot_v_is_negative():
+    # The article's max(R.V, 0)^shininess is 1 for shininess 0, also where R.V < 0.
+    # Off-axis sphere: the axis ray hits it where N.V is small; a light with N.L > 0 but
+    # R.V < 0. The specular term alone is the difference with ks = 0: ks * light colour.
+    p = np.array([0.0, 0.0, -5 + np.sqrt(0.19)])
+    n = (p - [0.9, 0, -5]) / 1.0
+    to_light = np.array([-0.6, 0.0, 0.8])
+    r = 2 * (n @ to_light) * n - to_light
+    assert n @ to_light > 0 and r @ [0, 0, 1] < 0
+    light = [{"position": list(p + 10 * to_light), "colour": [1.0, 0.5, 0.25]}]
+    images = []
+    for ks in (0.3, 0.0):
+        mat = {**A, "shininess": 0, "ks": ks}
+        scene = _axis_scene("article", [{"center": [0.9, 0, -5], "radius": 1, "material": "a"}],
+                            {"a": mat}, light)
+        images.append(rt.render(scene)[0][0, 0])
+    np.testing.assert_allclose(images[0] - images[1], 0.3 * np.array([1.0, 0.5, 0.25]), rtol=1e-12)
+
+
 @pytest.mark.parametrize("shading", ["article", "phong"])
 def test_phong_pixel_by_hand(shading):
     # Ray (0,0,-1) hits the sphere at (0,0,-4) with N = (0,0,1); the light on the axis at
