@@ -11,7 +11,7 @@
 ``aabb``       ray-box slab tests
 ``bvh``        bounding volume hierarchy: build and traversal
 ``accel``      brute force or BVH, whichever a mesh needs
-``memory``     keeping freed memory for reuse (fewer page faults)
+``memory``     keeping freed memory for reuse (fewer page faults while rendering)
 ``scene``      scene files
 ``render``     Whitted tracing of a scene
 ``image``      PNG in and out, image comparison

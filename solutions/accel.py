@@ -13,7 +13,6 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .bvh import TraversalStats, build_bvh, closest_hit
-from .memory import keep_freed_memory
 from .mesh import Mesh
 from .triangle import intersect_triangle, intersect_triangle_mt
 from .validate import as_directions, as_vectors
@@ -46,7 +45,6 @@ class MeshIntersector:
             raise ValueError(f"accel: expected 'auto', 'bvh' or 'brute', got {accel!r}")
         if method not in ("watertight", "mt"):
             raise ValueError(f"method: expected 'watertight' or 'mt', got {method!r}")
-        keep_freed_memory()
         self.mesh = mesh
         self.method = method
         v0, v1, v2 = mesh.triangles()

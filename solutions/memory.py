@@ -2,8 +2,10 @@
 
 A wavefront step allocates arrays of a few MB and frees them; by default glibc hands such
 blocks back to the system at once (``mmap``/``munmap`` and heap trimming), so the next step
-page-faults the same amount in again. On the machines measured here that cost more than the
-tracing itself (article scene: ~85 ms instead of ~28 ms; a 512x512 mesh traversal ~1.4x).
+page-faults the same amount in again. Measured here on the article scene (median of 21
+renders, a fresh process each way): 13.4 ms with this tuning against 17.8 ms without, and
+18.6 against 25.0 ms in a busier spell. The BVH traversal does not need it: it works on
+slices small enough for glibc to reuse (512x512 rays on 260k triangles: no consistent change).
 """
 from __future__ import annotations
 
@@ -13,8 +15,7 @@ _TUNED = False
 def keep_freed_memory() -> None:
     """Raise glibc's mmap threshold to 32 MiB (its dynamic maximum anyway) and its trim
     threshold to 128 MiB, so at most that much freed memory stays resident for reuse.
-    Process-wide, done once, and only on glibc; elsewhere a no-op. The renderer and
-    :class:`solutions.accel.MeshIntersector` call it."""
+    Process-wide, done once, and only on glibc; elsewhere a no-op. The renderer calls it."""
     global _TUNED
     if _TUNED:
         return

@@ -43,11 +43,10 @@ def disputed_t(setup, got, ref, limit: int = 200) -> tuple[int, float, float]:
     both = (face >= 0) & (face_ref >= 0)
     with np.errstate(invalid="ignore", divide="ignore"):
         far = np.flatnonzero(both & (np.abs(t - t_ref) > 1e-5 * np.abs(t_ref)))
-    tri = setup.mesh.vertices[setup.mesh.faces]
     err = {"ours": 0.0, "ref": 0.0}
     for i in far[:limit]:
         for key, tt, f in (("ours", t, face), ("ref", t_ref, face_ref)):
-            exact = exact_t(setup.origins[i], setup.directions[i], *tri[f[i]])
+            exact = exact_t(setup.origins[i], setup.directions[i], *setup.mesh.vertices[setup.mesh.faces[f[i]]])
             err[key] = max(err[key], abs(float(tt[i]) - exact) / abs(exact))
     return len(far), err["ours"], err["ref"]
 

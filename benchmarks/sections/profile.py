@@ -65,8 +65,7 @@ def run(sec, ctx):
         emb = setup.engines["embree"]
         fns["embree"] = lambda: emb.closest(o, d)
     timed = measure(fns, runs=ctx.scale.heavy_runs, warmup=1)
-    closest(1)
-    stats = ours.last_stats
+    stats = ours.last_stats  # the same counts on any number of threads
     boxes, pairs = int(stats.nodes_visited.sum()), int(stats.prims_tested.sum())
     box_s, tri_s = kernel_costs(setup, ctx.runs)
     one = timed["1 thread"].median
