@@ -44,9 +44,11 @@ class TraversalStats:
 
 def build_bvh(prim_min: Array, prim_max: Array, method: str = "sah", leaf_size: int = 4,
               bins: int = 16) -> BVH:
-    """Build over primitives given by their boxes ``(P, 3)``. ``method``: ``"median"``
-    (split the widest centroid axis at the median) or ``"sah"`` (binned surface area
-    heuristic). All-equal centroids, duplicates, one or zero primitives all build."""
+    """Build over primitives given by their boxes ``(P, 3)``. Both methods bin the centroids
+    (``bins`` of them) along the widest axis of the node's box and cut at a bin boundary:
+    ``"median"`` at the one nearest to halving the count (a binned median), ``"sah"`` at the
+    one of least surface area heuristic cost. All-equal centroids, duplicates, one or zero
+    primitives all build."""
     lo = as_vectors("prim_min", prim_min).reshape(-1, 3)
     hi = as_vectors("prim_max", prim_max, dtype=lo.dtype).reshape(-1, 3)
     if lo.shape != hi.shape:

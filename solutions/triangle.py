@@ -65,19 +65,21 @@ def intersect_triangle(origins: Array, directions: Array, v0: Array, v1: Array, 
     shape = np.broadcast_shapes(o.shape, d.shape, v0.shape, v1.shape, v2.shape)
 
     # Ray space: z is the axis where |d| is largest; swap x and y when d_z < 0 (keeps winding).
-    kz = np.argmax(np.abs(d), axis=-1)[..., None]
+    def component(p, k):
+        """``p[..., k]`` with an axis ``k`` per ray (np.where: faster than np.take_along_axis)."""
+        return np.where(k == 0, p[..., 0], np.where(k == 1, p[..., 1], p[..., 2]))
+
+    kz = np.argmax(np.abs(d), axis=-1)
     kx, ky = (kz + 1) % 3, (kz + 2) % 3
-    flip = np.take_along_axis(d, kz, axis=-1) < 0
-    axes = np.concatenate([np.where(flip, ky, kx), np.where(flip, kx, ky), kz], axis=-1)
-    d = np.take_along_axis(d, axes, axis=-1)
-    sx, sy, sz = d[..., 0] / d[..., 2], d[..., 1] / d[..., 2], 1 / d[..., 2]
+    dz = component(d, kz)
+    kx, ky = np.where(dz < 0, ky, kx), np.where(dz < 0, kx, ky)
+    sx, sy, sz = component(d, kx) / dz, component(d, ky) / dz, 1 / dz
 
     # Vertices relative to the origin, permuted, then sheared so the ray becomes +z.
-    axes = np.broadcast_to(axes, shape)
-    a, b, c = (np.take_along_axis(np.broadcast_to(p - o, shape), axes, axis=-1) for p in (v0, v1, v2))
-    ax, ay = a[..., 0] - sx * a[..., 2], a[..., 1] - sy * a[..., 2]
-    bx, by = b[..., 0] - sx * b[..., 2], b[..., 1] - sy * b[..., 2]
-    cx, cy = c[..., 0] - sx * c[..., 2], c[..., 1] - sy * c[..., 2]
+    a, b, c = ([component(np.broadcast_to(p - o, shape), k) for k in (kx, ky, kz)] for p in (v0, v1, v2))
+    ax, ay = a[0] - sx * a[2], a[1] - sy * a[2]
+    bx, by = b[0] - sx * b[2], b[1] - sy * b[2]
+    cx, cy = c[0] - sx * c[2], c[1] - sy * c[2]
 
     # Edge functions; U, V, W weigh v0, v1, v2. The same edge seen from the triangle on its
     # other side gives exactly -U, so the two never disagree. (asarray: writable even if 0-d.)
@@ -93,9 +95,9 @@ def intersect_triangle(origins: Array, directions: Array, v0: Array, v1: Array, 
 
     det = U + V + W
     hit = (((U >= 0) & (V >= 0) & (W >= 0)) | ((U <= 0) & (V <= 0) & (W <= 0))) & (det != 0)
-    normal = cross(v1 - v0, v2 - v0)
-    hit &= (normal[..., 0] != 0) | (normal[..., 1] != 0) | (normal[..., 2] != 0)  # zero-area: no hit
-    T = U * (sz * a[..., 2]) + V * (sz * b[..., 2]) + W * (sz * c[..., 2])
+    (ex, ey, ez), (fx, fy, fz) = np.moveaxis(v1 - v0, -1, 0), np.moveaxis(v2 - v0, -1, 0)
+    hit &= (ey * fz - ez * fy != 0) | (ez * fx - ex * fz != 0) | (ex * fy - ey * fx != 0)  # zero area: no hit
+    T = U * (sz * a[2]) + V * (sz * b[2]) + W * (sz * c[2])
 
     # t = T / det; test t_min < t < t_max as T * sign(det) against t_min |det| and t_max |det|.
     sign = np.sign(det)

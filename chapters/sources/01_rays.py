@@ -374,7 +374,7 @@ plt.show()
 # ## Model no more than the scene needs: samples only where the pixel changes
 #
 # An 8-bit image cannot show an error below half a level ($0.5/255 \approx 0.002$), and the
-# table says a uniform budget needs about 256 spp before the worst edge pixel gets there. But
+# table says even a uniform 256 spp leaves the worst edge pixel 1–2 levels off. But
 # most pixels lie entirely on one side of the edge: one sample already gets them exactly
 # right, and 255 more change nothing. So: take 4 samples everywhere; where a pixel's samples
 # disagree, or its value differs from one of its 8 neighbours, the pixel may hold an edge, and

@@ -101,8 +101,9 @@ intersect_sphere_naive = check("intersect_sphere_naive", intersect_sphere_naive)
 # $b' = oc\cdot d$, $\Delta' = a(r^2 - |\ell|^2)$. Same shapes and same choice of root as
 # exercise 1: the two roots are not ordered, so take `np.minimum` and `np.maximum` of them
 # first. A ray that starts inside the sphere has a negative near root and returns the far one,
-# its exit distance. Hint: `np.sign(0)` is 0, which would make $q = 0$; use
-# `np.copysign(sqrt, b')` instead.
+# its exit distance. Hint: `np.sign(0)` is 0, which would make $q = 0$ for a ray that hits;
+# use `np.copysign(sqrt, b')` instead. A miss with $b' = 0$ can still give $q = 0$: compute the
+# roots under `np.errstate(divide="ignore", invalid="ignore")` and mask the misses afterwards.
 
 # %% [exercise] sphere.intersect_sphere
 
@@ -210,8 +211,9 @@ print(f"median {np.median(ms):.0f} ms per update at 320 x 240 (budget 100 ms)")
 # The trusted reference is the same intersection in 40-digit arithmetic (`mpmath`), on exactly
 # the ray and sphere the floating-point code sees. A sphere of radius 1 sits at distance $D$;
 # 24 rays aim at points spread over its visible half. The error is the distance between the
-# computed and the exact hit point, in units of the radius: at 0.004 a normal drawn as a colour
-# is off by one 8-bit level, so that is where the error starts to show.
+# computed and the exact hit point, in units of the radius. A normal drawn as a colour,
+# $0.5 + 0.5\,n$, moves by half that: at 0.004 it is off by half an 8-bit level, where rounding
+# starts to flip pixels, so that is where the error starts to show.
 
 # %%
 mpmath.mp.dps = 40

@@ -104,7 +104,8 @@ intersect_triangle_mt = check("intersect_triangle_mt", intersect_triangle_mt)
 #
 # 1. **Permute.** $k_z$ = the axis of $d$'s largest magnitude (`np.argmax(np.abs(d), -1)`),
 #    $k_x = (k_z + 1) \bmod 3$, $k_y = (k_z + 2) \bmod 3$; swap $k_x, k_y$ where $d_{k_z} < 0$
-#    (keeps the winding). `np.take_along_axis` applies a per-ray permutation.
+#    (keeps the winding). Component $k$ of `p`, with $k$ per ray, is
+#    `np.where(k == 0, p[..., 0], np.where(k == 1, p[..., 1], p[..., 2]))`.
 # 2. **Shear.** With $S_x = d_{k_x}/d_{k_z}$, $S_y = d_{k_y}/d_{k_z}$, $S_z = 1/d_{k_z}$, each
 #    vertex relative to the origin, $a = \text{perm}(v_0 - o)$ (and $b$, $c$ from $v_1$, $v_2$),
 #    becomes $A_x = a_x - S_x a_z$, $A_y = a_y - S_y a_z$ (and $B$, $C$ alike).
@@ -272,8 +273,8 @@ print(f"pair tests: {pairs} instead of {320 * 240 * len(MESHES['torus'].faces)} 
 # ## Live: pick a mesh, orbit, flat or smooth, MT or watertight
 #
 # A move of the camera (orbit, fov), a new mesh or method re-projects the triangles, rebuilds
-# the candidate pairs and intersects them in float32 (the leak study below finds float32 leaking
-# exactly where float64 does); flat or smooth only re-shades the last hits. The
+# the candidate pairs and intersects them in float32 (in the leak study below, Möller–Trumbore
+# leaks about as often in float32 as in float64, and the watertight test in neither); flat or smooth only re-shades the last hits. The
 # cell after the preview prints what one orbit move costs per mesh.
 
 # %%

@@ -53,7 +53,8 @@ plt.rcParams.update({"figure.dpi": 72, "font.size": 9})
 #    \cos\theta_t = \sqrt{1 - \sin^2\theta_t}, \qquad
 #    t = \eta\, d + (\eta \cos\theta_i - \cos\theta_t)\, n . $$
 #
-# If $\sin^2\theta_t > 1$ there is no transmitted ray: **total internal reflection** (TIR).
+# If $\sin^2\theta_t \ge 1$ (at and past the critical angle) there is no transmitted ray:
+# **total internal reflection** (TIR).
 # It happens only when leaving the denser medium ($n_1 > n_2$), past the critical angle
 # $\theta_c = \arcsin(n_2 / n_1)$, 41.8° for glass to air.
 #
@@ -124,6 +125,8 @@ refract = check("refract", refract)
 #
 # From `cos_i`, `n1`, `n2` (numbers or arrays that broadcast): compute `sin²θ_t`, the mask of
 # TIR, `cos_t` (clamped), then `r_s`, `r_p`, and `R = (r_s² + r_p²) / 2`, set to 1 under TIR.
+# At grazing incidence under TIR ($\cos\theta_i = 0$, $n_1 > n_2$) `r_s` and `r_p` are 0/0:
+# compute them under `np.errstate(divide="ignore", invalid="ignore")`; the TIR mask replaces them.
 
 # %% [exercise] optics.fresnel_dielectric
 
