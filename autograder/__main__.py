@@ -19,8 +19,11 @@ def main(argv=None) -> int:
     g.add_argument("--jobs", type=int, default=1)
     g.add_argument("--timeout", type=float, default=None, help="seconds per exercise")
     g.add_argument("--regrade", action="store_true", help="grade again what already has results.json")
-    g.add_argument("--hidden-seed", type=int, default=None, help="instructor seed of the hidden cases")
-    g.add_argument("--config", default=None, help="JSON file with {\"hidden_seed\": N}")
+    g.add_argument("--hidden-seed", type=int, default=None,
+                   help="instructor seed of the hidden cases. Prefer the environment variable AUTOGRADER_HIDDEN_SEED "
+                        "or --config: a seed on the command line is visible to every process on the machine "
+                        "(/proc/<pid>/cmdline, ps). Without a seed only the public cases are graded.")
+    g.add_argument("--config", default=None, help="JSON file with {\"hidden_seed\": N} (keep it readable by you only)")
     g.add_argument("--no-images", action="store_true", help="skip the image checks")
     g.add_argument("--quiet", action="store_true")
     r = sub.add_parser("references", help="render the image checks' references into assets/reference/")
@@ -50,7 +53,14 @@ def main(argv=None) -> int:
         with open(a.config) as f:
             seed = json.load(f).get("hidden_seed")
     if seed is None and os.environ.get("AUTOGRADER_HIDDEN_SEED"):
-        seed = int(os.environ["AUTOGRADER_HIDDEN_SEED"])
+        try:
+            seed = int(os.environ["AUTOGRADER_HIDDEN_SEED"])
+        except ValueError:
+            print("AUTOGRADER_HIDDEN_SEED must be an integer", file=sys.stderr)
+            return 2
+    if seed is None:
+        print("warning: no hidden seed: grading on the public cases only; learners can see these cases. "
+              "Set AUTOGRADER_HIDDEN_SEED or pass --config FILE (or --hidden-seed N).", file=sys.stderr)
     t0 = time.monotonic()
     rows = grade_batch(a.paths, a.out, a.chapter, a.jobs, seed, limits_with(a.timeout), a.regrade,
                        progress=not a.quiet, images=not a.no_images)

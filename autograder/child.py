@@ -3,12 +3,19 @@
     python -I -B -m autograder.child TASKDIR
 
 ``TASKDIR/task.json`` holds the exercise cells' sources and the case *inputs* (never the
-expected values). This process limits itself (address space, file size, no core dumps), blocks
-the graded ``solutions`` modules (an import hook plus an audit hook refusing to open their
-files), refuses writes outside ``TASKDIR`` and process spawning, runs the cells with the
-exercise prelude, then calls the function on each case and writes ``out_NNN.npz`` (plain
-arrays; the grader reads them with ``allow_pickle=False``) and ``out_NNN.json`` (status,
-notes, captured output). ``progress`` tells the grader where it was if the process dies.
+expected values); it is read and deleted before any learner code runs. This process limits
+itself (address space, file size, no core dumps), blocks the graded ``solutions`` modules (an
+import hook plus an audit hook refusing to open their files), reads only the Python
+installation, the library and ``TASKDIR``, writes only in ``TASKDIR``, refuses process
+spawning, signalling other processes and ``ctypes``, runs the cells with the exercise prelude,
+then calls the function on each case and writes ``out_NNN.npz`` (plain arrays; the grader
+reads them with ``allow_pickle=False``) and ``out_NNN.json`` (status, notes, captured output).
+``progress`` tells the grader where it was if the process dies.
+
+Audit hooks are not a security boundary: they stop what a learner's code does by mistake or
+out of curiosity through Python, not a determined attack through native code. So the grader
+keeps secrets out of the process where feedback is produced: hidden cases run in a process of
+their own, whose printed output and errors are never shown (see ``grade.grade_exercise``).
 """
 from __future__ import annotations
 
@@ -24,8 +31,12 @@ import sys
 import types
 
 
+# Native escape hatches: foreign function calls.
+UNSAFE_MODULES = ("ctypes", "_ctypes", "cffi", "_cffi_backend")
+
+
 class _Blocker:
-    """Meta-path finder that refuses the graded modules."""
+    """Meta-path finder that refuses the graded modules and :data:`UNSAFE_MODULES`."""
 
     def __init__(self, blocked: list[str], exercise: str):
         self.blocked, self.exercise = set(blocked), exercise
@@ -34,6 +45,8 @@ class _Blocker:
         if fullname in self.blocked or any(fullname.startswith(b + ".") for b in self.blocked):
             raise ImportError(f"{fullname} is not available while {self.exercise} is graded: "
                               f"write the function yourself")
+        if fullname.split(".")[0] in UNSAFE_MODULES:
+            raise ImportError(f"{fullname} is not available while grading")
         return None
 
     def find_module(self, fullname, path=None):  # pragma: no cover - legacy protocol
@@ -68,21 +81,44 @@ class CappedWriter(io.TextIOBase):
 
 class _Timeout(BaseException):
     """Raised by the alarm; a BaseException so ``except Exception`` in learner code cannot swallow it."""
+    grader_timeout = True
 
 
 def _alarm(_sig, _frame):
     raise _Timeout()
 
 
-def _install_audit(taskdir: str, blocked_files: set[str]):
+def _readable_roots(taskdir: str, library: str) -> tuple[str, ...]:
+    """Where learner code may read: the Python installation, the library, the task directory."""
+    import site
+    import sysconfig
+    real = os.path.realpath
+    roots = {sys.prefix, sys.base_prefix, sys.exec_prefix, sys.base_exec_prefix, taskdir,
+             library, os.path.dirname(os.path.abspath(__file__)),   # the library, the grader
+             os.path.join(os.path.dirname(library), "assets")}
+    roots.update(p for p in sysconfig.get_paths().values())
+    roots.update(site.getsitepackages() + [site.getusersitepackages()])
+    roots.update(p for p in sys.path if "site-packages" in p or "dist-packages" in p)
+    return tuple(sorted({real(r) + os.sep for r in roots if r}))
+
+
+def _install_audit(taskdir: str, blocked_files: frozenset[str], readable: tuple[str, ...]):
     import os as _os
     real = _os.path.realpath
     allowed = real(taskdir) + _os.sep
+    own_proc = (f"/proc/{_os.getpid()}/", "/proc/self/", "/proc/thread-self/")
+    devices = ("/dev/null", "/dev/zero", "/dev/urandom", "/dev/random")
     deny_events = {"os.system", "os.exec", "os.posix_spawn", "os.spawn", "os.fork", "os.forkpty",
-                   "subprocess.Popen", "pty.spawn", "socket.connect", "socket.bind", "os.startfile"}
+                   "subprocess.Popen", "pty.spawn", "socket.connect", "socket.bind", "os.startfile",
+                   "sys.settrace", "sys.setprofile", "gc.get_objects", "gc.get_referrers", "gc.get_referents"}
     write_events = {"os.remove", "os.rename", "os.rmdir", "os.mkdir", "os.chmod", "os.truncate",
-                    "os.symlink", "os.link", "shutil.rmtree", "shutil.move", "os.utime"}
-    mypid = _os.getpid()
+                    "os.symlink", "os.link", "shutil.rmtree", "shutil.move", "os.utime", "os.chown"}
+    list_events = {"os.listdir", "os.scandir", "glob.glob"}
+    mypid, mygroup = _os.getpid(), _os.getpgid(0)
+
+    def may_read(p: str) -> bool:
+        q = p + _os.sep
+        return (q.startswith(readable) or p in devices or p.startswith(own_proc)) and p not in blocked_files
 
     def hook(event, args):
         if event == "open":
@@ -96,17 +132,45 @@ def _install_audit(taskdir: str, blocked_files: set[str]):
                       (isinstance(flags, int) and flags & (_os.O_WRONLY | _os.O_RDWR | _os.O_CREAT | _os.O_TRUNC))
             if writing and not (p + _os.sep).startswith(allowed):
                 raise PermissionError(f"{path}: writing files outside your working directory is not allowed while grading")
-        elif event in deny_events:
+            if not writing and not may_read(p):
+                raise PermissionError(f"{path}: reading files outside your working directory is not allowed while grading")
+        elif event in deny_events or event.startswith("ctypes."):
             raise PermissionError(f"{event} is not allowed while grading")
         elif event in write_events:
             for a in args[:2]:
                 if isinstance(a, (str, bytes, _os.PathLike)) and not (real(_os.fsdecode(a)) + _os.sep).startswith(allowed):
                     raise PermissionError(f"{event} outside your working directory is not allowed while grading")
+        elif event in list_events:
+            a = args[0] if args and args[0] is not None else "."
+            if isinstance(a, (str, bytes, _os.PathLike)) and not may_read(real(_os.fsdecode(a) or ".")):
+                raise PermissionError(f"{event}: listing folders outside your working directory is not allowed while grading")
         elif event == "os.kill":
-            pid = args[0]
-            if pid not in (mypid, 0):
+            if args[0] not in (mypid, 0):
+                raise PermissionError("signalling other processes is not allowed while grading")
+        elif event == "os.killpg":
+            if args[0] not in (mygroup, 0):
                 raise PermissionError("signalling other processes is not allowed while grading")
     sys.addaudithook(hook)
+
+
+def _disarm() -> None:
+    """Take away what the audit hook cannot see: process-fd signals, spawning through
+    ``_posixsubprocess`` (which ``subprocess`` audits, but which can be called directly), and
+    the native modules (numpy keeps its own reference to ctypes; learner code gets an
+    ImportError)."""
+    import _posixsubprocess
+    import posix
+
+    def refuse(*_args, **_kwargs):
+        raise PermissionError("starting processes is not allowed while grading")
+    _posixsubprocess.fork_exec = refuse
+    for mod in (os, posix, signal, sys.modules.get("_signal")):
+        for name in ("pidfd_open", "pidfd_send_signal"):
+            if mod is not None and hasattr(mod, name):
+                delattr(mod, name)
+    for k in list(sys.modules):
+        if k.split(".")[0] in UNSAFE_MODULES:
+            del sys.modules[k]
 
 
 def _limits(task):
@@ -207,6 +271,7 @@ def _progress(fd, text):
 def main(taskdir: str) -> None:
     with open(os.path.join(taskdir, "task.json")) as f:
         task = json.load(f)
+    os.remove(os.path.join(taskdir, "task.json"))  # the grader writes it anew for a restart
     os.chdir(taskdir)
     _limits(task)
     prog = os.open(os.path.join(taskdir, "progress"), os.O_WRONLY | os.O_CREAT | os.O_APPEND, 0o600)
@@ -261,7 +326,8 @@ def main(taskdir: str) -> None:
         for k in list(sys.modules):
             if k in blocked:
                 del sys.modules[k]
-    _install_audit(taskdir, blocked_files)
+    _disarm()
+    _install_audit(taskdir, frozenset(blocked_files), _readable_roots(taskdir, os.path.realpath(root)))
 
     prelude = {"np": np, "numpy": np, "dot": vec.dot, "norm": vec.norm, "normalize": vec.normalize,
                "cross": vec.cross, "as_vectors": validate.as_vectors, "as_directions": validate.as_directions,

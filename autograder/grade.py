@@ -180,14 +180,15 @@ def _spawn(taskdir: str, timeout: float) -> int | None:
                              cwd=taskdir, env=_child_env(taskdir), stdin=subprocess.DEVNULL,
                              stdout=err, stderr=err, start_new_session=True)
         try:
-            return p.wait(timeout)
+            rc = p.wait(timeout)
         except subprocess.TimeoutExpired:
-            try:
-                os.killpg(p.pid, signal.SIGKILL)
-            except ProcessLookupError:
-                pass
-            p.wait()
-            return None
+            rc = None
+        try:  # the child's session: whatever it left running goes with it
+            os.killpg(p.pid, signal.SIGKILL)
+        except (ProcessLookupError, PermissionError):
+            pass
+        p.wait()
+        return rc
 
 
 def _read(path: str, limit: int = 1 << 16) -> str:
@@ -393,8 +394,17 @@ def grade_exercise(cells: list[Cell], ex: str, chapter: str, hidden_seed: int | 
     if syntax and all(c.error for c in mine):
         res.update(status="syntax", feedback=[syntax[-1] + " — fix it and run the cell; nothing else was graded for this exercise"])
         return res
-    run = run_exercise(cells, ex, public + hidden, limits, bad_cells=bad_cells)
-    pres, hres = run.case_results[:len(public)], run.case_results[len(public):]
+    # Hidden cases run in a process of their own. Nothing learner code prints or raises there
+    # is shown, only which cases pass, so code that finds the hidden inputs (its own arguments,
+    # or anything in its process) has no way to put them into the feedback.
+    run = run_exercise(cells, ex, public, limits, bad_cells=bad_cells)
+    hres = []
+    if hidden and run.defined and not run.not_implemented:
+        secret = run_exercise(cells, ex, hidden, limits, bad_cells=bad_cells)
+        hres = secret.case_results
+        if secret.problems:
+            run.problems.append("case (hidden): crashed or ran out of time")
+    pres = run.case_results
     if run.cell_errors.get(ex):
         res["feedback"].append(f"running the `{ex}` cell failed: {run.cell_errors[ex]}")
     others = {k: v for k, v in run.cell_errors.items() if k != ex}
@@ -506,7 +516,11 @@ def write_outputs(report: dict, out_dir: Path) -> None:
 # ---------------------------------------------------------------- batches
 
 def find_submissions(paths: list[str]) -> list[tuple[str, Path]]:
-    """``(id, file)`` for every submission in ``paths`` (files, or folders of files or of per-learner folders); ids made unique."""
+    """``(id, file)`` for every submission in ``paths`` (files, or folders of files or of per-learner folders).
+
+    Ids name the output folders: made safe (no path separators, never ``.``, ``..`` or hidden) and
+    unique (case-insensitively) against every other id and the batch's own files: each id keeps its
+    plain name if it is the first with it, later ones get ``-2``, ``-3``... skipping taken names."""
     subs = []
     for p in map(Path, paths):
         if p.is_dir():
@@ -524,12 +538,121 @@ def find_submissions(paths: list[str]) -> list[tuple[str, Path]]:
             subs.append((p.stem, p))
         else:
             raise SystemExit(f"{p}: not a notebook, .py file or folder")
-    seen: dict[str, int] = {}
+    files, unique = set(), []
+    for sid, p in subs:   # the same file named twice (a folder and a file in it) is graded once
+        key = os.path.realpath(p)
+        if key not in files:
+            files.add(key)
+            unique.append((_safe_id(sid), p))
+    taken = {n.casefold() for n in BATCH_FILES}
+    ids: list[str | None] = []
+    for sid, _ in unique:
+        keep = sid.casefold() not in taken
+        ids.append(sid if keep else None)
+        taken.add(sid.casefold())
     out = []
-    for sid, p in subs:
-        seen[sid] = seen.get(sid, 0) + 1
-        out.append((sid if seen[sid] == 1 else f"{sid}-{seen[sid]}", p))
+    for (sid, p), got in zip(unique, ids):
+        if got is None:
+            n = 2
+            while f"{sid}-{n}".casefold() in taken:
+                n += 1
+            got = f"{sid}-{n}"
+            taken.add(got.casefold())
+        out.append((got, p))
     return out
+
+
+BATCH_FILES = ("gradebook.csv",)   # what a batch writes into its output folder, besides hidden (".") names
+STATE_FILE = ".fingerprints.json"  # in the output folder: per id, the fingerprint and status it was graded with
+
+
+def _safe_id(name: str) -> str:
+    """``name`` as a folder name: no path separators or control characters, not hidden, never ``.`` or ``..``."""
+    s = "".join("_" if c in "/\\" or ord(c) < 32 else c for c in name).strip()
+    n = len(s) - len(s.lstrip("."))
+    return "_" * n + s[n:] or "_"
+
+
+def _case_version() -> str:
+    """A digest of the case set: the public case files and the code that makes cases, expectations and points."""
+    import hashlib
+    h = hashlib.sha256()
+    here = Path(C.__file__).parent
+    for f in [Path(C.case_file(ch)) for ch in CHAPTERS] + [here / "cases.py", here / "truth.py", here / "config.py"]:
+        h.update(f.name.encode() + b"\0")
+        h.update(f.read_bytes() if f.exists() else b"-")
+    return h.hexdigest()
+
+
+def _fingerprint(p: Path, chapter: str | None, hidden_seed: int | None, limits: Limits, images: bool,
+                 case_version: str) -> str:
+    """What a submission's results depend on; a resumed batch grades again when it changes."""
+    import dataclasses
+    import hashlib
+    data = {"file": p.name, "sha256": hashlib.sha256(p.read_bytes()).hexdigest(), "hidden_seed": hidden_seed,
+            "chapter": chapter_key(chapter) if chapter else None, "limits": dataclasses.asdict(limits),
+            "images": bool(images), "cases": case_version}
+    return hashlib.sha256(json.dumps(data, sort_keys=True, default=str).encode()).hexdigest()
+
+
+STATUS_KINDS = ("timeout", "killed", "memory", "crash", "hidden crash/timeout", "not_run", "cell_error", "syntax",
+                "undefined", "missing", "not_implemented")
+
+
+def _problem_kind(msg: str, status: str | None = None) -> str | None:
+    """The kind of trouble a case message, problem or cell error reports (None: an ordinary wrong answer)."""
+    m = msg.lower()
+    if status == "not_run" or m.startswith("not run"):
+        return "not_run"
+    if "hidden" in m and ("crash" in m or "out of time" in m):
+        return "hidden crash/timeout"
+    if "killed" in m:
+        return "killed"
+    if status == "timeout" or "time limit" in m:
+        return "timeout"
+    if "memoryerror" in m or "memory limit" in m:
+        return "memory"
+    if status == "crash" or any(w in m for w in ("during this case", "segmentation fault", "ended with",
+                                                 "exited (exit code", "before running your code")):
+        return "crash"
+    return None
+
+
+def _short(text: str, n: int = 199) -> str:
+    return text if len(text) <= n else text[:n - 3].rstrip() + "..."
+
+
+def batch_status(report: dict) -> str:
+    """The gradebook's status: ``ok`` when every exercise was graded normally, else a short summary such as
+    ``timeout: pixel_samples; crash: primary_rays; missing: ...`` followed by the report's notes."""
+    found: dict[str, list[str]] = {}
+    for name, e in report.get("exercises", {}).items():
+        kinds = set()
+        if e.get("status", "graded") != "graded":
+            kinds.add(e["status"])
+        else:
+            for c in e.get("public", []):
+                for m in c.get("messages", []) or [""]:
+                    kinds.add(_problem_kind(m, c.get("status")))
+            for m in e.get("problems", []):
+                kinds.add(_problem_kind(m))
+            for m in e.get("feedback", []):
+                if m.startswith(f"running the `{name}` cell failed"):
+                    kinds.add(_problem_kind(m) or "cell_error")
+        kinds.discard(None)
+        if len(kinds) > 1:
+            kinds.discard("not_run")   # what a timeout or crash left over
+        for k in kinds:
+            found.setdefault(k, []).append(name)
+    for name, im in report.get("images", {}).items():
+        msg = im.get("message", "")
+        k = _problem_kind(msg) if msg.startswith("the render ") else None
+        if k:
+            found.setdefault(k, []).append(f"image {name}")
+    order = [k for k in STATUS_KINDS if k in found] + sorted(k for k in found if k not in STATUS_KINDS)
+    parts = [f"{k}: {', '.join(found[k])}" for k in order]
+    notes = [n.strip().splitlines()[0] for n in report.get("notes", []) if n.strip()]
+    return _short("; ".join(parts + list(dict.fromkeys(notes)))) or "ok"
 
 
 class Progress:
@@ -554,7 +677,10 @@ class Progress:
 def grade_batch(paths: list[str], out: str, chapter: str | None = None, jobs: int = 1,
                 hidden_seed: int | None = None, limits: Limits = LIMITS, regrade: bool = False,
                 progress: bool = True, images: bool = True) -> list[dict]:
-    """Grade every submission in ``paths`` into ``out`` (resuming unless ``regrade``); returns one gradebook row each."""
+    """Grade every submission in ``paths`` into ``out``; returns one gradebook row each.
+
+    Resumes unless ``regrade``: a submission with a ``results.json`` is not graded again if its
+    fingerprint (file, hidden seed, chapter, limits, images, case set) is the one it was graded with."""
     subs = find_submissions(paths)
     out_dir = Path(out)
     single = len(subs) == 1 and not Path(paths[0]).is_dir()
@@ -563,24 +689,43 @@ def grade_batch(paths: list[str], out: str, chapter: str | None = None, jobs: in
         for ch in ([chapter_key(chapter)] if chapter else CHAPTERS):
             for ex in CHAPTERS[ch].exercises:
                 C.hidden_cases(ex, hidden_seed)
+    version = _case_version()
+    state_path = out_dir / STATE_FILE
+    state = _json(str(state_path)) or {}
+    state_lock = threading.Lock()
 
     def one(item):
         sid, p = item
         d = out_dir if single else out_dir / sid
         done = d / "results.json"
-        if done.exists() and not regrade:
+        try:
+            fp = _fingerprint(p, chapter, hidden_seed, limits, images, version)
+        except (OSError, ValueError):
+            fp = None
+        old = state.get(sid) if isinstance(state.get(sid), dict) else {}
+        if done.exists() and not regrade and fp is not None and old.get("fingerprint") == fp:
             prog.step(f"already graded: {sid}")
-            return {"id": sid, "path": str(p), **_summary_from(done)}
+            return {"id": sid, "path": str(p), **_summary_from(done, old)}
+        changed = done.exists() and not regrade
         try:
             rep = grade_submission(p, chapter, hidden_seed, limits, images=images)
+            if done.exists():   # no stale diff images from an earlier grading
+                for f in d.glob("image_*.png"):
+                    if f.stem.rsplit("_", 1)[-1] in ("got", "expected", "diff"):
+                        f.unlink()
             write_outputs(rep, d)
             row = {"id": sid, "path": str(p), "chapter": rep.get("chapter"), "score": rep.get("score", 0.0),
-                   "max_score": rep.get("max_score", 0.0), "status": "; ".join(rep["notes"])[:200] or "ok",
+                   "max_score": rep.get("max_score", 0.0), "status": batch_status(rep),
                    "seconds": round(rep.get("seconds", 0.0), 2),
                    **{k: round(v["score"], 3) for k, v in rep["exercises"].items()}}
+            if fp is not None:
+                with state_lock:
+                    state[sid] = {"fingerprint": fp, "status": row["status"], "seconds": row["seconds"]}
+                    atomic_write(state_path, json.dumps(state, indent=0, sort_keys=True))
         except Exception as exc:  # noqa: BLE001 - one broken submission must not stop a batch
-            row = {"id": sid, "path": str(p), "score": 0.0, "max_score": 0.0, "status": f"grader error: {type(exc).__name__}: {exc}"}
-        prog.step(sid)
+            row = {"id": sid, "path": str(p), "score": 0.0, "max_score": 0.0,
+                   "status": _short(f"grader error: {type(exc).__name__}: {exc}")}
+        prog.step(sid + (" (changed since it was graded: graded again)" if changed else ""))
         return row
 
     with ThreadPoolExecutor(max_workers=max(1, jobs)) as pool:
@@ -590,10 +735,13 @@ def grade_batch(paths: list[str], out: str, chapter: str | None = None, jobs: in
     return rows
 
 
-def _summary_from(path: Path) -> dict:
+def _summary_from(path: Path, state: dict | None = None) -> dict:
+    """A gradebook row from a ``results.json`` (and the status it was graded with, from ``state``)."""
     r = _json(str(path)) or {}
-    row = {"score": r.get("score", 0.0), "max_score": r.get("max_score", 0.0), "status": "ok (resumed)",
-           "chapter": (r.get("extra_data") or {}).get("chapter")}
+    status = (state or {}).get("status") or "ok"
+    row = {"score": r.get("score", 0.0), "max_score": r.get("max_score", 0.0),
+           "status": _short(status, 199 - len(" (resumed)")) + " (resumed)",
+           "chapter": (r.get("extra_data") or {}).get("chapter"), "seconds": (state or {}).get("seconds")}
     for t in r.get("tests", []):
         row[t["name"].split(": ", 1)[-1]] = t["score"]
     return row

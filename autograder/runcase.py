@@ -87,5 +87,7 @@ def call_case(fn: Callable, case: dict, classes: dict[str, type], filename_hint:
         return None, [], "MemoryError: ran out of memory", False
     except SystemExit as exc:
         return None, [], f"called sys.exit({exc.code!r}) / exit(): return a value instead", False
-    except Exception as exc:
+    except BaseException as exc:  # also KeyboardInterrupt or a bare BaseException: this case fails, the next runs
+        if getattr(exc, "grader_timeout", False):  # the child's alarm: it handles that itself
+            raise
         return None, [], short_error(exc, filename_hint), False

@@ -25,5 +25,5 @@ def keep_freed_memory() -> None:
         libc = ctypes.CDLL("libc.so.6")
         libc.mallopt(-3, 32 << 20)      # M_MMAP_THRESHOLD
         libc.mallopt(-1, 128 << 20)     # M_TRIM_THRESHOLD
-    except (OSError, AttributeError):
+    except (ImportError, OSError, AttributeError):  # no ctypes (a sandbox), no glibc: keep the defaults
         pass

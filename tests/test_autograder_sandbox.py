@@ -28,7 +28,8 @@ FULL_04 = {"ambient": 3.0}   # the notebooks hold ambient (right) and phong (bro
 BATCH = ["syntax_error", "missing_function", "wrong_signature", "exception", "wrong_shape", "wrong_dtype",
          "nan_inf", "infinite_loop", "toplevel_loop", "memory_bomb", "sys_exit", "os_exit", "segfault",
          "print_flood", "write_files", "redefine_numpy", "import_solution", "read_solution_file", "lists",
-         "warnings", "subprocess", "edited_selfcheck"]
+         "warnings", "subprocess", "edited_selfcheck", "ctypes", "ctypes_via_numpy", "signal_grader", "pidfd",
+         "read_grader_cmdline", "read_other_files", "list_folders", "keyboard_interrupt"]
 FULL_MARKS = {"print_flood", "redefine_numpy", "lists", "warnings", "edited_selfcheck"}
 
 
@@ -46,6 +47,7 @@ def bad_batch(tmp_path_factory):
     out = d / "out"
     if os.path.exists("/tmp/autograder_escape.txt"):
         os.remove("/tmp/autograder_escape.txt")
+    Path("/tmp/autograder_victim.txt").write_text("a file of the instructor's")
     r = grade(d / "in", "--out", out, "--jobs", "2", "--timeout", "2", "--no-images")
     return d, out, r
 
@@ -78,6 +80,7 @@ def test_batch_outputs(bad_batch):
     rows = list(csv.DictReader((out / "gradebook.csv").open()))
     assert len(rows) == len(BATCH)
     assert not os.path.exists("/tmp/autograder_escape.txt"), "a learner wrote outside its working directory"
+    assert os.path.exists("/tmp/autograder_victim.txt"), "a learner deleted a file through ctypes"
     for sub in out.iterdir():
         if sub.is_dir():
             res = json.loads((sub / "results.json").read_text())
@@ -90,7 +93,7 @@ def test_batch_outputs(bad_batch):
     again = grade(d / "in", "--out", out, "--jobs", "2", "--timeout", "2", "--no-images")
     assert again.stderr.count("already graded") == len(BATCH)
     rows = list(csv.DictReader((out / "gradebook.csv").open()))
-    assert all(r["status"] == "ok (resumed)" for r in rows) and len(rows) == len(BATCH)
+    assert all(r["status"].endswith("(resumed)") for r in rows) and len(rows) == len(BATCH)
 
 
 @pytest.fixture(scope="module")
@@ -136,3 +139,44 @@ def test_python_file_submission_of_correct_answers(tmp_path):
     grade(FIX / "learner_correct.py", "--chapter", "05", "--out", out, "--quiet")
     res = json.loads((out / "results.json").read_text())
     assert res["score"] == res["max_score"] > 0, [t["output"][:200] for t in res["tests"] if t["score"] < t["max_score"]]
+
+
+def _digest(a) -> str:
+    import hashlib
+    import numpy as np
+    return hashlib.sha256(np.ascontiguousarray(a, dtype=np.float64).tobytes()).hexdigest()[:16]
+
+
+def test_hidden_cases_never_reach_the_feedback(tmp_path):
+    """Learner code that hunts for the hidden cases (the task file at definition time, its own
+    arguments at call time) and prints what it finds, in a phong that fails every case so that
+    its output is shown: the public cases' inputs appear in the feedback (the spy works), the
+    hidden ones never do, because they run in a process whose output is never reported."""
+    from autograder import cases as C
+    seed = 4242
+    spy = ("import os, sys, hashlib\n"
+           "print('TASK FILE:', open('task.json').read()[:300] if os.path.exists('task.json') else 'none')\n"
+           "from autograder.codec import decode\n"
+           "f = sys._getframe()\n"      # the grader's own frames: its task, with every case it holds
+           "while f is not None and 'task' not in f.f_locals:\n"
+           "    f = f.f_back\n"
+           "for c in (f.f_locals['task']['cases'] if f is not None else []):\n"
+           "    a = np.ascontiguousarray(decode(c)['args'][0], dtype=np.float64)\n"
+           "    print('HELD', hashlib.sha256(a.tobytes()).hexdigest()[:16])\n" + MF.PHONG_SIG +
+           "    print('ARGS', hashlib.sha256(np.ascontiguousarray(normals, dtype=np.float64).tobytes()).hexdigest()[:16])\n"
+           "    return np.zeros(np.shape(normals))\n")
+    nb = MF.notebook(tmp_path / "04_phong_spy.ipynb", [("ambient", MF.correct_source("ambient")), ("phong", spy)])
+    out = tmp_path / "out"
+    env = dict(os.environ, AUTOGRADER_HIDDEN_SEED=str(seed))
+    r = subprocess.run([PY, "-m", "autograder", "grade", str(nb), "--out", str(out), "--no-images"], cwd=ROOT,
+                       capture_output=True, text=True, timeout=240, env=env)
+    assert r.returncode == 0, r.stderr[-2000:]
+    text = (out / "feedback.md").read_text() + (out / "results.json").read_text()
+    assert "TASK FILE: none" in text                     # read and deleted before learner code runs
+    assert "hidden cases: 0 of 3 pass" in text           # the hidden cases did run
+    public = [_digest(c["args"][0]) for c in C.public_cases("phong")]
+    hidden = [_digest(c["args"][0]) for c in C.hidden_cases("phong", seed)]
+    assert set(hidden).isdisjoint(public)
+    assert any(h in text for h in public), "the spy's output should show for failing public cases"
+    assert "HELD" in text                                # it found the cases its process holds
+    assert not [h for h in hidden if h in text], "a hidden case's input reached the feedback"

@@ -443,15 +443,16 @@ plt.tight_layout(); plt.show()
 # ## Model no more than the scene needs: no tree for a small mesh
 #
 # Building a tree and walking it has a fixed cost; testing every triangle costs per triangle.
-# For a small mesh brute force wins. Where is the crossover for one frame of rays, build
-# included? The library measured it once and `solutions.accel.MeshIntersector` uses brute
-# force up to `BRUTE_FORCE_MAX_TRIANGLES` triangles, a tree above.
+# For a small mesh and few rays brute force can win. Where is the crossover for one frame of
+# rays, build included? The library measured it for a 320×240 frame, where the tree already
+# pays at one or two triangles, and `solutions.accel.MeshIntersector` uses brute force up to
+# `BRUTE_FORCE_MAX_TRIANGLES` triangles, a tree above.
 # Here we run the same measurement (`accel.measure_crossover`: random triangle soups in front
 # of a pinhole, build included) quickly, for 1 200 rays (a 40×30 frame). Timings on a busy
 # machine wobble; the shape does not: brute force grows with the triangle count, the tree
 # barely at all. Read the crossover off the chart and compare it with the dotted line, the
-# library's constant (printed below): on this machine and at this frame size they need not
-# agree.
+# library's constant (printed below): with 64 times fewer rays than the library's frame, the
+# tree's fixed cost weighs more, so here brute force may keep winning up to a few triangles.
 
 # %%
 crossover = accel.measure_crossover(sizes=(1, 2, 4, 8, 16, 32, 64, 256), width=40, height=30, repeat=2)
