@@ -1,6 +1,6 @@
 """The learner's side of grading: one process per (submission, exercise), started by the grader.
 
-    python -I -B -m autograder.child TASKDIR
+    python -I -B -m autograder.child TASKDIR     (the grader runs its own checkout's copy)
 
 ``TASKDIR/task.json`` holds the exercise cells' sources and the case *inputs* (never the
 expected values); it is read and deleted before any learner code runs. This process limits
@@ -251,7 +251,8 @@ def _render(task, ns, taskdir, prog, capture):
         image, _ = render(scene, *task["size"])
         np.savez(os.path.join(taskdir, "out_000.npz"), image=np.asarray(image, dtype=np.float64))
     except _Timeout:
-        meta.update(status="timeout", error="time limit: the render took too long")
+        meta.update(status="timeout", error="time limit: the render with your functions took too long (is one "
+                                            "of them far slower than it should be? e.g. a BVH whose leaves are too big)")
     except NotImplementedError as exc:
         meta.update(status="not_implemented", error=str(exc) or "not implemented yet")
     except BaseException as exc:  # noqa: BLE001

@@ -103,6 +103,7 @@ class Limits:
     memory_mb: int = 2048            # RLIMIT_AS of the learner's process
     output_bytes: int = 8192         # captured stdout/stderr shown in feedback
     file_bytes: int = 64 * 2**20     # RLIMIT_FSIZE: biggest file the learner's process may write
+    disk_bytes: int = 256 * 2**20    # all files in its working folder together
     max_restarts: int = 3            # after a crash, resume with the next case this often
     hidden_cases: int = 3            # random hidden batches per exercise
 

@@ -33,7 +33,11 @@ SOLUTIONS_DIR = str(ROOT / "solutions")
 GENERIC_HIDDEN_HINT = ("Hidden cases are like the public ones with other random rays, scales and dtypes "
                        "(float32 and float64); check the edge cases in the hints above and compute in the input dtype.")
 SIGNALS = {signal.SIGSEGV: "a segmentation fault (SIGSEGV)", signal.SIGKILL: "being killed (SIGKILL: time or memory limit)",
-           signal.SIGABRT: "an abort (SIGABRT)", signal.SIGBUS: "a bus error (SIGBUS)", signal.SIGFPE: "SIGFPE"}
+           signal.SIGABRT: "an abort (SIGABRT)", signal.SIGBUS: "a bus error (SIGBUS)", signal.SIGFPE: "SIGFPE",
+           signal.SIGXFSZ: "too much written to disk (the limit is on all its files together)"}
+# The child of *this* checkout of the grader (not whichever copy is installed): -I keeps the
+# environment out, so the checkout is put on the path by hand.
+_CHILD = "import runpy, sys; sys.path.insert(0, sys.argv.pop()); runpy.run_module('autograder.child', run_name='__main__')"
 
 
 def atomic_write(path: str | Path, data: bytes | str) -> None:
@@ -118,7 +122,7 @@ def run_exercise(cells: list[Cell], exercise: str, cases: list[dict], limits: Li
                     os.remove(os.path.join(taskdir, f))
             atomic_write(os.path.join(taskdir, "task.json"), json.dumps(task))
             remaining = budget - (time.monotonic() - t0)
-            rc = _spawn(taskdir, max(remaining, 0.5) + 3.0)  # + interpreter and numpy start-up
+            rc = _spawn(taskdir, max(remaining, 0.5) + 3.0, limits.disk_bytes)  # + interpreter and numpy start-up
             lines = _read(os.path.join(taskdir, "progress")).splitlines()
             last = lines[-1].split() if lines else []
             head = _json(os.path.join(taskdir, "head.json"))
@@ -174,15 +178,36 @@ def run_exercise(cells: list[Cell], exercise: str, cases: list[dict], limits: Li
     return out
 
 
-def _spawn(taskdir: str, timeout: float) -> int | None:
+def _folder_bytes(folder: str) -> int:
+    total = 0
+    for here, _, files in os.walk(folder):
+        for f in files:
+            try:
+                total += os.lstat(os.path.join(here, f)).st_size
+            except OSError:
+                pass
+    return total
+
+
+def _spawn(taskdir: str, timeout: float, disk_bytes: int = LIMITS.disk_bytes) -> int | None:
+    """Run the child on ``taskdir``: its exit code, ``None`` past ``timeout``, ``-SIGXFSZ`` if
+    its files together grew past ``disk_bytes``."""
     with open(os.path.join(taskdir, "boot.txt"), "wb") as err:
-        p = subprocess.Popen([sys.executable, "-I", "-B", "-m", "autograder.child", taskdir],
+        p = subprocess.Popen([sys.executable, "-I", "-B", "-c", _CHILD, taskdir, str(ROOT)],
                              cwd=taskdir, env=_child_env(taskdir), stdin=subprocess.DEVNULL,
                              stdout=err, stderr=err, start_new_session=True)
-        try:
-            rc = p.wait(timeout)
-        except subprocess.TimeoutExpired:
-            rc = None
+        deadline = time.monotonic() + timeout
+        while True:
+            try:
+                rc = p.wait(min(0.25, max(deadline - time.monotonic(), 0.01)))
+                break
+            except subprocess.TimeoutExpired:
+                if time.monotonic() >= deadline:
+                    rc = None
+                    break
+                if _folder_bytes(taskdir) > disk_bytes:
+                    rc = -signal.SIGXFSZ
+                    break
         try:  # the child's session: whatever it left running goes with it
             os.killpg(p.pid, signal.SIGKILL)
         except (ProcessLookupError, PermissionError):
