@@ -30,6 +30,7 @@ from IPython.display import display
 
 import solutions
 from solutions.camera import from_basis, look_at
+from solutions.image import to_uint8
 from solutions.widgets import live_preview
 from autograder.selfcheck import check, check_image
 
@@ -384,7 +385,8 @@ plt.show()
 
 # %%
 def to8(img):
-    return np.round(np.clip(img, 0, 1) * 255).astype(int)
+    """8-bit levels as the library stores them (solutions.image.to_uint8), as ints to subtract."""
+    return to_uint8(img).astype(int)
 
 
 def needs_more(coarse):

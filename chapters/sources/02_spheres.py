@@ -31,6 +31,7 @@ from IPython.display import display
 
 import solutions
 from solutions.camera import from_basis, look_at, primary_rays
+from solutions.image import to_uint8
 from solutions.widgets import live_preview
 from autograder.selfcheck import check, check_image
 
@@ -301,22 +302,30 @@ for method, dt in VARIANTS:
 # %% [markdown]
 # The robust form moves float32's limit by three orders of magnitude (the first two lines):
 # at the printed $D/r$, a ball of 10 cm could be seen from 10 km. The article's scene spans $D/r \le 10$, so float32
-# is plenty for it, and it costs half the memory per ray. The time it saves, on the
+# is plenty for it, and it needs half the memory per ray. The time and memory it saves, on the
 # article's image:
 
 # %%
+import tracemalloc
+
 for dt in (np.float64, np.float32):
     render_spheres(ARTICLE_CAMERA, 80, 60, dtype=dt)
     t0 = time.perf_counter()
     for _ in range(3):
         img = render_spheres(ARTICLE_CAMERA, 320, 240, dtype=dt)
-    print(f"{np.dtype(dt).name}: {(time.perf_counter() - t0) / 3 * 1e3:.0f} ms per 320 x 240 image")
+    ms = (time.perf_counter() - t0) / 3 * 1e3
+    tracemalloc.start()                     # numpy reports its arrays to tracemalloc
+    render_spheres(ARTICLE_CAMERA, 320, 240, dtype=dt)
+    peak = tracemalloc.get_traced_memory()[1]
+    tracemalloc.stop()
+    print(f"{np.dtype(dt).name}: {ms:.0f} ms per 320 x 240 image, peak {peak / 2**20:.1f} MB of arrays"
+          f" ({peak / (320 * 240):.0f} bytes per ray)")
 img32 = render_spheres(ARTICLE_CAMERA, 320, 240, dtype=np.float32)
 img64 = render_spheres(ARTICLE_CAMERA, 320, 240, dtype=np.float64)
 
 # %%
 # NBVAL_CHECK_OUTPUT
-d8 = np.abs(np.round(img32 * 255) - np.round(img64 * 255))
+d8 = np.abs(to_uint8(img32).astype(int) - to_uint8(img64))
 print(f"float32 vs float64 on the article's scene: max difference {d8.max():.0f} levels, "
       f"{np.mean(d8.max(axis=2) > 1):.2%} of pixels off by more than one")
 # %% [output]
@@ -346,9 +355,9 @@ plt.show()
 
 # %%
 # NBVAL_CHECK_OUTPUT
-ref8 = np.round(far_images["robust", np.float64] * 255)
+ref8 = to_uint8(far_images["robust", np.float64]).astype(int)
 for key in [("naive", np.float32), ("robust", np.float32)]:
-    bad = np.abs(np.round(far_images[key] * 255) - ref8).max(axis=2) > 2
+    bad = np.abs(to_uint8(far_images[key]) - ref8).max(axis=2) > 2
     print(f"{key[0]:6s} float32: {bad.mean():.0%} of pixels wrong")
 # %% [output]
 # naive  float32: 78% of pixels wrong

@@ -267,7 +267,13 @@ for a, smooth in zip(axs, (False, True)):
     a.set(title=f"torus, {'smooth' if smooth else 'flat'} normals", xticks=[], yticks=[])
 plt.tight_layout()
 plt.show()
+
+# %%
+# NBVAL_CHECK_OUTPUT
 print(f"pair tests: {pairs} instead of {320 * 240 * len(MESHES['torus'].faces)} for all rays x all triangles")
+
+# %% [output]
+# pair tests: 96708 instead of 44236800 for all rays x all triangles
 
 # %% [markdown]
 # ## Live: pick a mesh, orbit, flat or smooth, MT or watertight
