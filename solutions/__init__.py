@@ -17,12 +17,17 @@
 ``image``      PNG in and out, image comparison
 =============  ===========================================================
 
-Quick start::
+Quick start (the example scenes are in the repository's ``assets/scenes``; an installed copy
+has none, so build a scene from a dict with :func:`parse_scene`, same format)::
 
     import solutions as rt
     scene = rt.load_scene("assets/scenes/article.json")
     image, stats = rt.render(scene)
     rt.save_png("article.png", image)
+
+    scene = rt.parse_scene({"camera": {"position": [0, 0, 3], "look_at": [0, 0, 0], "up": [0, 1, 0],
+                                       "vfov_deg": 45},
+                            "meshes": [{"make": "torus"}], "lights": [{"position": [2, 3, 4]}]})
 """
 from .camera import Camera, from_basis, look_at, pixel_samples, primary_rays
 from .image import compare_images, encode_png, load_png, save_png, to_uint8

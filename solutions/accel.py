@@ -15,7 +15,7 @@ from numpy.typing import NDArray
 from .bvh import TraversalStats, build_bvh, closest_hit
 from .mesh import Mesh
 from .triangle import intersect_triangle, intersect_triangle_mt
-from .validate import as_directions, as_vectors
+from .validate import as_directions, as_limit, as_vectors
 
 # Measured (2 shared cores, numpy 2.4, 320x240 primary rays at random triangle soups) with:
 #   python -c "from solutions.accel import measure_crossover; measure_crossover()"
@@ -40,7 +40,7 @@ class MeshIntersector:
     contiguous slice of rays each; numpy releases the GIL in most of the traversal's work."""
 
     def __init__(self, mesh: Mesh, accel: str = "auto", method: str = "watertight",
-                 bvh_method: str = "sah", leaf_size: int = 4, threads: int | None = None):
+                 bvh_method: str = "sah", leaf_size: int = 4, threads: int | None = None) -> None:
         if accel not in ("auto", "bvh", "brute"):
             raise ValueError(f"accel: expected 'auto', 'bvh' or 'brute', got {accel!r}")
         if method not in ("watertight", "mt"):
@@ -119,16 +119,26 @@ class MeshIntersector:
         stats = TraversalStats(np.zeros(n_rays, dtype=np.int64), np.full(n_rays, n_faces, dtype=np.int64))
         return t, face, u, v, stats
 
-    def _rays(self, origins, directions, t_max):
+    def _rays(self, origins, directions, t_min, t_max):
+        """Rays flattened to (N, 3); one origin is shared by all directions; checked limits."""
         o = as_vectors("origins", origins).reshape(-1, 3)
         d = as_directions("directions", directions, dtype=o.dtype).reshape(-1, 3)
-        t_max = np.array(np.broadcast_to(np.asarray(t_max, dtype=o.dtype), (len(o),)))
-        return o, d, t_max
+        if len(o) == 1 and len(d) != 1:
+            o = np.broadcast_to(o, d.shape)
+        elif len(o) != len(d):
+            raise ValueError(f"directions: {len(d)} rays but {len(o)} origins")
+        as_limit("t_min", t_min)
+        t_max = as_limit("t_max", t_max, o.dtype)
+        if t_max.size not in (1, len(d)):
+            raise ValueError(f"t_max: expected one value or one per ray ({len(d)}), got shape {t_max.shape}")
+        return o, d, np.array(np.broadcast_to(t_max.reshape(-1) if t_max.size > 1 else t_max, (len(d),)))
 
     def closest(self, origins: NDArray, directions: NDArray, t_min: float = 0.0,
-                t_max: float | NDArray = np.inf):
-        """``(t, face, u, v)`` for each ray, ``face = -1`` on a miss; work counters in ``self.last_stats``."""
-        o, d, t_max = self._rays(origins, directions, t_max)
+                t_max: float | NDArray = np.inf) -> tuple[NDArray, NDArray[np.intp], NDArray, NDArray]:
+        """``(t, face, u, v)`` for each ray, each (N,): rays ``(..., 3)`` are flattened, and one
+        origin may serve every direction. ``face = -1`` on a miss; work counters in
+        ``self.last_stats``."""
+        o, d, t_max = self._rays(origins, directions, t_min, t_max)
         if self.accel == "brute":
             t, face, u, v, self.last_stats = self._brute(o, d, t_min, t_max)
         else:
@@ -138,7 +148,7 @@ class MeshIntersector:
     def occluded(self, origins: NDArray, directions: NDArray, t_min: float = 0.0,
                  t_max: float | NDArray = np.inf) -> NDArray[np.bool_]:
         """Any hit in ``(t_min, t_max)`` for each ray."""
-        o, d, t_max = self._rays(origins, directions, t_max)
+        o, d, t_max = self._rays(origins, directions, t_min, t_max)
         if self.accel == "brute":
             t, _, _, _, self.last_stats = self._brute(o, d, t_min, t_max)
             return np.isfinite(t)

@@ -7,6 +7,7 @@ RGB, palette, grey+alpha and RGBA, non-interlaced, with all five row filters.
 """
 from __future__ import annotations
 
+import os
 import struct
 import zlib
 from pathlib import Path
@@ -61,7 +62,7 @@ def encode_png(image: NDArray, level: int = 1) -> bytes:
             + _chunk(b"IDAT", zlib.compress(raw.tobytes(), level)) + _chunk(b"IEND", b""))
 
 
-def save_png(path: str, image: NDArray) -> None:
+def save_png(path: str | os.PathLike, image: NDArray) -> None:
     """Write an (H, W, 3) uint8 image (or float, via :func:`to_uint8`) as PNG."""
     Path(path).write_bytes(encode_png(image, level=6))
 
@@ -148,7 +149,7 @@ def decode_png(data: bytes, source: str = "<png>") -> NDArray[np.uint8]:
     return np.ascontiguousarray(px[:, :, :3])
 
 
-def load_png(path: str) -> NDArray[np.uint8]:
+def load_png(path: str | os.PathLike) -> NDArray[np.uint8]:
     """Read a PNG as (H, W, 3) uint8."""
     return decode_png(Path(path).read_bytes(), str(path))
 

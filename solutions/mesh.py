@@ -10,6 +10,7 @@ every edge of a closed mesh is used by exactly two faces (watertight).
 """
 from __future__ import annotations
 
+import os
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -17,32 +18,54 @@ import numpy as np
 from numpy.typing import NDArray
 
 
-@dataclass
+def _read_only(name: str, a, dtype, shape: str) -> NDArray:
+    """``a`` as a read-only contiguous (N, 3) copy of ``dtype``; errors name ``name``."""
+    try:
+        raw = np.asarray(a)
+    except Exception as exc:  # ragged lists and the like
+        raise TypeError(f"{name}: cannot be read as an array {shape} ({exc})") from None
+    if raw.dtype.kind not in "fiub":
+        raise TypeError(f"{name}: expected numbers, got dtype {raw.dtype}")
+    if raw.size == 0:
+        raw = raw.reshape(-1, 3) if raw.ndim < 2 else raw
+    if raw.ndim != 2 or raw.shape[1] != 3:
+        raise ValueError(f"{name}: expected shape {shape}, got {raw.shape}")
+    if raw.dtype.kind == "f" and not np.all(np.isfinite(raw)):
+        raise ValueError(f"{name}: contains NaN or infinity")
+    if np.dtype(dtype).kind == "i" and raw.dtype.kind == "f" and not np.all(raw == np.round(raw)):
+        raise ValueError(f"{name}: indices must be whole numbers")
+    out = np.array(raw, dtype=dtype, order="C")   # a copy: the mesh owns its arrays
+    out.flags.writeable = False
+    return out
+
+
+@dataclass(frozen=True)
 class Mesh:
     """``vertices`` (V, 3) float64, ``faces`` (F, 3) int64 indices into them, and optional
-    per-vertex unit ``vertex_normals`` (V, 3) for smooth shading."""
+    per-vertex unit ``vertex_normals`` (V, 3) for smooth shading.
+
+    Immutable: the arrays are read-only copies, so what was built from a mesh (a BVH, the
+    renderer's cache) can never go stale. Make a new mesh instead (e.g. :func:`transform`)."""
     vertices: NDArray[np.float64]
     faces: NDArray[np.int64]
     vertex_normals: NDArray[np.float64] | None = None
 
     def __post_init__(self):
-        self.vertices = np.ascontiguousarray(self.vertices, dtype=np.float64)
-        self.faces = np.ascontiguousarray(self.faces, dtype=np.int64)
-        if self.vertices.ndim != 2 or self.vertices.shape[1] != 3:
-            raise ValueError(f"vertices: expected shape (V, 3), got {self.vertices.shape}")
-        if self.faces.ndim != 2 or self.faces.shape[1] != 3:
-            raise ValueError(f"faces: expected shape (F, 3), got {self.faces.shape}")
-        if self.faces.size and (self.faces.min() < 0 or self.faces.max() >= len(self.vertices)):
-            raise ValueError(f"faces: indices must be in [0, {len(self.vertices)})")
+        vertices = _read_only("vertices", self.vertices, np.float64, "(V, 3)")
+        faces = _read_only("faces", self.faces, np.int64, "(F, 3)")
+        if faces.size and (faces.min() < 0 or faces.max() >= len(vertices)):
+            raise ValueError(f"faces: indices must be in [0, {len(vertices)})")
+        object.__setattr__(self, "vertices", vertices)
+        object.__setattr__(self, "faces", faces)
         if self.vertex_normals is not None:
-            self.vertex_normals = np.ascontiguousarray(self.vertex_normals, dtype=np.float64)
-            if self.vertex_normals.shape != self.vertices.shape:
-                raise ValueError(f"vertex_normals: expected shape {self.vertices.shape}, "
-                                 f"got {self.vertex_normals.shape}")
+            normals = _read_only("vertex_normals", self.vertex_normals, np.float64, "(V, 3)")
+            if normals.shape != vertices.shape:
+                raise ValueError(f"vertex_normals: expected shape {vertices.shape}, got {normals.shape}")
+            object.__setattr__(self, "vertex_normals", normals)
 
     def triangles(self) -> tuple[NDArray, NDArray, NDArray]:
         """``(v0, v1, v2)``, each (F, 3): the corners of every face."""
-        return tuple(self.vertices[self.faces[:, k]] for k in range(3))
+        return self.vertices[self.faces[:, 0]], self.vertices[self.faces[:, 1]], self.vertices[self.faces[:, 2]]
 
     def __len__(self) -> int:
         return len(self.faces)
@@ -79,7 +102,7 @@ def from_trimesh(tm) -> Mesh:
     return _with_normals(np.array(tm.vertices, dtype=np.float64), np.array(tm.faces, dtype=np.int64))
 
 
-def load_mesh(path: str) -> Mesh:
+def load_mesh(path: str | os.PathLike) -> Mesh:
     """Load OBJ, PLY, STL, GLB ... through trimesh (scenes are concatenated into one mesh, with
     their node transforms applied; duplicate vertices are merged, so a closed STL stays closed).
     Raises ``ValueError`` naming the file if it cannot be read or has no triangles."""
@@ -300,7 +323,36 @@ def make_mesh(kind: str, **params) -> Mesh:
     unknown = sorted(set(params) - set(allowed))
     if unknown:
         raise ValueError(f"make_mesh({kind!r}): unknown parameter(s) {unknown}; expected {list(allowed)}")
+    for name, value in params.items():
+        if value is not None:
+            _check_parameter(kind, name, value)
     return maker(**params)
+
+
+_WHOLE = {"subdivisions", "frequency", "segments", "major_segments", "minor_segments", "n", "octaves",
+          "waves", "seed"}
+_POSITIVE = {"radius", "size", "major_radius", "minor_radius", "faces", "extents", "segments", "frequency", "n"}
+
+
+def _check_parameter(kind: str, name: str, value) -> None:
+    """Finite numbers; whole numbers where a count is meant; > 0 for sizes (``ValueError`` naming it)."""
+    where = f"make_mesh({kind!r}): {name}"
+    try:
+        a = np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise ValueError(f"{where} must be a number, got {value!r}") from None
+    if name == "extents" and a.shape not in ((), (3,)):
+        raise ValueError(f"{where} must be one number or three, got shape {a.shape}")
+    if a.shape != () and name != "extents":
+        raise ValueError(f"{where} must be one number, got shape {a.shape}")
+    if not np.all(np.isfinite(a)):
+        raise ValueError(f"{where} must be finite, got {value!r}")
+    if name in _WHOLE and not np.all(a == np.round(a)):
+        raise ValueError(f"{where} must be a whole number, got {value!r}")
+    if name in _POSITIVE and not np.all(a > 0):
+        raise ValueError(f"{where} must be > 0, got {value!r}")
+    if name in ("subdivisions", "octaves", "waves") and not np.all(a >= 0):
+        raise ValueError(f"{where} must be >= 0, got {value!r}")
 
 
 def _rotation(rotate_deg) -> NDArray[np.float64]:

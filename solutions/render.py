@@ -37,6 +37,7 @@ objects cast full shadows (the classic Whitted simplification).
 """
 from __future__ import annotations
 
+import os
 import time
 from dataclasses import dataclass, field
 
@@ -687,8 +688,9 @@ def render(scene: Scene, width: int | None = None, height: int | None = None,
     keep_freed_memory()
     t0 = time.perf_counter()
     s = scene.settings
-    W, H = width or s.width, height or s.height
-    n_spp = spp or s.spp
+    W = s.width if width is None else width
+    H = s.height if height is None else height
+    n_spp = s.spp if spp is None else spp
     P = _Prepared(scene, skip_back_lights)
     _, dirs = primary_rays(scene.camera, W, H, n_spp, s.pattern, s.seed)
     n = len(dirs)
@@ -707,7 +709,7 @@ def render(scene: Scene, width: int | None = None, height: int | None = None,
     return image, stats
 
 
-def render_file(scene_path: str, out_path: str | None = None, width: int | None = None,
+def render_file(scene_path: str | os.PathLike, out_path: str | os.PathLike | None = None, width: int | None = None,
                 height: int | None = None, spp: int | None = None) -> tuple[NDArray, RenderStats]:
     """Load a scene file, render it and (if ``out_path``) save the PNG."""
     from .image import save_png

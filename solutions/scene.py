@@ -29,6 +29,7 @@ Every error names the file and the key path, e.g. ``article.json: spheres[2].rad
 from __future__ import annotations
 
 import difflib
+import os
 import json
 import math
 from dataclasses import dataclass, field, fields
@@ -364,7 +365,7 @@ def parse_scene(data: dict, source: str = "<scene>", base_dir: str = ".") -> Sce
                  material_names=names, source=source)
 
 
-def load_scene(path: str) -> Scene:
+def load_scene(path: str | os.PathLike) -> Scene:
     """Read a scene file; relative mesh paths are resolved against the file's folder."""
     p = Path(path)
     try:
@@ -377,4 +378,6 @@ def load_scene(path: str) -> Scene:
         data = json.loads(text, parse_constant=lambda name: float(name))
     except json.JSONDecodeError as exc:
         raise SceneError(f"{path}: invalid JSON at line {exc.lineno} column {exc.colno}: {exc.msg}") from None
+    except RecursionError:
+        raise SceneError(f"{path}: nested too deeply to be a scene") from None
     return parse_scene(data, source=str(path), base_dir=str(p.resolve().parent))

@@ -57,6 +57,17 @@ def as_scalars(name: str, a: ArrayLike, dtype: np.dtype | type | None = None,
     return arr
 
 
+def as_limit(name: str, a: ArrayLike, dtype: np.dtype | type | None = None) -> NDArray[np.floating]:
+    """A ray-interval bound (``t_min`` or ``t_max``): any float, infinity allowed, NaN not."""
+    try:
+        arr = np.asarray(a, dtype=dtype if dtype is not None else np.float64)
+    except (TypeError, ValueError):
+        raise TypeError(f"{name}: expected a number or an array of numbers, got {type(a).__name__}") from None
+    if np.any(np.isnan(arr)):
+        raise ValueError(f"{name}: contains NaN")
+    return arr
+
+
 def as_directions(name: str, a: ArrayLike, dtype: np.dtype | type | None = None) -> NDArray[np.floating]:
     """Like :func:`as_vectors`, and also reject zero-length vectors (a ray needs a direction)."""
     arr = as_vectors(name, a, dtype)

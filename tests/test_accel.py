@@ -90,3 +90,26 @@ def test_threads_match_single_thread(kind, monkeypatch):
     assert np.isfinite(out[1][0]).sum() > 500 if kind == "closest" else out[1][0].sum() > 500
     for a, b in zip(out[1], out[2]):
         assert a.dtype == b.dtype and np.array_equal(a, b)
+
+
+def _one_triangle():
+    return MeshIntersector(Mesh([[0.0, 0, 0], [1, 0, 0], [0, 1, 0]], [[0, 1, 2]]))
+
+
+@pytest.mark.parametrize("accel_kind", ["brute", "bvh"])
+def test_ray_counts_must_match_or_share_one_origin(accel_kind):
+    mi = MeshIntersector(Mesh([[0.0, 0, 0], [1, 0, 0], [0, 1, 0]], [[0, 1, 2]]), accel=accel_kind)
+    with pytest.raises(ValueError, match="directions: 3 rays but 2 origins"):
+        mi.closest([[0.2, 0.2, 1]] * 2, [[0, 0, -1]] * 3)
+    t, face, _, _ = mi.closest([[0.2, 0.2, 1]], [[0, 0, -1], [0, 0, -2], [0, 0, 1]])   # one camera point
+    assert t.tolist() == [1.0, 0.5, np.inf] and face.tolist() == [0, 0, -1]
+
+
+@pytest.mark.parametrize("limits, words", [
+    ({"t_min": np.nan}, "t_min: contains NaN"),
+    ({"t_max": np.nan}, "t_max: contains NaN"),
+    ({"t_max": [1.0, 2.0]}, r"t_max: expected one value or one per ray \(3\)"),
+])
+def test_bad_ray_limits_are_named(limits, words):
+    with pytest.raises(ValueError, match=words):
+        _one_triangle().closest([[0.2, 0.2, 1]] * 3, [[0, 0, -1]] * 3, **limits)

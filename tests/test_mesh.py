@@ -208,3 +208,51 @@ def test_bad_files_raise_value_error_naming_the_file(tmp_path, name, content):
         path.write_bytes(content)
     with pytest.raises(ValueError, match=name.replace(".", r"\.")):
         load_mesh(str(path))
+
+
+@pytest.mark.parametrize("vertices, faces, error, words", [
+    ([[0, 0, np.nan], [1, 0, 0], [0, 1, 0]], [[0, 1, 2]], ValueError, "vertices: contains NaN"),
+    ([[0, 0, 0], [1, 0, 0], [0, 1, 0]], [[0.9, 1.2, 2.7]], ValueError, "faces: indices must be whole"),
+    ([[0, 0], [1, 0, 0], [0, 1, 0]], [[0, 1, 2]], TypeError, "vertices: cannot be read"),
+    ([[0, 0, 0], [1, 0, 0], [0, 1, 0]], [[0, 1, 3]], ValueError, "faces: indices must be in [0, 3)"),
+    ([["a", "b", "c"]], [[0, 0, 0]], TypeError, "vertices: expected numbers"),
+])
+def test_bad_mesh_arrays_are_named(vertices, faces, error, words):
+    with pytest.raises(error, match=words.replace("[", r"\[").replace("(", r"\(").replace(")", r"\)")):
+        Mesh(vertices, faces)
+
+
+def test_meshes_are_immutable_copies():
+    """A mesh owns read-only copies: editing the caller's arrays, or the mesh's, cannot make a
+    BVH or a renderer cache built from it stale."""
+    v = np.array([[0.0, 0, 0], [1, 0, 0], [0, 1, 0]])
+    m = Mesh(v, [[0, 1, 2]])
+    v[0] = 5.0
+    assert m.vertices[0, 0] == 0.0
+    with pytest.raises(ValueError, match="read-only"):
+        m.vertices[0] = 1.0
+    with pytest.raises(AttributeError):
+        m.vertices = v
+    assert v.flags.writeable    # the caller's array is left alone
+
+
+@pytest.mark.parametrize("kind, params, words", [
+    ("icosphere", {"radius": -1}, "radius must be > 0"),
+    ("icosphere", {"radius": 0}, "radius must be > 0"),
+    ("icosphere", {"radius": float("nan")}, "radius must be finite"),
+    ("icosphere", {"subdivisions": 2.7}, "subdivisions must be a whole number"),
+    ("icosphere", {"radius": "x"}, "radius must be a number"),
+    ("cylinder", {"radius": float("nan")}, "radius must be finite"),
+    ("terrain", {"size": 0}, "size must be > 0"),
+    ("box", {"extents": (1, 2)}, "extents must be one number or three"),
+    ("torus", {"major_segments": 3.5}, "major_segments must be a whole number"),
+])
+def test_bad_make_mesh_parameters_are_named(kind, params, words):
+    with pytest.raises(ValueError, match=words):
+        make_mesh(kind, **params)
+
+
+def test_good_make_mesh_parameters_still_build():
+    assert len(make_mesh("box", extents=2).faces) == 12
+    assert len(make_mesh("terrain", n=4, height=-0.2).faces) == 32      # a negative height is a valley
+    assert len(make_mesh("icosphere", subdivisions=2.0).faces) == 320

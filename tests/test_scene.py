@@ -158,3 +158,19 @@ def test_mesh_errors(tmp_path, mesh, message):
     with pytest.raises(SceneError) as e:
         load_scene(str(p))
     assert str(e.value).startswith(f"{p}: {message}")
+
+
+def test_deeply_nested_json_is_a_scene_error(tmp_path):
+    p = tmp_path / "deep.json"
+    p.write_text("[" * 100_000 + "]" * 100_000)
+    with pytest.raises(SceneError, match="nested too deeply"):
+        load_scene(p)
+
+
+def test_render_size_zero_is_an_error_not_the_default():
+    from solutions.render import render
+    scene = parse_scene({"camera": {"position": [0, 0, 3], "look_at": [0, 0, 0], "up": [0, 1, 0], "vfov_deg": 45}})
+    with pytest.raises(ValueError, match="must be positive"):
+        render(scene, 0, 0)
+    with pytest.raises(ValueError):
+        render(scene, 8, 6, spp=0)
