@@ -481,7 +481,8 @@ def _shade(P: _Prepared, stats: RenderStats, p, d, sn, ps, so, mat, obj, outside
     # the own sphere must be tested, as the article does). |p| is at most the scale of the
     # object hit (up to rounding, which the 1% covers); a lifted point's can exceed it.
     size = max(np.max(scale, initial=0.0), 0.0 if ps is p else np.max(np.abs(ps), initial=0.0))
-    error = 16 * np.finfo(np.float64).eps * size
+    x = np.array([[1.0, 0.0, 0.0]])
+    error = float(offset_robust(np.zeros((1, 3)), x, x, size)[0, 0])   # offset_robust's own distance
     offset = P.eps * (1 + 1e-9) if P.fixed else error * 1.01
     safe = not P.fixed or P.eps > 4 * error
     own = np.where((obj < P.M) & outside, obj, -1) if safe else np.full(nh, -1)   # -1: none
