@@ -17,22 +17,15 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
+from .validate import as_vectors
+
 
 def _read_only(name: str, a, dtype, shape: str) -> NDArray:
     """``a`` as a read-only contiguous (N, 3) copy of ``dtype``; errors name ``name``."""
-    try:
-        raw = np.asarray(a)
-    except Exception as exc:  # ragged lists and the like
-        raise TypeError(f"{name}: cannot be read as an array {shape} ({exc})") from None
-    if raw.dtype.kind not in "fiub":
-        raise TypeError(f"{name}: expected numbers, got dtype {raw.dtype}")
-    if raw.size == 0:
-        raw = raw.reshape(-1, 3) if raw.ndim < 2 else raw
-    if raw.ndim != 2 or raw.shape[1] != 3:
+    raw = as_vectors(name, a)                 # numbers, last axis 3, finite
+    if raw.ndim != 2:
         raise ValueError(f"{name}: expected shape {shape}, got {raw.shape}")
-    if raw.dtype.kind == "f" and not np.all(np.isfinite(raw)):
-        raise ValueError(f"{name}: contains NaN or infinity")
-    if np.dtype(dtype).kind == "i" and raw.dtype.kind == "f" and not np.all(raw == np.round(raw)):
+    if np.dtype(dtype).kind == "i" and not np.all(raw == np.round(raw)):
         raise ValueError(f"{name}: indices must be whole numbers")
     out = np.array(raw, dtype=dtype, order="C")   # a copy: the mesh owns its arrays
     out.flags.writeable = False
