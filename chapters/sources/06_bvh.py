@@ -196,20 +196,26 @@ def touches_exactly(o, d, lo, hi):
     return leave is None or enter <= leave
 
 
-rng = np.random.default_rng(6)
+def edge_rays(dtype, n=2000, seed=6):
+    """``n`` rays built in ``dtype`` that cross an edge of a box diagonally: (o, d, box_lo, box_hi)."""
+    rng = np.random.default_rng(seed)
+    lo, hi = np.array([-1.3, 0.2, 0.7], dtype), np.array([0.9, 1.7, 2.1], dtype)
+    along = rng.integers(0, 3, n)                       # the edge runs along this axis
+    at_lo = rng.random((n, 3)) < 0.5
+    target = np.where(at_lo, lo, hi)                    # a corner, slid along the edge:
+    target[np.arange(n), along] = rng.uniform(lo[along], hi[along])
+    outward = np.where(at_lo, -1.0, 1.0)
+    outward[np.arange(n), along] = 0
+    inward_axis = (along + rng.integers(1, 3, n)) % 3   # cross inward on one axis, outward on the other
+    sign = outward.copy()
+    sign[np.arange(n), inward_axis] *= -1
+    d = (sign * rng.uniform(0.2, 1, (n, 3)) + (outward == 0) * rng.normal(0, 0.5, (n, 3))).astype(dtype)
+    o = (target - d * rng.uniform(2, 40, (n, 1))).astype(dtype)
+    return o, d, lo, hi
+
+
 n = 2000
-lo32, hi32 = np.array([-1.3, 0.2, 0.7], np.float32), np.array([0.9, 1.7, 2.1], np.float32)
-along = rng.integers(0, 3, n)                       # the edge runs along this axis
-at_lo = rng.random((n, 3)) < 0.5
-target = np.where(at_lo, lo32, hi32)                # a corner, slid along the edge:
-target[np.arange(n), along] = rng.uniform(lo32[along], hi32[along])
-outward = np.where(at_lo, -1.0, 1.0)
-outward[np.arange(n), along] = 0
-inward_axis = (along + rng.integers(1, 3, n)) % 3   # cross inward on one axis, outward on the other
-sign = outward.copy()
-sign[np.arange(n), inward_axis] *= -1
-d = (sign * rng.uniform(0.2, 1, (n, 3)) + (outward == 0) * rng.normal(0, 0.5, (n, 3))).astype(np.float32)
-o = (target - d * rng.uniform(2, 40, (n, 1))).astype(np.float32)
+o, d, lo32, hi32 = edge_rays(np.float32, n)
 truth = np.array([touches_exactly(o[i], d[i], lo32, hi32) for i in range(n)])
 naive_hit, *_ = intersect_aabb_naive(o, d, lo32, hi32)
 robust_hit, *_ = intersect_aabb(o, safe_inverse(d), lo32, hi32)
@@ -224,6 +230,51 @@ print(f"  robust test:   misses {np.sum(truth & ~robust_hit)} of those, hits {np
 # 2000 float32 rays across box edges; 1006 really touch the box (exact arithmetic)
 #   textbook test: misses 152 of those (holes), hits 552 that do not
 #   robust test:   misses 0 of those, hits 994 that do not (harmless: a few more tests)
+
+# %% [markdown]
+# **What robustness costs.** The same recipe in float32 and float64, the truth again from
+# `touches_exactly`, and each test timed on 100 000 ray-box pairs (the edge rays, repeated;
+# one box per pair, as in a traversal), median of 7 runs. Both start from the raw direction:
+# the robust test's time includes `safe_inverse`.
+
+# %%
+def ns_per_test(test, *args, repeat=7):
+    """Median over ``repeat`` runs of one call of ``test(*args)``, in ns per ray (row of args[0])."""
+    runs = []
+    for _ in range(repeat):
+        t0 = time.perf_counter(); test(*args); runs.append(time.perf_counter() - t0)
+    return np.median(runs) / len(args[0]) * 1e9
+
+
+def robust_from_d(o, d, lo, hi):
+    return intersect_aabb(o, safe_inverse(d), lo, hi)
+
+
+slab_tradeoff = {}
+for dt in (np.float32, np.float64):
+    o_e, d_e, lo_e, hi_e = edge_rays(dt)
+    touch = np.array([touches_exactly(o_e[i], d_e[i], lo_e, hi_e) for i in range(len(o_e))])
+    O, D = np.tile(o_e, (50, 1)), np.tile(d_e, (50, 1))
+    LO, HI = np.tile(lo_e, (len(O), 1)), np.tile(hi_e, (len(O), 1))
+    for name, test in [("textbook", intersect_aabb_naive), ("robust", robust_from_d)]:
+        hit, *_ = test(o_e, d_e, lo_e, hi_e)
+        slab_tradeoff[name, np.dtype(dt).name] = (ns_per_test(test, O, D, LO, HI), np.mean(~hit[touch]))
+fig, ax = plt.subplots(figsize=(5, 3))
+for (name, dt), (ns, holes) in slab_tradeoff.items():
+    ax.plot(ns, 100 * holes, "o" if name == "robust" else "s", color="tab:blue" if dt == "float32" else "tab:orange", ms=8)
+    ax.annotate(f"{name} {dt}", (ns, 100 * holes), xytext=(6, 4), textcoords="offset points", fontsize=8)
+    print(f"{name:8s} {dt}: {ns:5.0f} ns per ray-box test, holes in {holes:.1%} of the rays that touch")
+ax.set_xlabel("ns per ray-box test (100 000 pairs)"); ax.set_ylabel("holes (% of touching rays)")
+ax.set_title("slab test: time against holes"); ax.set_xlim(0, 1.5 * ax.get_xlim()[1]); ax.margins(y=0.15)
+plt.tight_layout(); plt.show()
+
+# %% [markdown]
+# No trade-off to make: the robust test has no holes in either precision, and it is the
+# faster one. Not because robustness is free but because of numpy: it takes the max and min
+# over the three slabs as chained `np.fmax` / `np.fmin` of columns, while the textbook's
+# `np.max(..., axis=-1)` over an axis of length 3 is a slow reduction. float64 does not close
+# the holes (a tenth of the touching rays still slip through): its rays are rounded in
+# float64 too and graze just as closely, so more bits shrink the gap, not the rays lost in it.
 
 # %% [markdown]
 # ## Exercise 3: build the tree
@@ -310,6 +361,70 @@ print(f"one triangle: {len(one.count)} node; zero triangles: {len(build_bvh(np.z
 # %% [output]
 # 1000 identical triangles: 511 nodes, 256 leaves, largest leaf 4, every triangle once: True
 # one triangle: 1 node; zero triangles: 1 node
+
+# %% [markdown]
+# **The textbook split, shown failing.** Below, the split as textbooks write it: 16 bins along
+# the widest axis of the node's box, the cheapest cut that leaves both sides non-empty, and no
+# fallback. When every centroid lands in one bin there is no such cut, so the node becomes a
+# leaf (a builder that takes the cheapest cut anyway makes a child equal to its parent and
+# recurses forever). Three inputs: identical triangles; duplicates; and a small model on a
+# two-triangle ground plane, where every centroid falls in one bin of the plane's box.
+
+# %%
+# NBVAL_CHECK_OUTPUT
+def textbook_sah_split(lo, hi, bins=16):
+    """Left-side mask of the cheapest binned SAH cut of one node, or None if no cut splits it."""
+    c = (lo + hi) / 2
+    node_lo, node_hi = lo.min(0), hi.max(0)
+    axis = np.argmax(node_hi - node_lo)
+    b = ((c[:, axis] - node_lo[axis]) / (node_hi[axis] - node_lo[axis]) * bins).astype(int).clip(0, bins - 1)
+    half_area = lambda l, h: np.dot(h - l, np.roll(h - l, 1))
+    best, best_left = np.inf, None
+    for cut in range(1, bins):
+        left = b < cut
+        if left.all() or not left.any():
+            continue                                    # one side empty: not a split
+        cost = (half_area(lo[left].min(0), hi[left].max(0)) * left.sum()
+                + half_area(lo[~left].min(0), hi[~left].max(0)) * (~left).sum())
+        if cost < best:
+            best, best_left = cost, left
+    return best_left
+
+
+def textbook_build(lo, hi, leaf_size=4, depth=0):
+    """Recursive build with textbook_sah_split: (largest leaf, depth)."""
+    left = textbook_sah_split(lo, hi) if len(lo) > leaf_size else None
+    if left is None:
+        return len(lo), depth                           # cannot split: all of it is one leaf
+    a, b = (textbook_build(lo[side], hi[side], leaf_size, depth + 1) for side in (left, ~left))
+    return max(a[0], b[0]), max(a[1], b[1])
+
+
+def tree_depth(tree):
+    depth, level = 0, np.array([0])
+    while (inner := level[tree.count[level] == 0]).size:
+        level, depth = np.concatenate([tree.left[inner], tree.left[inner] + 1]), depth + 1
+    return depth
+
+
+rng = np.random.default_rng(7)
+few = np.repeat(rng.random((10, 3, 3)), 100, axis=0)
+ground = np.array([[[-100, 0, -100], [100, 0, -100], [100, 0, 100]], [[-100, 0, -100], [100, 0, 100], [-100, 0, 100]]])
+on_ground = np.concatenate([np.array([5.0, 1, 5]) + rng.uniform(-1, 1, (998, 3, 3)), ground])
+degenerate = {"1000 copies of one triangle": (same_lo, same_hi),
+              "10 triangles, 100 copies each": (few.min(1), few.max(1)),
+              "998 small ones on a ground plane": (on_ground.min(1), on_ground.max(1))}
+print(f"{'input (1000 triangles)':34s} {'textbook: largest leaf, depth':>30s} {'library: largest leaf, depth':>30s}")
+for name, (lo_d, hi_d) in degenerate.items():
+    leaf, depth = textbook_build(lo_d, hi_d)
+    lib = reference_build_bvh(lo_d, hi_d, method="sah", leaf_size=4)
+    print(f"{name:34s} {leaf:24d}, {depth:4d} {lib.count.max():24d}, {tree_depth(lib):4d}")
+
+# %% [output]
+# input (1000 triangles)              textbook: largest leaf, depth   library: largest leaf, depth
+# 1000 copies of one triangle                            1000,    0                        4,    8
+# 10 triangles, 100 copies each                           200,    5                        4,   10
+# 998 small ones on a ground plane                       1000,    0                        4,   14
 
 # %% [markdown]
 # ## Putting it on a mesh
