@@ -12,7 +12,7 @@ from concurrent.futures import ThreadPoolExecutor
 import numpy as np
 from numpy.typing import NDArray
 
-from .bvh import TraversalStats, build_bvh, closest_hit
+from .bvh import PairIntersector, TraversalStats, build_bvh, closest_hit
 from .mesh import Mesh
 from .triangle import intersect_triangle, intersect_triangle_mt
 from .validate import as_directions, as_limit, as_vectors
@@ -31,6 +31,39 @@ _PAIRS_PER_CHUNK = 1 << 20  # brute force: rays x triangles tested per numpy cal
 THREADED_MIN_RAYS = 1 << 15
 
 
+def triangle_boxes(mesh: Mesh) -> tuple[NDArray, NDArray]:
+    """``(lo, hi)``, each (F, 3): the bounding box of every face, what :func:`build_bvh` takes."""
+    v0, v1, v2 = mesh.triangles()
+    return np.minimum(np.minimum(v0, v1), v2), np.maximum(np.maximum(v0, v1), v2)
+
+
+def triangle_corners(mesh: Mesh, dtype=np.float64) -> NDArray:
+    """(9, F): the corners of every face, axis-major (rows: v0 xyz, v1 xyz, v2 xyz), the
+    layout :func:`pair_intersector` gathers from."""
+    v0, v1, v2 = mesh.triangles()
+    return np.ascontiguousarray(np.concatenate([v0, v1, v2], axis=1).T, dtype=dtype)
+
+
+def pair_intersector(corners: NDArray, origins: NDArray, directions: NDArray, test=intersect_triangle,
+                     **limits) -> PairIntersector:
+    """``intersect(ray, prim)`` for :func:`closest_hit`: ``test`` (a ray-triangle test such as
+    :func:`intersect_triangle`, called with ``limits``) on the pairs named by two index arrays.
+
+    Gathers are axis-major, (3, K) and (9, K) viewed as (K, 3): each coordinate of the pairs is
+    contiguous, which numpy's arithmetic runs much faster on. Rays that all start at one point
+    (camera rays) pass that point once and let broadcasting do the rest, instead of a gather
+    per pair."""
+    one_origin = len(origins) > 0 and bool((origins == origins[0]).all())
+    o = np.array(origins[0]) if one_origin else origins.T.copy()
+    d = directions.T.copy()
+
+    def intersect(ray, prim):
+        c = np.take(corners, prim, axis=1)
+        o_ray = o if one_origin else np.take(o, ray, axis=1).T
+        return test(o_ray, np.take(d, ray, axis=1).T, c[0:3].T, c[3:6].T, c[6:9].T, **limits)
+    return intersect
+
+
 class MeshIntersector:
     """Closest-hit and any-hit queries on one mesh.
 
@@ -47,17 +80,15 @@ class MeshIntersector:
             raise ValueError(f"method: expected 'watertight' or 'mt', got {method!r}")
         self.mesh = mesh
         self.method = method
-        v0, v1, v2 = mesh.triangles()
-        # (9, F): the corners of every face, axis-major (see _pair_intersector)
-        self._corners = np.ascontiguousarray(np.concatenate([v0, v1, v2], axis=1).T)
+        self._test = intersect_triangle if method == "watertight" else intersect_triangle_mt
+        self._corners = triangle_corners(mesh)
         n_faces = self._corners.shape[1]
         if accel == "auto":
             accel = "brute" if n_faces <= BRUTE_FORCE_MAX_TRIANGLES else "bvh"
         self.accel = accel
         self.bvh = None
         if accel == "bvh":
-            self.bvh = build_bvh(np.minimum(np.minimum(v0, v1), v2), np.maximum(np.maximum(v0, v1), v2),
-                                 method=bvh_method, leaf_size=leaf_size)
+            self.bvh = build_bvh(*triangle_boxes(mesh), method=bvh_method, leaf_size=leaf_size)
         self.threads = threads or os.cpu_count() or 1
         self.last_stats: TraversalStats | None = None
 
@@ -77,23 +108,8 @@ class MeshIntersector:
                                np.concatenate([p[4].prims_tested for p in parts]))
         return t, face, u, v, stats
 
-    def _test(self, origins, directions, corners, t_min, t_max=np.inf):
-        v0, v1, v2 = corners[..., 0:3], corners[..., 3:6], corners[..., 6:9]
-        if self.method == "mt":
-            return intersect_triangle_mt(origins, directions, v0, v1, v2, t_min=t_min, t_max=t_max)
-        return intersect_triangle(origins, directions, v0, v1, v2, t_min=t_min, t_max=t_max)
-
     def _pair_intersector(self, origins, directions, t_min):
-        # Gathered axis-major, (3, K) and (9, K), then viewed as (K, 3): each coordinate of
-        # the pairs is contiguous, which the kernels' arithmetic runs much faster on. (The
-        # copies also matter for broadcast origins, one camera position for all rays: np.take
-        # from a non-contiguous array copies all of it first, at every call.)
-        origins, directions = origins.T.copy(), directions.T.copy()
-
-        def intersect(ray, face):
-            return self._test(np.take(origins, ray, axis=1).T, np.take(directions, ray, axis=1).T,
-                              np.take(self._corners, face, axis=1).T, t_min)
-        return intersect
+        return pair_intersector(self._corners, origins, directions, self._test, t_min=t_min)
 
     def _brute(self, origins, directions, t_min, t_max):
         """Every ray against every face, in chunks of rays: ``(t, face, u, v)``."""

@@ -429,47 +429,32 @@ for name, (lo_d, hi_d) in degenerate.items():
 # %% [markdown]
 # ## Putting it on a mesh
 #
-# A mesh's triangles give the boxes; the pair intersector is chapter 03's watertight test on
-# the rays and triangles named by two index arrays. Brute force (the library's
+# A mesh's triangles give the boxes (`accel.triangle_boxes`); the pair intersector
+# (`accel.pair_intersector`, read it with `pair_intersector??`) is chapter 03's watertight
+# test on the rays and triangles named by two index arrays. Brute force (the library's
 # `MeshIntersector(mesh, accel="brute")`) tests every ray against every triangle, in chunks.
 
 # %%
-def triangle_boxes(mesh):
-    v0, v1, v2 = mesh.triangles()
-    return np.minimum(np.minimum(v0, v1), v2), np.maximum(np.maximum(v0, v1), v2)
-
+from solutions.accel import pair_intersector, triangle_boxes, triangle_corners
 
 _per_mesh = {}
 
 
 def mesh_arrays(mesh, dtype=np.float64):
     """What tracing a mesh needs that no camera move changes, computed once per mesh and dtype:
-    the corners of every triangle axis-major, ``(9, F)`` (rows: v0 xyz, v1 xyz, v2 xyz), and
-    the unit face normals ``(F, 3)``."""
+    the corners of every triangle axis-major, ``(9, F)`` (``triangle_corners``: rows v0 xyz,
+    v1 xyz, v2 xyz, the layout ``pair_intersector`` gathers from), and the unit face normals
+    ``(F, 3)``."""
     key = (id(mesh), np.dtype(dtype))
     if key not in _per_mesh:
-        v0, v1, v2 = (v.astype(dtype) for v in mesh.triangles())
-        corners = np.ascontiguousarray(np.concatenate([v0, v1, v2], axis=1).T)
-        _per_mesh[key] = (mesh, corners, triangle_normals(v0, v1, v2))  # keeps mesh alive: its id stays unique
+        normals = triangle_normals(*(v.astype(dtype) for v in mesh.triangles()))
+        _per_mesh[key] = (mesh, triangle_corners(mesh, dtype), normals)  # keeps mesh alive: its id stays unique
     return _per_mesh[key][1:]
 
 
-def pair_intersector(mesh, origins, directions):
-    """``intersect(ray, prim)`` for closest_hit: chapter 03's watertight test on the pairs named.
-
-    Gathers are axis-major (each coordinate of a batch contiguous, which numpy's arithmetic
-    runs much faster on), and rays that all start at one point (camera rays) pass that point
-    once and let broadcasting do the rest instead of gathering a copy per pair."""
-    corners, _ = mesh_arrays(mesh, directions.dtype)
-    d = directions.T.copy()
-    one_origin = len(origins) > 0 and bool((origins == origins[0]).all())
-    o = origins[0] if one_origin else origins.T.copy()
-
-    def intersect(ray, prim):
-        c = np.take(corners, prim, axis=1)
-        o_ray = o if one_origin else np.take(o, ray, axis=1).T
-        return intersect_triangle(o_ray, np.take(d, ray, axis=1).T, c[0:3].T, c[3:6].T, c[6:9].T)
-    return intersect
+def mesh_pairs(mesh, origins, directions):
+    """``intersect(ray, prim)`` for closest_hit on ``mesh``: chapter 03's watertight test."""
+    return pair_intersector(mesh_arrays(mesh, directions.dtype)[0], origins, directions)
 
 
 def brute_force(mesh, origins, directions):
@@ -500,7 +485,7 @@ bench = {}
 for faces in SIZES:
     mesh = make_mesh("bumpy_sphere", faces=faces)
     lo, hi = triangle_boxes(mesh)
-    isect = pair_intersector(mesh, o_bench, d_bench)
+    isect = mesh_pairs(mesh, o_bench, d_bench)
     row = {"faces": len(mesh.faces)}
     for method in ("median", "sah"):
         t0 = time.perf_counter(); tree = build_bvh(lo, hi, method=method); row[method + " build"] = time.perf_counter() - t0
@@ -670,7 +655,7 @@ def render_mesh(mesh, camera, width, height, method="sah", leaf_size=4, dtype=np
     n_pixels = len(d_all)
     traced = np.flatnonzero(pixels_to_trace(tree, camera, width, height))
     o, d = o_all[traced], d_all[traced]
-    t, prim, _, _, stats = closest_hit(tree, o, d, pair_intersector(mesh, o, d))
+    t, prim, _, _, stats = closest_hit(tree, o, d, mesh_pairs(mesh, o, d))
 
     hit = np.flatnonzero(prim >= 0)
     f = prim[hit]
@@ -682,7 +667,7 @@ def render_mesh(mesh, camera, width, height, method="sah", leaf_size=4, dtype=np
     L = to_l / dist[:, None]
     facing = np.flatnonzero(dot(n, L) > 0)
     start = offset_robust(p[facing], n[facing], L[facing], np.abs(corners[0:3]).max())
-    blocked, _ = any_hit(tree, start, L[facing], pair_intersector(mesh, start, L[facing]), t_max=dist[facing])
+    blocked, _ = any_hit(tree, start, L[facing], mesh_pairs(mesh, start, L[facing]), t_max=dist[facing])
     albedo = np.broadcast_to([0.85, 0.6, 0.3], (len(hit), 3))
     colour = ambient(albedo, 0.08)
     lit = facing[~blocked]
