@@ -114,6 +114,13 @@ def test_rays_along_edges_and_faces_hit():
     starts.append([-1.0, 2.0, 1.0]), dirs.append([1.0, -1.0, 0.0])     # face diagonal z = 1
     hit, _, _ = intersect_aabb(np.array(starts), safe_inverse(np.array(dirs)), BOX_MIN, BOX_MAX)
     assert hit.all()
+    assert all(exact_slab(o, d, BOX_MIN, BOX_MAX)[0] for o, d in zip(starts, dirs))
+    # The textbook test misses every one of them: each ray has a zero direction component
+    # with its origin on that slab's plane, 0 * inf = NaN, and the comparison drops the box.
+    naive_hit, naive_enter, naive_exit = intersect_aabb_naive(np.array(starts), np.array(dirs),
+                                                              BOX_MIN, BOX_MAX)
+    assert not naive_hit.any()
+    assert np.all(np.isnan(naive_enter) | np.isnan(naive_exit))
 
 
 def test_grazing_rays_never_missed():
@@ -136,3 +143,9 @@ def test_grazing_rays_never_missed():
     assert np.all(hit[exact])
     naive, _, _ = intersect_aabb_naive(o, d, lo, hi)
     assert np.all(hit[naive])  # the widened exit only adds hits
+    # The textbook test (no widening) does miss some: a ray that only touches the edge has
+    # t_enter == t_exit exactly, and the roundings of the two can put them either way round.
+    # Measured: 12 of the 223 touching rays missed (none with a NaN: no zero components);
+    # asking for a quarter of that leaves room for other rounding. The robust test hits
+    # all of them (asserted above).
+    assert (exact & ~naive).sum() >= 3

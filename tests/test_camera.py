@@ -104,3 +104,72 @@ def test_dtype_and_unit_length(dtype):
 def test_bad_input_names_the_argument(call, message):
     with pytest.raises(ValueError, match=message):
         call()
+
+
+# --- where it breaks: moire (chapter 01) ----------------------------------------------------
+
+MOIRE_W, MOIRE_H, MOIRE_BAND = 96, 72, slice(44, 72)   # the chapter's far-floor setup
+
+
+def moire_camera():
+    return look_at((0, 0.2, 0), (0, -0.5, -20), vfov_deg=40)
+
+
+def checker_floor(o, d):
+    """1 on the odd squares of the unit checker on the floor y = -1, 0 on the even ones,
+    0.5 for rays that miss the floor (none in the band the test looks at)."""
+    dy = d[:, 1]
+    down = dy < 0
+    t = np.where(down, (-1.0 - o[:, 1]) / np.where(down, dy, -1.0), 0.0)
+    x, z = o[:, 0] + t * d[:, 0], o[:, 2] + t * d[:, 2]
+    return np.where(down, ((np.floor(x) + np.floor(z)) % 2 == 1).astype(float), 0.5)
+
+
+def moire_reference(n=16, seed=7):
+    """n*n jittered samples per pixel with their own seed, through a pinhole camera written
+    out here (not primary_rays / pixel_samples): the box-filtered image up to noise of about
+    0.5 / n per pixel, ~1e-3 after the 4x4 blur (256 vs 1024 spp differ by 9e-4 there)."""
+    rng = np.random.default_rng(seed)
+    f = np.array([0.0, -0.7, -20.0])
+    f /= np.linalg.norm(f)
+    r = np.cross(f, [0.0, 1.0, 0.0])
+    r /= np.linalg.norm(r)
+    up = np.cross(r, f)
+    tan_half = math.tan(math.radians(20))
+    i, j = np.meshgrid(np.arange(n), np.arange(n), indexing="ij")
+    cells = np.stack([j.ravel(), i.ravel()], -1)                         # (n*n, 2) as (x, y)
+    off = (cells + rng.random((MOIRE_H, MOIRE_W, n * n, 2))) / n
+    x = np.arange(MOIRE_W)[None, :, None] + off[..., 0]
+    y = np.arange(MOIRE_H)[:, None, None] + off[..., 1]
+    sx = ((2 * x / MOIRE_W - 1) * tan_half * MOIRE_W / MOIRE_H).reshape(-1, 1)
+    sy = ((1 - 2 * y / MOIRE_H) * tan_half).reshape(-1, 1)
+    d = sx * r + sy * up + f
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    o = np.broadcast_to([0.0, 0.2, 0.0], d.shape)
+    return checker_floor(o, d).reshape(MOIRE_H, MOIRE_W, n * n).mean(-1)
+
+
+def blocks4(img):
+    """Mean of every 4 x 4 block of pixels (the chapter's stand-in for the eye's blur)."""
+    h, w = img.shape[0] // 4 * 4, img.shape[1] // 4 * 4
+    return img[:h, :w].reshape(h // 4, 4, w // 4, 4).mean(axis=(1, 3))
+
+
+def test_jittered_sampling_breaks_the_moire_of_a_grid():
+    # Chapter 01, "where it breaks": far away the checker is periodic and so is a grid of
+    # samples; their beat is a moire, a structured error that survives the 4x4 blur. Jitter
+    # turns it into noise that the blur averages away. Measured: blurred RMS error 0.042 for
+    # grid, 0.020-0.024 for jittered (seeds 0-4), against ~1e-3 of reference noise.
+    ref = moire_reference()[MOIRE_BAND]
+    errors = {}
+    for pattern in ("grid", "jittered"):
+        o, d = primary_rays(moire_camera(), MOIRE_W, MOIRE_H, spp=4, pattern=pattern, seed=0)
+        img = checker_floor(o, d).reshape(MOIRE_H, MOIRE_W, 4).mean(-1)[MOIRE_BAND]
+        err = img - ref
+        errors[pattern] = np.sqrt(np.mean(err ** 2)), np.sqrt(np.mean(blocks4(err) ** 2))
+    grid_rms, grid_blur = errors["grid"]
+    jit_rms, jit_blur = errors["jittered"]
+    assert grid_blur > 0.03                       # the test has teeth: the moire is there
+    assert jit_blur < 0.7 * grid_blur, errors     # ...and jitter removes most of it
+    # per pixel jitter is noisier, not better: the gain is in the structure of the error
+    assert jit_rms > 0.5 * grid_rms and grid_blur / grid_rms > 1.4 * jit_blur / jit_rms, errors

@@ -1,4 +1,6 @@
 """Reflection, refraction and Fresnel: closed forms, Snell's law in mpmath, and where Schlick breaks."""
+from fractions import Fraction
+
 import mpmath as mp
 import numpy as np
 import pytest
@@ -63,7 +65,7 @@ def test_tir_at_and_beyond_the_critical_angle():
     assert not tir[0]
     # exactly at the critical angle (as rounded) the transmitted ray grazes the surface or is TIR
     assert tir[1] or abs(t[1, 1]) < 1e-7
-    np.testing.assert_allclose(t[2:], reflect(d[2:], UP), atol=1e-15)   # TIR gives the mirror ray
+    np.testing.assert_allclose(t[2:], mirror_mp(d[2:], UP), rtol=0, atol=1e-15)   # TIR gives the mirror ray
     cos_i = -d[:, 1]
     r = fresnel_dielectric(cos_i, n1, n2)
     np.testing.assert_array_equal(r[2:], 1)
@@ -71,11 +73,58 @@ def test_tir_at_and_beyond_the_critical_angle():
     np.testing.assert_array_equal(schlick(cos_i, n1, n2)[2:], 1)
 
 
-def test_tir_mask_and_fresnel_agree_ray_by_ray():
-    theta = np.linspace(0, np.pi / 2, 20001)
+def mirror_mp(d, n):
+    """The mirror direction d - 2 (d.n) n of the normalised d, in 50-digit mpmath."""
+    mp.mp.dps = 50
+    out = []
+    for di in d:
+        dm = [mp.mpf(float(x)) for x in di]
+        norm = mp.sqrt(mp.fsum(x * x for x in dm))
+        dm = [x / norm for x in dm]
+        nm = [mp.mpf(float(x)) for x in n]
+        dn = mp.fsum(a * b for a, b in zip(dm, nm))
+        out.append([float(a - 2 * dn * b) for a, b in zip(dm, nm)])
+    return np.array(out)
+
+
+def exact_tir(d, eta):
+    """Total internal reflection in exact rationals on the float inputs (normal +y, n2 = 1,
+    n1 = eta): n1 sin(theta_i) >= n2, i.e. eta^2 (dx^2 + dz^2) >= |d|^2. Also returns the
+    relative gap eta^2 (dx^2 + dz^2) / |d|^2 - 1, to spot inputs within rounding of the
+    critical angle."""
+    e2 = Fraction(float(eta)) ** 2
+    tir, gap = [], []
+    for x, y, z in d:
+        x, y, z = Fraction(float(x)), Fraction(float(y)), Fraction(float(z))
+        side, total = x * x + z * z, x * x + y * y + z * z
+        tir.append(e2 * side >= total)
+        gap.append(float(e2 * side / total - 1))
+    return np.array(tir), np.array(gap)
+
+
+def test_tir_mask_and_fresnel_agree_with_the_exact_criterion():
+    theta = np.linspace(0, np.pi / 2, 20001)[::4]
     for eta in (1.5, 1.33, 2.4, 1 / 1.5):
-        _, tir = refract(incoming(theta), UP, eta)
-        np.testing.assert_array_equal(tir, fresnel_dielectric(np.cos(theta), eta, 1.0) == 1)
+        d = incoming(theta)
+        want, gap = exact_tir(d, eta)
+        assert want.any() == (eta > 1) and not want.all()
+        sure = np.abs(gap) > 1e-12            # away from the critical angle by more than rounding
+        assert sure.sum() >= len(d) - 2
+        _, tir = refract(d, UP, eta)
+        np.testing.assert_array_equal(tir[sure], want[sure])
+        r = fresnel_dielectric(-d[:, 1], eta, 1.0)
+        np.testing.assert_array_equal(r[sure & want], 1)
+        assert np.all(r[sure & ~want & (-d[:, 1] > 1e-6)] < 1)
+    # Exactly at the critical angle, on inputs that are exact: d = (4, -3, 0), sin = 4/5, and
+    # eta = 5/4, so n1 sin = n2. TIR starts there (">=": the transmitted ray would graze and
+    # carries no energy). In float64 1 - eta^2 (1 - cos^2) happens to round to exactly 0 here,
+    # so a "k < 0" test says "transmitted" and returns a grazing direction.
+    d = np.array([[4.0, -3.0, 0.0]])
+    assert exact_tir(d, 1.25)[0][0] and exact_tir(d, 1.25)[1][0] == 0
+    t, tir = refract(d, UP, 1.25)
+    assert tir[0]
+    np.testing.assert_allclose(t, mirror_mp(d, UP), rtol=0, atol=1e-15)
+    assert fresnel_dielectric(np.array([0.6]), 1.25, 1.0)[0] == 1 == schlick(np.array([0.6]), 1.25, 1.0)[0]
 
 
 @pytest.mark.parametrize("dtype", DTYPES)
@@ -111,12 +160,58 @@ def test_fresnel_against_mpmath_angle_form(n1, n2):
         assert abs(ri - float(ref)) < 1e-13
 
 
-@pytest.mark.parametrize("n1, n2, measured", [(1.0, 1.5, 0.0357), (1.5, 1.0, 0.0357),
-                                              (1.0, 1.33, 0.0600), (2.4, 1.0, 0.0741)])
-def test_schlick_max_error_against_exact(n1, n2, measured):
+def fresnel_mp(c, n1, n2):
+    """Exact unpolarised Fresnel reflectance in mpmath (the textbook rs, rp formulas)."""
+    c = mp.mpf(c)
+    s = n1 * mp.sqrt(1 - c * c) / n2
+    if s >= 1:
+        return mp.mpf(1)
+    ct = mp.sqrt(1 - s * s)
+    rs = (n1 * c - n2 * ct) / (n1 * c + n2 * ct)
+    rp = (n2 * c - n1 * ct) / (n2 * c + n1 * ct)
+    return (rs * rs + rp * rp) / 2
+
+
+def schlick_mp(c, n1, n2):
+    """Schlick in mpmath: R0 + (1 - R0)(1 - cos)^5 with the cosine on the less dense side
+    (the transmitted one when n1 > n2), 1 under total internal reflection."""
+    c = mp.mpf(c)
+    r0 = ((mp.mpf(n1) - n2) / (mp.mpf(n1) + n2)) ** 2
+    if n1 > n2:
+        s = n1 * mp.sqrt(1 - c * c) / n2
+        if s >= 1:
+            return mp.mpf(1)
+        c = mp.sqrt(1 - s * s)
+    return r0 + (1 - r0) * (1 - c) ** 5
+
+
+@pytest.mark.parametrize("n1, n2", [(1.0, 1.5), (1.5, 1.0), (1.0, 1.33), (2.4, 1.0)])
+def test_schlick_max_error_against_exact(n1, n2):
+    # Reference in mpmath, not from the code under test. With e(c) = |Schlick - Fresnel| and
+    # G_m = {i / m}: G_1000 is a subset of the test's grid G_100000, itself inside [0, 1], so
+    #     max over G_1000 of e  <=  max over G_100000 of e  <=  max over [0, 1] of e.
+    # The left end is evaluated in mpmath directly; the right end by a golden-section search
+    # around the best G_1000 point (e is smooth and has a single peak there). The library
+    # must land between them, up to its own rounding (1e-12). Values: 0.0357, 0.0357, 0.0599,
+    # 0.0740; the article's Schlick (incident cosine) gets 0.96 and 0.83 for n1 > n2.
+    mp.mp.dps = 30
+    e = lambda c: abs(schlick_mp(c, n1, n2) - fresnel_mp(c, n1, n2))
+    coarse = [e(mp.mpf(i) / 1000) for i in range(1001)]
+    lower = max(coarse)
+    i = coarse.index(lower)
+    a, b = mp.mpf(max(i - 1, 0)) / 1000, mp.mpf(min(i + 1, 1000)) / 1000
+    g = (mp.sqrt(5) - 1) / 2
+    for _ in range(60):
+        c1, c2 = b - g * (b - a), a + g * (b - a)
+        if e(c1) > e(c2):
+            b = c2
+        else:
+            a = c1
+    upper = max(e((a + b) / 2), lower)
+    assert upper - lower < 1e-3
     cos_i = np.linspace(0, 1, 100001)
     err = np.abs(schlick(cos_i, n1, n2) - fresnel_dielectric(cos_i, n1, n2))
-    assert measured - 0.001 < err.max() < measured + 0.001
+    assert float(lower) - 1e-12 <= err.max() <= float(upper) + 1e-12
     r0 = ((n1 - n2) / (n1 + n2)) ** 2
     np.testing.assert_allclose(schlick(np.array([1.0]), n1, n2), r0)
 

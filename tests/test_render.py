@@ -205,16 +205,72 @@ def test_cutoff_on_the_glass_scene():
     assert s_cut.shadow_rays + s_cut.shadow_rays_skipped == s_cut.hits * len(scene.lights)
 
 
-def test_shadow_lesson_scenes_show_acne_and_leaks():
-    # with the article's fixed offset the large scene is speckled (acne) and the small one
-    # loses its contact shadows (leaks); the robust offset fixes both
-    for name in ("shadow_large", "shadow_small"):
-        scene = rt.load_scene(f"assets/scenes/{name}.json")
-        fixed, _ = rt.render(scene, 80, 60)
-        scene.settings.offset = "robust"
-        robust, _ = rt.render(scene, 80, 60)
-        differ = (np.abs(to_uint8(fixed).astype(int) - to_uint8(robust)).max(-1) > 8).mean()
-        assert differ > 0.01, name
+# The lesson scenes are one scene in unit coordinates, scaled by 1e12 (large) and 1e-3
+# (small): balls (0,1,0) r 1 and (1.7,0.25,1) r 0.25 on a ground sphere (0,-1000,0) r 1000,
+# the light at (-3,6,3). The oracle below works in those unit coordinates.
+LESSON_CENTERS = np.array([[0.0, 1.0, 0.0], [1.7, 0.25, 1.0], [0.0, -1000.0, 0.0]])
+LESSON_RADII = np.array([1.0, 0.25, 1000.0])
+LESSON_LIGHT = np.array([-3.0, 6.0, 3.0])
+
+
+def _lesson_shadow_oracle(o, d, margin=0.02):
+    """Which pixels must be lit, decided without the renderer: the nearest sphere along each
+    unit ray (closed form, centre-to-line distance in float64), and whether the segment from
+    that hit point to the light passes through another sphere (a sphere cannot shadow itself
+    where N.L > 0: it is convex). Pixels within ``margin`` (relative) of a silhouette, a
+    terminator or a shadow boundary are left out as "unsure". Returns (object, lit, sure)."""
+    n = len(d)
+    oc = o[:, None] - LESSON_CENTERS[None]                              # (n, 3 spheres, 3)
+    b = np.einsum("nsk,nk->ns", oc, d)
+    perp = np.linalg.norm(oc - b[..., None] * d[:, None], axis=2)      # centre-to-line distance
+    h2 = LESSON_RADII ** 2 - perp ** 2
+    t = np.where(h2 > 0, -b - np.sqrt(np.maximum(h2, 0)), np.inf)
+    t = np.where(t > 0, t, np.inf)
+    obj = np.argmin(t, axis=1)
+    t_hit = t[np.arange(n), obj]
+    sure = np.isfinite(t_hit) & np.all(np.abs(perp - LESSON_RADII) > margin * np.minimum(LESSON_RADII, 1), axis=1)
+    p = o + np.where(sure, t_hit, 0)[:, None] * d
+    normal = (p - LESSON_CENTERS[obj]) / LESSON_RADII[obj, None]
+    to_light = LESSON_LIGHT - p
+    dist = np.linalg.norm(to_light, axis=1)
+    to_light /= dist[:, None]
+    n_dot_l = np.einsum("ij,ij->i", normal, to_light)
+    sure &= np.abs(n_dot_l) > margin
+    blocked = np.zeros(n, bool)
+    for j in range(3):
+        pc = p - LESSON_CENTERS[j]
+        s = np.clip(-np.einsum("ij,ij->i", pc, to_light), 0, dist)       # closest approach on the segment
+        gap = np.linalg.norm(pc + s[:, None] * to_light, axis=1)
+        other = obj != j
+        blocked |= other & (gap < LESSON_RADII[j])
+        sure &= ~other | (np.abs(gap - LESSON_RADII[j]) > margin * min(LESSON_RADII[j], 1))
+    return obj, (n_dot_l > 0) & ~blocked, sure
+
+
+@pytest.mark.parametrize("name, scale", [("shadow_large", 1e12), ("shadow_small", 1e-3)])
+def test_shadow_lesson_scenes_show_acne_and_leaks(name, scale):
+    # Against the closed-form oracle: with the article's fixed offset the large scene is
+    # speckled (acne: pixels that must be lit come out ambient only, measured 1510 of 3527)
+    # and the small one leaks (pixels that must be in shadow come out lit: the contact
+    # shadows, measured 78 of 226); the robust offset gets every sure pixel right.
+    scene = rt.load_scene(f"assets/scenes/{name}.json")
+    o, d = rt.primary_rays(scene.camera, 80, 60)
+    obj, lit, sure = _lesson_shadow_oracle(np.asarray(o) / scale, d)
+    assert sure.sum() > 0.7 * len(d) and (sure & ~lit).sum() > 150      # lit and shadowed pixels to judge
+    mats = [scene.materials[m] for m in scene.sphere_materials]
+    ambient = np.array([np.array(mats[k].albedo) * mats[k].ka for k in obj])
+    wrong = {}
+    for mode in ("fixed", "robust"):
+        scene.settings.offset = mode
+        image, _ = rt.render(scene, 80, 60)
+        dark = np.all(np.abs(image.reshape(-1, 3) - ambient) < 1e-9, axis=1)   # ambient only
+        wrong[mode] = (int((sure & lit & dark).sum()), int((sure & ~lit & ~dark).sum()))   # (acne, leaks)
+    assert wrong["robust"] == (0, 0), wrong
+    acne, leaks = wrong["fixed"]
+    if name == "shadow_large":
+        assert acne > 0.2 * (sure & lit).sum(), wrong
+    else:
+        assert leaks > 0.2 * (sure & ~lit).sum(), wrong
 
 
 def test_mesh_scene_renders():
@@ -225,6 +281,92 @@ def test_mesh_scene_renders():
     assert np.isfinite(image).all()
     # the meshes are there: the image is not just sky and ground
     assert stats.hits > 0 and stats.secondary_rays > 0
+
+
+def _euler_xyz(deg):
+    """Rotation about x, then y, then z (the scene format's rotate_deg), written out here."""
+    ax, ay, az = np.radians(deg)
+    rx = np.array([[1, 0, 0], [0, np.cos(ax), -np.sin(ax)], [0, np.sin(ax), np.cos(ax)]])
+    ry = np.array([[np.cos(ay), 0, np.sin(ay)], [0, 1, 0], [-np.sin(ay), 0, np.cos(ay)]])
+    rz = np.array([[np.cos(az), -np.sin(az), 0], [np.sin(az), np.cos(az), 0], [0, 0, 1]])
+    return rz @ ry @ rx
+
+
+def _moller_trumbore_f64(o, d, v0, v1, v2):
+    """Plain float64 Moller-Trumbore of rays (N, 3) against triangles (M, 3): nearest t per
+    ray (inf on a miss) and the smallest barycentric of every triangle (how far from its edges)."""
+    e1, e2 = v1 - v0, v2 - v0
+    h = np.cross(d[:, None], e2[None])
+    det = np.einsum("mk,nmk->nm", e1, h)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        f = 1 / det
+        s = o[:, None] - v0[None]
+        u = f * np.einsum("nmk,nmk->nm", s, h)
+        q = np.cross(s, e1[None])
+        v = f * np.einsum("nk,nmk->nm", d, q)
+        t = f * np.einsum("mk,nmk->nm", e2, q)
+        bary = np.minimum(np.minimum(u, v), 1 - u - v)
+        t = np.where((bary >= 0) & (t > 0), t, np.inf)
+    return t.min(axis=1, initial=np.inf), np.nan_to_num(np.abs(bary), nan=np.inf).min(axis=1, initial=np.inf)
+
+
+def test_mesh_scene_pixels_hit_what_an_independent_tracer_hits():
+    # Every material made flat (ka = 1, no diffuse, specular or mirror, one bounce), each
+    # object its own albedo: each pixel then shows exactly the albedo of what its ray meets
+    # first. The oracle places the make_mesh triangles with its own Euler rotation, tests
+    # them with its own float64 Moller-Trumbore (brute force, no BVH, no slab tests) and the
+    # ground sphere in closed form. Pixels whose ray passes within 1e-9 (barycentric) of an
+    # edge are left out as unsure (none here).
+    import json
+
+    from solutions.mesh import make_mesh
+
+    width, height = 64, 48
+    with open("assets/scenes/meshes.json") as fh:
+        data = json.load(fh)
+    albedo = {"ground": [0.1, 0.2, 0.3]}
+    for i, m in enumerate(data["meshes"]):
+        albedo[f"obj{i}"] = [0.3 + 0.1 * i, 0.9 - 0.2 * i, 0.05 * i]
+        m["material"] = f"obj{i}"
+    data["materials"] = {k: {"albedo": c, "ka": 1, "kd": 0, "ks": 0} for k, c in albedo.items()}
+    data["spheres"][0]["material"] = "ground"
+    data["render"].update(width=width, height=height, max_depth=1)
+    scene = parse_scene(data)
+    image, stats = rt.render(scene)
+    assert set(stats.accel.values()) == {"bvh"}
+    palette = np.array([data["sky"], albedo["ground"]] + [albedo[f"obj{i}"] for i in range(4)])
+    seen = np.argmin(np.abs(image.reshape(-1, 1, 3) - palette[None]).max(-1), axis=1) - 2  # -2 sky, -1 ground
+    np.testing.assert_allclose(image.reshape(-1, 3), palette[seen + 2], rtol=0, atol=1e-12)
+
+    o, d = (np.array(a) for a in rt.primary_rays(scene.camera, width, height))
+    oc = o - [0.0, -1000.0, 0.0]                                       # the ground sphere
+    b = np.einsum("ij,ij->i", oc, d)
+    h2 = 1000.0 ** 2 - np.sum((oc - b[:, None] * d) ** 2, axis=1)
+    t_best = np.where(h2 > 0, -b - np.sqrt(np.maximum(h2, 0)), np.inf)
+    t_best = np.where(t_best > 0, t_best, np.inf)
+    want = np.where(np.isfinite(t_best), -1, -2)
+    edge_margin = np.full(len(d), np.inf)
+    for i, m in enumerate(data["meshes"]):
+        params = {k: v for k, v in m.items()
+                  if k not in ("make", "scale", "rotate_deg", "translate", "material", "smooth")}
+        mesh = make_mesh(m["make"], **params)
+        V = (mesh.vertices * m.get("scale", 1.0)) @ _euler_xyz(m.get("rotate_deg", [0, 0, 0])).T \
+            + m.get("translate", [0, 0, 0])
+        centre = V.mean(axis=0)
+        radius = np.linalg.norm(V - centre, axis=1).max()
+        oc = o - centre                                                # bounding-sphere cull
+        near = np.flatnonzero(np.sum((oc - np.einsum("ij,ij->i", oc, d)[:, None] * d) ** 2, axis=1)
+                              < (1.01 * radius) ** 2)
+        t, margin = _moller_trumbore_f64(o[near], d[near], *(V[mesh.faces[:, k]] for k in range(3)))
+        edge_margin[near] = np.minimum(edge_margin[near], margin)
+        closer = t < t_best[near]
+        want[near[closer]], t_best[near[closer]] = i, t[closer]
+    sure = edge_margin > 1e-9
+    assert sure.sum() >= len(d) - 3
+    counts = np.bincount(want + 2, minlength=6)
+    assert counts.min() > 30                        # sky, ground and all four meshes are in view
+    mismatch = np.flatnonzero(sure & (seen != want))
+    assert len(mismatch) == 0, f"{len(mismatch)} pixels see the wrong object, e.g. {mismatch[:10]}"
 
 
 def test_candidate_filter_keeps_every_robust_hit():

@@ -326,15 +326,51 @@ def count_leaks(kernel, mesh, o, d, t_end, dtype, chunk=4096):
     return leaks
 
 
-# (kind, params, expected Moller-Trumbore leaks in float32 out of the rays made)
-# (measured with numpy 2.4 on x86-64: 183 of 3132, 79 of 1884, 373 of 9984, i.e. 4-6 %)
-LEAK_CASES = [("icosphere", dict(subdivisions=1), 183),
-              ("box", dict(segments=2), 79),
-              ("torus", dict(major_segments=16, minor_segments=8), 373)]
+def moller_trumbore_by_hand(o, d, v0, v1, v2, t_min=0.0, t_max=np.inf):
+    """Moller-Trumbore (1997) transcribed from the paper, with the article's eps = 1e-7 for
+    parallel rays, every dot product summed x + y + z: in IEEE arithmetic (numpy rounds each
+    elementwise operation correctly and never fuses them) it rounds exactly as any faithful
+    implementation of the same formulas does, so it decides ray by ray which rays leak."""
+    def dot(a, b):
+        return a[..., 0] * b[..., 0] + a[..., 1] * b[..., 1] + a[..., 2] * b[..., 2]
+
+    def cross(a, b):
+        return np.stack([a[..., 1] * b[..., 2] - a[..., 2] * b[..., 1],
+                         a[..., 2] * b[..., 0] - a[..., 0] * b[..., 2],
+                         a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]], axis=-1)
+
+    e1, e2 = v1 - v0, v2 - v0
+    h = cross(d, e2)
+    a = dot(e1, h)
+    ok = np.abs(a) >= np.asarray(1e-7, a.dtype)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        f = 1 / a
+        s = o - v0
+        u = f * dot(s, h)
+        q = cross(s, e1)
+        v = f * dot(d, q)
+        t = f * dot(e2, q)
+    hit = ok & (u >= 0) & (u <= 1) & (v >= 0) & (u + v <= 1) & (t > t_min) & (t < t_max)
+    return np.where(hit, t, np.inf), None, None
 
 
-@pytest.mark.parametrize("kind,params,expected", LEAK_CASES, ids=[c[0] for c in LEAK_CASES])
-def test_moller_trumbore_leaks_watertight_does_not(kind, params, expected):
+LEAK_CASES = [("icosphere", dict(subdivisions=1)), ("box", dict(segments=2)),
+              ("torus", dict(major_segments=16, minor_segments=8))]
+
+
+@pytest.mark.parametrize("kind,params", LEAK_CASES, ids=[c[0] for c in LEAK_CASES])
+def test_moller_trumbore_leaks_watertight_does_not(kind, params):
+    # Why these bounds, not a measured count:
+    # - watertight: exactly 0. Both triangles at a shared edge evaluate the same 2D edge
+    #   function of the same sheared vertices, getting exactly opposite values (float64
+    #   fallback when one is 0), so one of them always accepts the ray: no crack, any rounding.
+    # - Moller-Trumbore: > 0. Each ray is aimed at an edge point computed in float64 and
+    #   rounded to float32, so it passes within a few float32 ulps of the edge, and each
+    #   triangle's edge test (u >= 0, v >= 0, u + v <= 1) rounds on its own: rounding alone
+    #   decides, and both triangles can reject. How many do is a property of IEEE float32
+    #   arithmetic on these inputs, so it is computed, not hard-coded: the library's count
+    #   must equal that of the transcription above (measured 183 of 3132, 79 of 1884 and
+    #   373 of 9984 rays, 4-6 %; a kernel with different rounding would fail here).
     mesh = make_mesh(kind, **params)
     assert trimesh.Trimesh(mesh.vertices, mesh.faces, process=False).is_watertight
     o, d, t_end, _ = rays_into_mesh_through_edges_and_vertices(mesh, kind)
@@ -342,8 +378,8 @@ def test_moller_trumbore_leaks_watertight_does_not(kind, params, expected):
     wt = count_leaks(intersect_triangle, mesh, o, d, t_end, np.float32)
     print(f"{kind}: {len(o)} rays, Moller-Trumbore leaks {mt}, watertight leaks {wt}")
     assert wt == 0
-    assert mt > 0
-    assert expected / 2 <= mt <= expected * 2
+    assert mt == count_leaks(moller_trumbore_by_hand, mesh, o, d, t_end, np.float32)
+    assert mt >= 0.01 * len(o)     # not a handful: rounding decides for every one of these rays
 
 
 def test_watertight_does_not_leak_in_float64_either():
