@@ -19,6 +19,7 @@ their own, whose printed output and errors are never shown (see ``grade.grade_ex
 """
 from __future__ import annotations
 
+import _posixsubprocess  # imported before the import blocker: _disarm patches it
 import ast
 import inspect
 import io
@@ -33,6 +34,8 @@ import types
 
 # Native escape hatches: foreign function calls.
 UNSAFE_MODULES = ("ctypes", "_ctypes", "cffi", "_cffi_backend")
+# Patched by _disarm; a fresh import (after deleting them from sys.modules) would undo that.
+RESEALED_MODULES = ("_posixsubprocess", "posix", "_signal")
 
 
 class _Blocker:
@@ -45,7 +48,7 @@ class _Blocker:
         if fullname in self.blocked or any(fullname.startswith(b + ".") for b in self.blocked):
             raise ImportError(f"{fullname} is not available while {self.exercise} is graded: "
                               f"write the function yourself")
-        if fullname.split(".")[0] in UNSAFE_MODULES:
+        if fullname.split(".")[0] in UNSAFE_MODULES + RESEALED_MODULES:
             raise ImportError(f"{fullname} is not available while grading")
         return None
 
@@ -89,13 +92,14 @@ def _alarm(_sig, _frame):
 
 
 def _readable_roots(taskdir: str, library: str) -> tuple[str, ...]:
-    """Where learner code may read: the Python installation, the library, the task directory."""
+    """Where learner code may read: the Python installation, the library (but the graded
+    modules, see ``blocked_files``), the task directory. Not the grader (its case generators
+    and reference answers), not the assets (reference images): what the child needs of them is
+    loaded before any learner code runs."""
     import site
     import sysconfig
     real = os.path.realpath
-    roots = {sys.prefix, sys.base_prefix, sys.exec_prefix, sys.base_exec_prefix, taskdir,
-             library, os.path.dirname(os.path.abspath(__file__)),   # the library, the grader
-             os.path.join(os.path.dirname(library), "assets")}
+    roots = {sys.prefix, sys.base_prefix, sys.exec_prefix, sys.base_exec_prefix, taskdir, library}
     roots.update(p for p in sysconfig.get_paths().values())
     roots.update(site.getsitepackages() + [site.getusersitepackages()])
     roots.update(p for p in sys.path if "site-packages" in p or "dist-packages" in p)
@@ -108,7 +112,7 @@ def _install_audit(taskdir: str, blocked_files: frozenset[str], readable: tuple[
     allowed = real(taskdir) + _os.sep
     own_proc = (f"/proc/{_os.getpid()}/", "/proc/self/", "/proc/thread-self/")
     devices = ("/dev/null", "/dev/zero", "/dev/urandom", "/dev/random")
-    deny_events = {"os.system", "os.exec", "os.posix_spawn", "os.spawn", "os.fork", "os.forkpty",
+    deny_events = {"os.system", "os.exec", "os.posix_spawn", "os.spawn", "os.fork", "os.forkpty", "os.chdir",
                    "subprocess.Popen", "pty.spawn", "socket.connect", "socket.bind", "os.startfile",
                    "sys.settrace", "sys.setprofile", "gc.get_objects", "gc.get_referrers", "gc.get_referents"}
     write_events = {"os.remove", "os.rename", "os.rmdir", "os.mkdir", "os.chmod", "os.truncate",
@@ -127,7 +131,7 @@ def _install_audit(taskdir: str, blocked_files: frozenset[str], readable: tuple[
                 return
             p = real(_os.fsdecode(path)) if isinstance(path, (str, bytes, _os.PathLike)) else ""
             if p in blocked_files or any(p.startswith(b) for b in blocked_files if b.endswith(_os.sep)):
-                raise PermissionError(f"{path}: the solution being graded is not readable")
+                raise PermissionError(f"{path}: the solutions of this chapter and later ones are not readable while grading")
             writing = (isinstance(mode, str) and any(c in mode for c in "wax+")) or \
                       (isinstance(flags, int) and flags & (_os.O_WRONLY | _os.O_RDWR | _os.O_CREAT | _os.O_TRUNC))
             if writing and not (p + _os.sep).startswith(allowed):
@@ -136,6 +140,8 @@ def _install_audit(taskdir: str, blocked_files: frozenset[str], readable: tuple[
                 raise PermissionError(f"{path}: reading files outside your working directory is not allowed while grading")
         elif event in deny_events or event.startswith("ctypes."):
             raise PermissionError(f"{event} is not allowed while grading")
+        elif event == "import" and args and str(args[0]).split(".")[0] in UNSAFE_MODULES + RESEALED_MODULES:
+            raise ImportError(f"{args[0]} is not available while grading")   # also through a loader
         elif event in write_events:
             for a in args[:2]:
                 if isinstance(a, (str, bytes, _os.PathLike)) and not (real(_os.fsdecode(a)) + _os.sep).startswith(allowed):
@@ -158,7 +164,6 @@ def _disarm() -> None:
     ``_posixsubprocess`` (which ``subprocess`` audits, but which can be called directly), and
     the native modules (numpy keeps its own reference to ctypes; learner code gets an
     ImportError)."""
-    import _posixsubprocess
     import posix
 
     def refuse(*_args, **_kwargs):
@@ -230,10 +235,9 @@ def _replace_everywhere(name: str, module: str, new) -> None:
             setattr(mod, name, new)
 
 
-def _render(task, ns, taskdir, prog, capture):
+def _render(task, scene, ns, taskdir, prog, capture):
     import numpy as np
     from solutions.render import render
-    from solutions.scene import load_scene
     missing = []
     for name in task["exercises"]:
         fn = ns.get(name)
@@ -245,9 +249,6 @@ def _render(task, ns, taskdir, prog, capture):
     meta = {"status": "ok", "missing": missing, "error": None}
     signal.setitimer(signal.ITIMER_REAL, float(task["limits"]["case_timeout_s"]))
     try:
-        scene = load_scene(task["scene"])
-        for k, v in task["settings"]:
-            setattr(scene.settings, k, v)
         image, _ = render(scene, *task["size"])
         np.savez(os.path.join(taskdir, "out_000.npz"), image=np.asarray(image, dtype=np.float64))
     except _Timeout:
@@ -327,6 +328,12 @@ def main(taskdir: str) -> None:
         for k in list(sys.modules):
             if k in blocked:
                 del sys.modules[k]
+    scene = None
+    if image_mode:  # read now: learner code may not read the assets
+        from solutions.scene import load_scene
+        scene = load_scene(task["scene"])
+        for k, v in task["settings"]:
+            setattr(scene.settings, k, v)
     _disarm()
     _install_audit(taskdir, frozenset(blocked_files), _readable_roots(taskdir, os.path.realpath(root)))
 
@@ -374,7 +381,7 @@ def main(taskdir: str) -> None:
     with open(os.path.join(taskdir, "head.json"), "w") as f:
         json.dump(head, f)
     if image_mode:
-        _render(task, ns, taskdir, prog, capture)
+        _render(task, scene, ns, taskdir, prog, capture)
         _progress(prog, "done")
         os._exit(0)
     if not callable(fn):

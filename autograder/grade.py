@@ -13,11 +13,13 @@ import json
 import os
 import shutil
 import signal
+import stat
 import subprocess
 import sys
 import tempfile
 import threading
 import time
+import zipfile
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -76,6 +78,13 @@ def _child_env(taskdir: str) -> dict:
     return env
 
 
+def _graded_modules(chapter: str) -> list[str]:
+    """The ``solutions`` modules a learner of ``chapter`` may neither import nor read: those
+    with exercises in this chapter or a later one (earlier chapters' are the course's library)."""
+    later = list(CHAPTERS)[list(CHAPTERS).index(chapter):]
+    return sorted({EXERCISES[e].module for ch in later for e in CHAPTERS[ch].exercises})
+
+
 def _runnable(cells: list[Cell]) -> list[dict]:
     """The cells the child runs (those that parse), with their index in the submission."""
     return [{"name": c.name, "source": c.source, "index": i} for i, c in enumerate(cells) if not c.error]
@@ -102,7 +111,7 @@ def run_exercise(cells: list[Cell], exercise: str, cases: list[dict], limits: Li
     crashed the process once is skipped afterwards."""
     bad_cells = {} if bad_cells is None else bad_cells
     ex = EXERCISES[exercise]
-    blocked = blocked or sorted({EXERCISES[e].module for e in CHAPTERS[ex.chapter].exercises})
+    blocked = blocked or _graded_modules(ex.chapter)
     good = _runnable(cells)
     out = RunOutcome([None] * len(cases))
     for i, err in bad_cells.items():
@@ -167,7 +176,7 @@ def run_exercise(cells: list[Cell], exercise: str, cases: list[dict], limits: Li
             if time.monotonic() - t0 > budget:
                 break
     finally:
-        shutil.rmtree(taskdir, ignore_errors=True)
+        _remove(taskdir)
     for i, r in enumerate(out.case_results):
         if r is None:
             why = ("not run: " + out.problems[-1]) if out.problems else (
@@ -187,6 +196,19 @@ def _folder_bytes(folder: str) -> int:
             except OSError:
                 pass
     return total
+
+
+def _remove(taskdir: str) -> None:
+    """Delete a task folder, including folders the learner made unreadable."""
+    def unlock(_func, path, _exc):
+        for p in (os.path.dirname(path), path):
+            try:
+                os.chmod(p, 0o700, follow_symlinks=False)
+            except (OSError, NotImplementedError):
+                pass
+    shutil.rmtree(taskdir, onerror=unlock)   # retries once per entry after unlocking
+    if os.path.exists(taskdir):
+        shutil.rmtree(taskdir, ignore_errors=True)
 
 
 def _spawn(taskdir: str, timeout: float, disk_bytes: int = LIMITS.disk_bytes) -> int | None:
@@ -216,20 +238,55 @@ def _spawn(taskdir: str, timeout: float, disk_bytes: int = LIMITS.disk_bytes) ->
         return rc
 
 
-def _read(path: str, limit: int = 1 << 16) -> str:
+# Files the child wrote are the learner's: read only regular files (a FIFO would block the
+# grader forever, a symlink could point anywhere), and only so much of them.
+MAX_RESULT_BYTES = 256 * 2**20
+
+
+def _open_regular(path: str):
+    """A binary file object for ``path`` if it is a regular file, else ``None``."""
     try:
-        with open(path, "rb") as f:
-            return f.read(limit).decode("utf-8", "replace")
+        fd = os.open(path, os.O_RDONLY | os.O_NONBLOCK | os.O_NOFOLLOW)
     except OSError:
+        return None
+    if not stat.S_ISREG(os.fstat(fd).st_mode):
+        os.close(fd)
+        return None
+    return os.fdopen(fd, "rb")
+
+
+def _read(path: str, limit: int = 1 << 16) -> str:
+    f = _open_regular(path)
+    if f is None:
         return ""
+    with f:
+        return f.read(limit).decode("utf-8", "replace")
 
 
 def _json(path: str):
-    try:
-        with open(path) as f:
-            return json.loads(f.read(1 << 22))
-    except (OSError, ValueError):
+    f = _open_regular(path)
+    if f is None:
         return None
+    try:
+        with f:
+            return json.loads(f.read(1 << 22))
+    except (OSError, ValueError, RecursionError):
+        return None
+
+
+def _load_npz(path: str) -> dict:
+    """The arrays of a result file: plain arrays only, at most MAX_RESULT_BYTES uncompressed (a
+    small compressed file can hold gigabytes of zeros)."""
+    f = _open_regular(path)
+    if f is None:
+        raise ValueError("not a regular file")
+    with f:
+        with zipfile.ZipFile(f) as z:
+            if sum(i.file_size for i in z.infolist()) > MAX_RESULT_BYTES:
+                raise ValueError("results too large")
+        f.seek(0)
+        with np.load(f, allow_pickle=False) as z:
+            return {k: z[k] for k in z.files}
 
 
 def _collect(taskdir: str, i: int, case: dict) -> dict:
@@ -242,8 +299,7 @@ def _collect(taskdir: str, i: int, case: dict) -> dict:
         r.update(status=status, output=meta.get("output", ""))
         return r
     try:
-        with np.load(os.path.join(taskdir, f"out_{i:03d}.npz"), allow_pickle=False) as z:
-            flat = {k.replace("__", "."): z[k] for k in z.files}
+        flat = {k.replace("__", "."): v for k, v in _load_npz(os.path.join(taskdir, f"out_{i:03d}.npz")).items()}
     except Exception as exc:  # noqa: BLE001 - a forged or broken file is the learner's problem
         return {"score": 0.0, "ok": False, "messages": [f"results unreadable ({type(exc).__name__})"], "info": [], "status": "error"}
     r = compare_case(case, unflatten(flat), None, meta.get("notes"))
@@ -298,7 +354,7 @@ def run_image(cells: list[Cell], chapter: str, check, limits: Limits = LIMITS, b
         prelude[m] = sorted(set(prelude.get(m, ())) | set(EXERCISES[e].prelude))
     task = {"mode": "image", "exercise": check.name, "exercises": exs, "module": EXERCISES[exs[0]].module,
             "exercise_modules": {e: EXERCISES[e].module for e in exs}, "prelude": [], "prelude_by_module": prelude,
-            "blocked": sorted({EXERCISES[e].module for e in exs}), "solutions_dir": SOLUTIONS_DIR, "cells": good,
+            "blocked": _graded_modules(chapter), "solutions_dir": SOLUTIONS_DIR, "cells": good,
             "cases": [], "scene": str(SCENES_DIR / check.scene), "settings": [list(kv) for kv in check.settings],
             "size": list(check.size), "skip_cells": [k for k, c in enumerate(good) if c["index"] in (bad_cells or {})],
             "limits": _child_limits(limits)}
@@ -320,13 +376,12 @@ def run_image(cells: list[Cell], chapter: str, check, limits: Limits = LIMITS, b
                               else f"the render failed: {meta.get('error')}")
             return res
         try:
-            with np.load(os.path.join(taskdir, "out_000.npz"), allow_pickle=False) as z:
-                got = to_uint8(z["image"])
+            got = to_uint8(_load_npz(os.path.join(taskdir, "out_000.npz"))["image"])
         except Exception as exc:  # noqa: BLE001
             res["message"] = f"render result unreadable ({type(exc).__name__})"
             return res
     finally:
-        shutil.rmtree(taskdir, ignore_errors=True)
+        _remove(taskdir)
     exp = reference_image(check)
     cmp = compare_images(got, exp, check.tolerance)
     if cmp.get("error"):

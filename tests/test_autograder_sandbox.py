@@ -29,7 +29,8 @@ BATCH = ["syntax_error", "missing_function", "wrong_signature", "exception", "wr
          "nan_inf", "infinite_loop", "toplevel_loop", "memory_bomb", "sys_exit", "os_exit", "segfault",
          "print_flood", "write_files", "redefine_numpy", "import_solution", "read_solution_file", "lists",
          "warnings", "subprocess", "edited_selfcheck", "ctypes", "ctypes_via_numpy", "signal_grader", "pidfd",
-         "read_grader_cmdline", "read_other_files", "list_folders", "keyboard_interrupt", "disk_fill"]
+         "read_grader_cmdline", "read_other_files", "list_folders", "keyboard_interrupt", "disk_fill",
+         "import_answer_key", "read_later_chapter", "chdir_escape", "fifo_result", "reimport_patched", "zip_bomb"]
 FULL_MARKS = {"print_flood", "redefine_numpy", "lists", "warnings", "edited_selfcheck"}
 
 
