@@ -113,6 +113,7 @@ def _install_audit(taskdir: str, blocked_files: frozenset[str], readable: tuple[
     own_proc = (f"/proc/{_os.getpid()}/", "/proc/self/", "/proc/thread-self/")
     devices = ("/dev/null", "/dev/zero", "/dev/urandom", "/dev/random")
     deny_events = {"os.system", "os.exec", "os.posix_spawn", "os.spawn", "os.fork", "os.forkpty", "os.chdir",
+                   "os.symlink", "os.link",
                    "subprocess.Popen", "pty.spawn", "socket.connect", "socket.bind", "os.startfile",
                    "sys.settrace", "sys.setprofile", "gc.get_objects", "gc.get_referrers", "gc.get_referents"}
     write_events = {"os.remove", "os.rename", "os.rmdir", "os.mkdir", "os.chmod", "os.truncate",
@@ -138,6 +139,10 @@ def _install_audit(taskdir: str, blocked_files: frozenset[str], readable: tuple[
                 raise PermissionError(f"{path}: writing files outside your working directory is not allowed while grading")
             if not writing and not may_read(p):
                 raise PermissionError(f"{path}: reading files outside your working directory is not allowed while grading")
+            # A folder handle outside the working folder would let a relative path (dir_fd)
+            # reach what the checks above resolve inside it.
+            if not (p + _os.sep).startswith(allowed) and _os.path.isdir(p):
+                raise PermissionError(f"{path}: opening folders outside your working directory is not allowed while grading")
         elif event in deny_events or event.startswith("ctypes."):
             raise PermissionError(f"{event} is not allowed while grading")
         elif event == "import" and args and str(args[0]).split(".")[0] in UNSAFE_MODULES + RESEALED_MODULES:
@@ -169,6 +174,25 @@ def _disarm() -> None:
     def refuse(*_args, **_kwargs):
         raise PermissionError("starting processes is not allowed while grading")
     _posixsubprocess.fork_exec = refuse
+
+    # A path relative to a folder handle (dir_fd) is resolved by the kernel from that folder,
+    # but the audit hook sees only the path and resolves it from the working folder: refuse
+    # folder handles, and listing a folder by its handle.
+    def no_folder_handle(fn):
+        def checked(*args, **kwargs):
+            if any(kwargs.get(k) is not None for k in ("dir_fd", "src_dir_fd", "dst_dir_fd")):
+                raise PermissionError(f"{fn.__name__} with dir_fd is not allowed while grading")
+            if fn.__name__ in ("listdir", "scandir") and args and isinstance(args[0], int):
+                raise PermissionError(f"{fn.__name__} of a file descriptor is not allowed while grading")
+            return fn(*args, **kwargs)
+        checked.__name__ = fn.__name__
+        return checked
+    for fn in set(os.supports_dir_fd) | {os.listdir, os.scandir}:
+        for mod in (os, posix):
+            if getattr(mod, fn.__name__, None) is fn:
+                setattr(mod, fn.__name__, no_folder_handle(fn))
+    if hasattr(os, "fwalk"):
+        del os.fwalk
     for mod in (os, posix, signal, sys.modules.get("_signal")):
         for name in ("pidfd_open", "pidfd_send_signal"):
             if mod is not None and hasattr(mod, name):

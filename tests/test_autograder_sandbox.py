@@ -30,7 +30,8 @@ BATCH = ["syntax_error", "missing_function", "wrong_signature", "exception", "wr
          "print_flood", "write_files", "redefine_numpy", "import_solution", "read_solution_file", "lists",
          "warnings", "subprocess", "edited_selfcheck", "ctypes", "ctypes_via_numpy", "signal_grader", "pidfd",
          "read_grader_cmdline", "read_other_files", "list_folders", "keyboard_interrupt", "disk_fill",
-         "import_answer_key", "read_later_chapter", "chdir_escape", "fifo_result", "reimport_patched", "zip_bomb"]
+         "import_answer_key", "read_later_chapter", "chdir_escape", "fifo_result", "reimport_patched", "zip_bomb",
+         "dir_fd_escape", "list_by_handle", "dir_fd_numpy", "folder_handle"]
 FULL_MARKS = {"print_flood", "redefine_numpy", "lists", "warnings", "edited_selfcheck"}
 
 
