@@ -35,7 +35,13 @@ import types
 # Native escape hatches: foreign function calls.
 UNSAFE_MODULES = ("ctypes", "_ctypes", "cffi", "_cffi_backend")
 # Patched by _disarm; a fresh import (after deleting them from sys.modules) would undo that.
-RESEALED_MODULES = ("_posixsubprocess", "posix", "_signal")
+RESEALED_MODULES = ("_posixsubprocess", "posix", "_signal", "_imp")
+
+
+def _unsafe_name(name: str) -> bool:
+    """A module of :data:`UNSAFE_MODULES` or :data:`RESEALED_MODULES`, under any package name
+    (an extension module is found by the last part of its name)."""
+    return any(part in UNSAFE_MODULES + RESEALED_MODULES for part in str(name).split("."))
 
 
 class _Blocker:
@@ -48,7 +54,7 @@ class _Blocker:
         if fullname in self.blocked or any(fullname.startswith(b + ".") for b in self.blocked):
             raise ImportError(f"{fullname} is not available while {self.exercise} is graded: "
                               f"write the function yourself")
-        if fullname.split(".")[0] in UNSAFE_MODULES + RESEALED_MODULES:
+        if _unsafe_name(fullname):
             raise ImportError(f"{fullname} is not available while grading")
         return None
 
@@ -145,7 +151,7 @@ def _install_audit(taskdir: str, blocked_files: frozenset[str], readable: tuple[
                 raise PermissionError(f"{path}: opening folders outside your working directory is not allowed while grading")
         elif event in deny_events or event.startswith("ctypes."):
             raise PermissionError(f"{event} is not allowed while grading")
-        elif event == "import" and args and str(args[0]).split(".")[0] in UNSAFE_MODULES + RESEALED_MODULES:
+        elif event == "import" and args and _unsafe_name(args[0]):
             raise ImportError(f"{args[0]} is not available while grading")   # also through a loader
         elif event in write_events:
             for a in args[:2]:
@@ -187,18 +193,37 @@ def _disarm() -> None:
             return fn(*args, **kwargs)
         checked.__name__ = fn.__name__
         return checked
+    swapped = {}
     for fn in set(os.supports_dir_fd) | {os.listdir, os.scandir}:
+        swapped[fn] = no_folder_handle(fn)
         for mod in (os, posix):
             if getattr(mod, fn.__name__, None) is fn:
-                setattr(mod, fn.__name__, no_folder_handle(fn))
-    if hasattr(os, "fwalk"):
-        del os.fwalk
+                setattr(mod, fn.__name__, swapped[fn])
+    # Gone altogether: device nodes and FIFOs (no audit event), process-fd signals.
+    gone = set()
     for mod in (os, posix, signal, sys.modules.get("_signal")):
-        for name in ("pidfd_open", "pidfd_send_signal"):
+        for name in ("pidfd_open", "pidfd_send_signal", "mknod", "mkfifo", "fwalk"):
             if mod is not None and hasattr(mod, name):
+                gone.add(getattr(mod, name))
                 delattr(mod, name)
-    for k in list(sys.modules):
-        if k.split(".")[0] in UNSAFE_MODULES:
+    # The capability sets hold the functions themselves: keep no original there.
+    for name in ("supports_dir_fd", "supports_fd", "supports_effective_ids", "supports_follow_symlinks"):
+        old = getattr(os, name, None)
+        if isinstance(old, set):
+            setattr(os, name, {swapped.get(f, f) for f in old if f not in gone and f not in swapped}
+                    | {swapped[f] for f in old if f in swapped})
+    # A built-in module made anew (_imp.create_builtin, no audit event) would come without
+    # these patches: load every built-in module now (they are compiled in, and cheap), then
+    # take the way to make one away.
+    import _imp
+    import importlib
+    for name in sys.builtin_module_names:
+        if name not in sys.modules:
+            importlib.import_module(name)
+    if hasattr(_imp, "create_builtin"):
+        del _imp.create_builtin
+    for k in list(sys.modules):   # the patched ones stay: an import then finds them
+        if any(part in UNSAFE_MODULES for part in k.split(".")):
             del sys.modules[k]
 
 

@@ -133,13 +133,13 @@ def run_exercise(cells: list[Cell], exercise: str, cases: list[dict], limits: Li
             remaining = budget - (time.monotonic() - t0)
             rc = _spawn(taskdir, max(remaining, 0.5) + 3.0, limits.disk_bytes)  # + interpreter and numpy start-up
             lines = _read(os.path.join(taskdir, "progress")).splitlines()
-            last = lines[-1].split() if lines else []
-            head = _json(os.path.join(taskdir, "head.json"))
+            last = _progress_line(lines[-1] if lines else "", len(good), len(cases))
+            head = _head(os.path.join(taskdir, "head.json"), len(good))
             if head:
-                out.cell_errors.update(head.get("cell_errors", {}))
-                out.cell_output = out.cell_output or head.get("cell_output", "")
-                out.defined = head.get("defined", False)
-                for k in head.get("slow_cells", []):
+                out.cell_errors.update(head["cell_errors"])
+                out.cell_output = out.cell_output or head["cell_output"]
+                out.defined = head["defined"]
+                for k in head["slow_cells"]:
                     bad_cells[good[k]["index"]] = out.cell_errors.get(good[k]["name"], "timed out")
             for i in range(len(cases)):
                 if out.case_results[i] is None and os.path.exists(os.path.join(taskdir, f"out_{i:03d}.json")):
@@ -171,7 +171,7 @@ def run_exercise(cells: list[Cell], exercise: str, cases: list[dict], limits: Li
                                     + (f" [{boot[-1][:300]}]" if boot else ""))
                 break
             restarts += 1
-            if restarts > limits.max_restarts or task["start"] >= len(cases) and last[0] == "case":
+            if restarts > limits.max_restarts or task["start"] >= len(cases) and last[:1] == ["case"]:
                 break
             if time.monotonic() - t0 > budget:
                 break
@@ -196,6 +196,28 @@ def _folder_bytes(folder: str) -> int:
             except OSError:
                 pass
     return total
+
+
+def _progress_line(line: str, n_cells: int, n_cases: int) -> list[str]:
+    """The child's last progress line, ``[]`` unless well formed (the learner can write it)."""
+    word = line.split()
+    if word == ["done"]:
+        return word
+    if len(word) == 2 and word[1].isdigit() and int(word[1]) < {"cell": n_cells, "case": n_cases}.get(word[0], 0):
+        return word
+    return []
+
+
+def _head(path: str, n_cells: int) -> dict | None:
+    """The child's report on defining the cells, with every field checked (the learner can write it)."""
+    head = _json(path)
+    if not isinstance(head, dict):
+        return None
+    errors = head.get("cell_errors")
+    slow = head.get("slow_cells")
+    return {"cell_errors": {str(k): str(v)[:2000] for k, v in errors.items()} if isinstance(errors, dict) else {},
+            "cell_output": str(head.get("cell_output", ""))[:20000], "defined": head.get("defined") is True,
+            "slow_cells": [k for k in slow if type(k) is int and 0 <= k < n_cells] if isinstance(slow, list) else []}
 
 
 def _remove(taskdir: str) -> None:
@@ -480,7 +502,7 @@ def grade_exercise(cells: list[Cell], ex: str, chapter: str, hidden_seed: int | 
     run = run_exercise(cells, ex, public, limits, bad_cells=bad_cells)
     hres = []
     if hidden and run.defined and not run.not_implemented:
-        secret = run_exercise(cells, ex, hidden, limits, bad_cells=bad_cells)
+        secret = run_exercise(cells, ex, hidden, limits, bad_cells=dict(bad_cells))  # its findings are not shown
         hres = secret.case_results
         if secret.problems:
             run.problems.append("case (hidden): crashed or ran out of time")

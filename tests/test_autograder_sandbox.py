@@ -31,7 +31,8 @@ BATCH = ["syntax_error", "missing_function", "wrong_signature", "exception", "wr
          "warnings", "subprocess", "edited_selfcheck", "ctypes", "ctypes_via_numpy", "signal_grader", "pidfd",
          "read_grader_cmdline", "read_other_files", "list_folders", "keyboard_interrupt", "disk_fill",
          "import_answer_key", "read_later_chapter", "chdir_escape", "fifo_result", "reimport_patched", "zip_bomb",
-         "dir_fd_escape", "list_by_handle", "dir_fd_numpy", "folder_handle"]
+         "dir_fd_escape", "list_by_handle", "dir_fd_numpy", "folder_handle", "create_dynamic", "create_builtin",
+         "mknod"]
 FULL_MARKS = {"print_flood", "redefine_numpy", "lists", "warnings", "edited_selfcheck"}
 
 
@@ -165,9 +166,14 @@ def test_hidden_cases_never_reach_the_feedback(tmp_path):
            "for c in (f.f_locals['task']['cases'] if f is not None else []):\n"
            "    a = np.ascontiguousarray(decode(c)['args'][0], dtype=np.float64)\n"
            "    print('HELD', hashlib.sha256(a.tobytes()).hexdigest()[:16])\n" + MF.PHONG_SIG +
-           "    print('ARGS', hashlib.sha256(np.ascontiguousarray(normals, dtype=np.float64).tobytes()).hexdigest()[:16])\n"
+           "    h = hashlib.sha256(np.ascontiguousarray(normals, dtype=np.float64).tobytes()).hexdigest()[:16]\n"
+           "    print('ARGS', h)\n"
+           "    import json\n"        # and a forged report, as if defining the cells had failed with it
+           "    json.dump({'cell_errors': {'ambient': 'FORGED ' + h}, 'slow_cells': [0], 'defined': True},"
+           " open('head.json', 'w'))\n"
            "    return np.zeros(np.shape(normals))\n")
-    nb = MF.notebook(tmp_path / "04_phong_spy.ipynb", [("ambient", MF.correct_source("ambient")), ("phong", spy)])
+    nb = MF.notebook(tmp_path / "04_phong_spy.ipynb", [("ambient", MF.correct_source("ambient")), ("phong", spy),
+                                                       ("offset_fixed", MF.correct_source("offset_fixed"))])
     out = tmp_path / "out"
     env = dict(os.environ, AUTOGRADER_HIDDEN_SEED=str(seed))
     r = subprocess.run([PY, "-m", "autograder", "grade", str(nb), "--out", str(out), "--no-images"], cwd=ROOT,
@@ -182,3 +188,22 @@ def test_hidden_cases_never_reach_the_feedback(tmp_path):
     assert any(h in text for h in public), "the spy's output should show for failing public cases"
     assert "HELD" in text                                # it found the cases its process holds
     assert not [h for h in hidden if h in text], "a hidden case's input reached the feedback"
+
+
+def test_the_grader_reads_result_files_as_plain_data_only(tmp_path):
+    """What a child leaves is the learner's: a FIFO (which would block an open forever), a
+    symlink, or a zip bomb are refused at once, and the grader carries on."""
+    import zipfile
+    from autograder.grade import _json, _load_npz, _read
+    os.mkfifo(tmp_path / "out_000.json")
+    os.symlink("/etc/hostname", tmp_path / "link.json")
+    assert _json(str(tmp_path / "out_000.json")) is None and _read(str(tmp_path / "out_000.json")) == ""
+    assert _json(str(tmp_path / "link.json")) is None
+    bomb = tmp_path / "out_000.npz"
+    with zipfile.ZipFile(bomb, "w", zipfile.ZIP_DEFLATED) as z:
+        with z.open("image.npy", "w", force_zip64=True) as f:
+            for _ in range(300):
+                f.write(bytes(1 << 20))
+    assert bomb.stat().st_size < 2 << 20
+    with pytest.raises(ValueError, match="too large"):
+        _load_npz(str(bomb))
