@@ -120,7 +120,8 @@ def _install_audit(taskdir: str, blocked_files: frozenset[str], readable: tuple[
     devices = ("/dev/null", "/dev/zero", "/dev/urandom", "/dev/random")
     deny_events = {"os.system", "os.exec", "os.posix_spawn", "os.spawn", "os.fork", "os.forkpty", "os.chdir",
                    "os.symlink", "os.link",
-                   "subprocess.Popen", "pty.spawn", "socket.connect", "socket.bind", "os.startfile",
+                   "subprocess.Popen", "pty.spawn", "socket.__new__", "socket.connect", "socket.bind",
+                   "socket.sendto", "socket.sendmsg", "os.startfile",
                    "sys.settrace", "sys.setprofile", "gc.get_objects", "gc.get_referrers", "gc.get_referents"}
     write_events = {"os.remove", "os.rename", "os.rmdir", "os.mkdir", "os.chmod", "os.truncate",
                     "os.symlink", "os.link", "shutil.rmtree", "shutil.move", "os.utime", "os.chown"}
@@ -167,6 +168,9 @@ def _install_audit(taskdir: str, blocked_files: frozenset[str], readable: tuple[
         elif event == "os.killpg":
             if args[0] not in (mygroup, 0):
                 raise PermissionError("signalling other processes is not allowed while grading")
+        elif event == "resource.prlimit":
+            if args[0] not in (mypid, 0):
+                raise PermissionError("changing other processes' limits is not allowed while grading")
     sys.addaudithook(hook)
 
 
@@ -202,7 +206,9 @@ def _disarm() -> None:
     # Gone altogether: device nodes and FIFOs (no audit event), process-fd signals.
     gone = set()
     for mod in (os, posix, signal, sys.modules.get("_signal")):
-        for name in ("pidfd_open", "pidfd_send_signal", "mknod", "mkfifo", "fwalk"):
+        for name in ("pidfd_open", "pidfd_send_signal", "mknod", "mkfifo", "fwalk",
+                     "setxattr", "removexattr", "getxattr", "listxattr",      # no path checks there
+                     "sched_setaffinity", "sched_setscheduler", "sched_setparam", "setpriority"):  # other pids
             if mod is not None and hasattr(mod, name):
                 gone.add(getattr(mod, name))
                 delattr(mod, name)

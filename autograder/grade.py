@@ -311,8 +311,19 @@ def _load_npz(path: str) -> dict:
             return {k: z[k] for k in z.files}
 
 
+def _meta(path: str) -> dict:
+    """A case's report from the child, with every field checked (the learner can write it)."""
+    meta = _json(path)
+    if not isinstance(meta, dict):
+        return {"status": "error", "error": "unreadable result", "notes": [], "output": ""}
+    notes = meta.get("notes")
+    return {"status": str(meta.get("status")), "error": None if meta.get("error") is None else str(meta["error"])[:2000],
+            "notes": [str(n)[:500] for n in notes[:50]] if isinstance(notes, list) else [],
+            "output": str(meta.get("output", ""))[:20000]}
+
+
 def _collect(taskdir: str, i: int, case: dict) -> dict:
-    meta = _json(os.path.join(taskdir, f"out_{i:03d}.json")) or {"status": "error", "error": "unreadable result"}
+    meta = _meta(os.path.join(taskdir, f"out_{i:03d}.json"))
     status = meta.get("status")
     if status == "not_implemented":
         return {"score": 0.0, "ok": False, "messages": ["not implemented yet"], "info": [], "status": status}
