@@ -32,8 +32,12 @@ import sys
 import types
 
 
-# Native escape hatches: foreign function calls.
-UNSAFE_MODULES = ("ctypes", "_ctypes", "cffi", "_cffi_backend")
+# Native escape hatches: foreign function calls, subinterpreters (which the audit hook does not
+# reach), CPython's test modules, and POSIX shared memory (no audit event, outlives the process).
+UNSAFE_MODULES = ("ctypes", "_ctypes", "cffi", "_cffi_backend", "_xxsubinterpreters", "_xxinterpchannels",
+                  "_interpreters", "_interpchannels", "_interpqueues", "_testcapi", "_testinternalcapi",
+                  "_testmultiphase", "_testsinglephase", "_testbuffer", "_testimportmultiple", "_testclinic",
+                  "_xxtestfuzz", "_posixshmem")
 # Patched by _disarm; a fresh import (after deleting them from sys.modules) would undo that.
 RESEALED_MODULES = ("_posixsubprocess", "posix", "_signal", "_imp")
 
@@ -155,6 +159,10 @@ def _install_audit(taskdir: str, blocked_files: frozenset[str], readable: tuple[
         elif event == "import" and args and _unsafe_name(args[0]):
             raise ImportError(f"{args[0]} is not available while grading")   # also through a loader
         elif event in write_events:
+            # By file descriptor or folder handle the path cannot be checked: refused.
+            if any(isinstance(a, int) and not isinstance(a, bool) for a in args[:1]) or \
+                    (event in ("os.chmod", "os.chown", "os.utime") and args and args[-1] not in (None, -1)):
+                raise PermissionError(f"{event} by file descriptor is not allowed while grading")
             for a in args[:2]:
                 if isinstance(a, (str, bytes, _os.PathLike)) and not (real(_os.fsdecode(a)) + _os.sep).startswith(allowed):
                     raise PermissionError(f"{event} outside your working directory is not allowed while grading")

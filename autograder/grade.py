@@ -584,7 +584,7 @@ def results_json(report: dict) -> dict:
                       ("\nsee image_" + name + "_diff.png in the feedback (red: pixels off)" if im.get("diff") is not None else ""),
                       "visibility": "visible"})
     return {"score": round(report.get("score", 0.0), 3), "max_score": round(report.get("max_score", 0.0), 3),
-            "output": "\n".join(report["notes"]) or f"{report.get('chapter')}: graded in {report.get('seconds', 0):.1f} s",
+            "output": "\n".join(report["notes"]) or f"{report.get('chapter')}: graded",   # no time: it would tell how the hidden run went
             "visibility": "visible", "stdout_visibility": "hidden", "tests": tests,
             "extra_data": {"chapter": report.get("chapter"), "submission": Path(report["submission"]).name}}
 
