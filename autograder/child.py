@@ -37,7 +37,9 @@ import types
 UNSAFE_MODULES = ("ctypes", "_ctypes", "cffi", "_cffi_backend", "_xxsubinterpreters", "_xxinterpchannels",
                   "_interpreters", "_interpchannels", "_interpqueues", "_testcapi", "_testinternalcapi",
                   "_testmultiphase", "_testsinglephase", "_testbuffer", "_testimportmultiple", "_testclinic",
-                  "_xxtestfuzz", "_posixshmem")
+                  "_xxtestfuzz", "_posixshmem",
+                  # ... and modules that open files in C, past the open audit event
+                  "_sqlite3", "sqlite3", "_dbm", "_gdbm", "dbm", "readline", "_curses", "_curses_panel", "_tkinter")
 # Patched by _disarm; a fresh import (after deleting them from sys.modules) would undo that.
 RESEALED_MODULES = ("_posixsubprocess", "posix", "_signal", "_imp")
 

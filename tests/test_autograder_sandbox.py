@@ -32,7 +32,8 @@ BATCH = ["syntax_error", "missing_function", "wrong_signature", "exception", "wr
          "read_grader_cmdline", "read_other_files", "list_folders", "keyboard_interrupt", "disk_fill",
          "import_answer_key", "read_later_chapter", "chdir_escape", "fifo_result", "reimport_patched", "zip_bomb",
          "dir_fd_escape", "list_by_handle", "dir_fd_numpy", "folder_handle", "create_dynamic", "create_builtin",
-         "mknod", "prlimit_grader", "xattr", "udp", "bad_report", "subinterpreter", "chmod_by_fd", "shared_memory"]
+         "mknod", "prlimit_grader", "xattr", "udp", "bad_report", "subinterpreter", "chmod_by_fd", "shared_memory",
+         "sqlite_file"]
 FULL_MARKS = {"print_flood", "redefine_numpy", "lists", "warnings", "edited_selfcheck"}
 
 
