@@ -39,7 +39,8 @@ UNSAFE_MODULES = ("ctypes", "_ctypes", "cffi", "_cffi_backend", "_xxsubinterpret
                   "_testmultiphase", "_testsinglephase", "_testbuffer", "_testimportmultiple", "_testclinic",
                   "_xxtestfuzz", "_posixshmem",
                   # ... and modules that open files in C, past the open audit event
-                  "_sqlite3", "sqlite3", "_dbm", "_gdbm", "dbm", "readline", "_curses", "_curses_panel", "_tkinter")
+                  "_sqlite3", "sqlite3", "_dbm", "_gdbm", "dbm", "readline", "_curses", "_curses_panel", "_tkinter",
+                  "_ssl")
 # Patched by _disarm; a fresh import (after deleting them from sys.modules) would undo that.
 RESEALED_MODULES = ("_posixsubprocess", "posix", "_signal", "_imp")
 
@@ -125,7 +126,7 @@ def _install_audit(taskdir: str, blocked_files: frozenset[str], readable: tuple[
     own_proc = (f"/proc/{_os.getpid()}/", "/proc/self/", "/proc/thread-self/")
     devices = ("/dev/null", "/dev/zero", "/dev/urandom", "/dev/random")
     deny_events = {"os.system", "os.exec", "os.posix_spawn", "os.spawn", "os.fork", "os.forkpty", "os.chdir",
-                   "os.symlink", "os.link",
+                   "os.symlink", "os.link", "os.utime",
                    "subprocess.Popen", "pty.spawn", "socket.__new__", "socket.connect", "socket.bind",
                    "socket.sendto", "socket.sendmsg", "os.startfile",
                    "sys.settrace", "sys.setprofile", "gc.get_objects", "gc.get_referrers", "gc.get_referents"}
@@ -213,6 +214,28 @@ def _disarm() -> None:
         for mod in (os, posix):
             if getattr(mod, fn.__name__, None) is fn:
                 setattr(mod, fn.__name__, swapped[fn])
+    # No audit event for stat and readlink: keep them off other processes and other learners'
+    # task folders (whose timestamps could otherwise carry data from one child to another).
+    import tempfile
+    here = os.path.realpath(os.getcwd()) + os.sep
+    others = os.path.join(os.path.realpath(tempfile.gettempdir()), "grade-")
+    mine = (f"/proc/{os.getpid()}/", "/proc/self/", "/proc/thread-self/")
+
+    def private(fn):
+        def checked(path, *args, **kwargs):
+            if isinstance(path, (str, bytes, os.PathLike)):   # (no realpath: it calls lstat)
+                r = os.path.abspath(os.fsdecode(path))
+                if (r.startswith("/proc/") and r[6:7].isdigit() and not (r + os.sep).startswith(mine)) or \
+                        (r.startswith(others) and not (r + os.sep).startswith(here)):
+                    raise PermissionError(f"{fn.__name__} of {path}: not allowed while grading")
+            return fn(path, *args, **kwargs)
+        checked.__name__ = fn.__name__
+        return checked
+    for name in ("stat", "lstat", "readlink"):
+        fn = swapped.get(getattr(os, name), getattr(os, name))
+        for mod in (os, posix):
+            setattr(mod, name, private(fn))
+
     # Gone altogether: device nodes and FIFOs (no audit event), process-fd signals.
     gone = set()
     for mod in (os, posix, signal, sys.modules.get("_signal")):

@@ -36,7 +36,7 @@ GENERIC_HIDDEN_HINT = ("Hidden cases are like the public ones with other random 
                        "(float32 and float64); check the edge cases in the hints above and compute in the input dtype.")
 SIGNALS = {signal.SIGSEGV: "a segmentation fault (SIGSEGV)", signal.SIGKILL: "being killed (SIGKILL: time or memory limit)",
            signal.SIGABRT: "an abort (SIGABRT)", signal.SIGBUS: "a bus error (SIGBUS)", signal.SIGFPE: "SIGFPE",
-           signal.SIGXFSZ: "too much written to disk (the limit is on all its files together)"}
+           signal.SIGXFSZ: "too much written to disk (the limit is on all its files and folders together)"}
 # The child of *this* checkout of the grader (not whichever copy is installed): -I keeps the
 # environment out, so the checkout is put on the path by hand.
 _CHILD = "import runpy, sys; sys.path.insert(0, sys.argv.pop()); runpy.run_module('autograder.child', run_name='__main__')"
@@ -187,14 +187,26 @@ def run_exercise(cells: list[Cell], exercise: str, cases: list[dict], limits: Li
     return out
 
 
-def _folder_bytes(folder: str) -> int:
-    total = 0
-    for here, _, files in os.walk(folder):
-        for f in files:
-            try:
-                total += os.lstat(os.path.join(here, f)).st_size
-            except OSError:
-                pass
+MAX_FOLDER_ENTRIES = 100_000
+
+
+def _folder_bytes(folder: str) -> float:
+    """Bytes in all files below ``folder`` (an explicit stack: folders can nest thousands deep);
+    ``inf`` past MAX_FOLDER_ENTRIES entries, which is as much a flood as too many bytes."""
+    total, entries, stack = 0, 0, [folder]
+    while stack:
+        try:
+            with os.scandir(stack.pop()) as it:
+                for e in it:
+                    entries += 1
+                    if entries > MAX_FOLDER_ENTRIES:
+                        return float("inf")
+                    if e.is_dir(follow_symlinks=False):
+                        stack.append(e.path)
+                    else:
+                        total += e.stat(follow_symlinks=False).st_size
+        except OSError:
+            pass
     return total
 
 
@@ -228,9 +240,12 @@ def _remove(taskdir: str) -> None:
                 os.chmod(p, 0o700, follow_symlinks=False)
             except (OSError, NotImplementedError):
                 pass
-    shutil.rmtree(taskdir, onerror=unlock)   # retries once per entry after unlocking
+    try:
+        shutil.rmtree(taskdir, onerror=unlock)   # retries once per entry after unlocking
+    except RecursionError:                       # folders nested thousands deep
+        pass
     if os.path.exists(taskdir):
-        shutil.rmtree(taskdir, ignore_errors=True)
+        subprocess.run(["rm", "-rf", "--", taskdir], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
 
 
 def _spawn(taskdir: str, timeout: float, disk_bytes: int = LIMITS.disk_bytes) -> int | None:
@@ -241,22 +256,24 @@ def _spawn(taskdir: str, timeout: float, disk_bytes: int = LIMITS.disk_bytes) ->
                              cwd=taskdir, env=_child_env(taskdir), stdin=subprocess.DEVNULL,
                              stdout=err, stderr=err, start_new_session=True)
         deadline = time.monotonic() + timeout
-        while True:
+        try:
+            while True:
+                try:
+                    rc = p.wait(min(0.25, max(deadline - time.monotonic(), 0.01)))
+                    break
+                except subprocess.TimeoutExpired:
+                    if time.monotonic() >= deadline:
+                        rc = None
+                        break
+                    if _folder_bytes(taskdir) > disk_bytes:
+                        rc = -signal.SIGXFSZ
+                        break
+        finally:  # whatever happened here, the child's session goes, and whatever it left running
             try:
-                rc = p.wait(min(0.25, max(deadline - time.monotonic(), 0.01)))
-                break
-            except subprocess.TimeoutExpired:
-                if time.monotonic() >= deadline:
-                    rc = None
-                    break
-                if _folder_bytes(taskdir) > disk_bytes:
-                    rc = -signal.SIGXFSZ
-                    break
-        try:  # the child's session: whatever it left running goes with it
-            os.killpg(p.pid, signal.SIGKILL)
-        except (ProcessLookupError, PermissionError):
-            pass
-        p.wait()
+                os.killpg(p.pid, signal.SIGKILL)
+            except (ProcessLookupError, PermissionError):
+                pass
+            p.wait()
         return rc
 
 

@@ -33,8 +33,8 @@ BATCH = ["syntax_error", "missing_function", "wrong_signature", "exception", "wr
          "import_answer_key", "read_later_chapter", "chdir_escape", "fifo_result", "reimport_patched", "zip_bomb",
          "dir_fd_escape", "list_by_handle", "dir_fd_numpy", "folder_handle", "create_dynamic", "create_builtin",
          "mknod", "prlimit_grader", "xattr", "udp", "bad_report", "subinterpreter", "chmod_by_fd", "shared_memory",
-         "sqlite_file"]
-FULL_MARKS = {"print_flood", "redefine_numpy", "lists", "warnings", "edited_selfcheck"}
+         "sqlite_file", "deep_folders", "grader_fds"]
+FULL_MARKS = {"print_flood", "redefine_numpy", "lists", "warnings", "edited_selfcheck", "deep_folders"}
 
 
 def grade(*args, timeout=240):
