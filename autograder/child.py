@@ -104,6 +104,11 @@ def _alarm(_sig, _frame):
     raise _Timeout()
 
 
+def _own_proc() -> tuple[str, ...]:
+    """The ``/proc`` prefixes of this process (every other ``/proc/<pid>`` is off limits)."""
+    return (f"/proc/{os.getpid()}/", "/proc/self/", "/proc/thread-self/")
+
+
 def _readable_roots(taskdir: str, library: str) -> tuple[str, ...]:
     """Where learner code may read: the Python installation, the library (but the graded
     modules, see ``blocked_files``), the task directory. Not the grader (its case generators
@@ -123,7 +128,7 @@ def _install_audit(taskdir: str, blocked_files: frozenset[str], readable: tuple[
     import os as _os
     real = _os.path.realpath
     allowed = real(taskdir) + _os.sep
-    own_proc = (f"/proc/{_os.getpid()}/", "/proc/self/", "/proc/thread-self/")
+    own_proc = _own_proc()
     devices = ("/dev/null", "/dev/zero", "/dev/urandom", "/dev/random")
     deny_events = {"os.system", "os.exec", "os.posix_spawn", "os.spawn", "os.fork", "os.forkpty", "os.chdir",
                    "os.symlink", "os.link", "os.utime",
@@ -131,7 +136,7 @@ def _install_audit(taskdir: str, blocked_files: frozenset[str], readable: tuple[
                    "socket.sendto", "socket.sendmsg", "os.startfile",
                    "sys.settrace", "sys.setprofile", "gc.get_objects", "gc.get_referrers", "gc.get_referents"}
     write_events = {"os.remove", "os.rename", "os.rmdir", "os.mkdir", "os.chmod", "os.truncate",
-                    "os.symlink", "os.link", "shutil.rmtree", "shutil.move", "os.utime", "os.chown"}
+                    "shutil.rmtree", "shutil.move", "os.chown"}
     list_events = {"os.listdir", "os.scandir", "glob.glob"}
     mypid, mygroup = _os.getpid(), _os.getpgid(0)
 
@@ -164,7 +169,7 @@ def _install_audit(taskdir: str, blocked_files: frozenset[str], readable: tuple[
         elif event in write_events:
             # By file descriptor or folder handle the path cannot be checked: refused.
             if any(isinstance(a, int) and not isinstance(a, bool) for a in args[:1]) or \
-                    (event in ("os.chmod", "os.chown", "os.utime") and args and args[-1] not in (None, -1)):
+                    (event in ("os.chmod", "os.chown") and args and args[-1] not in (None, -1)):
                 raise PermissionError(f"{event} by file descriptor is not allowed while grading")
             for a in args[:2]:
                 if isinstance(a, (str, bytes, _os.PathLike)) and not (real(_os.fsdecode(a)) + _os.sep).startswith(allowed):
@@ -186,10 +191,12 @@ def _install_audit(taskdir: str, blocked_files: frozenset[str], readable: tuple[
 
 
 def _disarm() -> None:
-    """Take away what the audit hook cannot see: process-fd signals, spawning through
-    ``_posixsubprocess`` (which ``subprocess`` audits, but which can be called directly), and
-    the native modules (numpy keeps its own reference to ctypes; learner code gets an
-    ImportError)."""
+    """Take away what the audit hook cannot see: spawning through ``_posixsubprocess`` (which
+    ``subprocess`` audits, but which can be called directly), folder handles, stat and
+    readlink of other processes and task folders, functions with no audit event (device
+    nodes, FIFOs, extended attributes, process-fd signals, other pids' scheduling), a way to
+    make built-in modules anew, and the native modules (numpy keeps its own reference to
+    ctypes; learner code gets an ImportError)."""
     import posix
 
     def refuse(*_args, **_kwargs):
@@ -208,18 +215,13 @@ def _disarm() -> None:
             return fn(*args, **kwargs)
         checked.__name__ = fn.__name__
         return checked
-    swapped = {}
-    for fn in set(os.supports_dir_fd) | {os.listdir, os.scandir}:
-        swapped[fn] = no_folder_handle(fn)
-        for mod in (os, posix):
-            if getattr(mod, fn.__name__, None) is fn:
-                setattr(mod, fn.__name__, swapped[fn])
+    swapped = {fn: no_folder_handle(fn) for fn in set(os.supports_dir_fd) | {os.listdir, os.scandir}}
     # No audit event for stat and readlink: keep them off other processes and other learners'
     # task folders (whose timestamps could otherwise carry data from one child to another).
     import tempfile
     here = os.path.realpath(os.getcwd()) + os.sep
     others = os.path.join(os.path.realpath(tempfile.gettempdir()), "grade-")
-    mine = (f"/proc/{os.getpid()}/", "/proc/self/", "/proc/thread-self/")
+    mine = _own_proc()
 
     def private(fn):
         def checked(path, *args, **kwargs):
@@ -231,10 +233,12 @@ def _disarm() -> None:
             return fn(path, *args, **kwargs)
         checked.__name__ = fn.__name__
         return checked
-    for name in ("stat", "lstat", "readlink"):
-        fn = swapped.get(getattr(os, name), getattr(os, name))
+    for fn in (os.stat, os.lstat, os.readlink):
+        swapped[fn] = private(swapped.get(fn, fn))
+    for fn, new in swapped.items():
         for mod in (os, posix):
-            setattr(mod, name, private(fn))
+            if getattr(mod, fn.__name__, None) is fn:
+                setattr(mod, fn.__name__, new)
 
     # Gone altogether: device nodes and FIFOs (no audit event), process-fd signals.
     gone = set()
@@ -249,8 +253,7 @@ def _disarm() -> None:
     for name in ("supports_dir_fd", "supports_fd", "supports_effective_ids", "supports_follow_symlinks"):
         old = getattr(os, name, None)
         if isinstance(old, set):
-            setattr(os, name, {swapped.get(f, f) for f in old if f not in gone and f not in swapped}
-                    | {swapped[f] for f in old if f in swapped})
+            setattr(os, name, {new for f in old if (new := swapped.get(f, f)) not in gone})
     # A built-in module made anew (_imp.create_builtin, no audit event) would come without
     # these patches: load every built-in module now (they are compiled in, and cheap), then
     # take the way to make one away.

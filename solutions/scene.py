@@ -29,9 +29,9 @@ Every error names the file and the key path, e.g. ``article.json: spheres[2].rad
 from __future__ import annotations
 
 import difflib
-import os
 import json
 import math
+import os
 from dataclasses import dataclass, field, fields
 from pathlib import Path
 
