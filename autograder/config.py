@@ -27,6 +27,7 @@ class Exercise:
     points: float = 10.0
     partial: bool = True        # per-field partial credit within a case
     prelude: tuple[str, ...] = ()  # dataclasses of its module the exercise may use
+    uses: tuple[str, ...] = ()     # other exercises it may call: graded with their reference versions
 
 
 @dataclass(frozen=True)
@@ -57,10 +58,10 @@ class Chapter:
 _E = Exercise
 EXERCISES: dict[str, Exercise] = {e.name: e for e in [
     _E("pixel_samples", "01_rays", "camera", ("samples",)),
-    _E("primary_rays", "01_rays", "camera", ("origins", "directions"), prelude=("Camera",)),
+    _E("primary_rays", "01_rays", "camera", ("origins", "directions"), prelude=("Camera",), uses=("pixel_samples",)),
     _E("intersect_sphere_naive", "02_spheres", "sphere", ("t",), points=5),
     _E("intersect_sphere", "02_spheres", "sphere", ("t",)),
-    _E("nearest_sphere", "02_spheres", "sphere", ("t", "index")),
+    _E("nearest_sphere", "02_spheres", "sphere", ("t", "index"), uses=("intersect_sphere",)),
     _E("sphere_normals", "02_spheres", "sphere", ("normals",), points=5),
     _E("intersect_triangle_mt", "03_triangles", "triangle", ("t", "u", "v")),
     _E("intersect_triangle", "03_triangles", "triangle", ("t", "u", "v")),
@@ -71,15 +72,16 @@ EXERCISES: dict[str, Exercise] = {e.name: e for e in [
     _E("offset_fixed", "04_phong", "offset", ("points",), points=3),
     _E("offset_robust", "04_phong", "offset", ("points",)),
     _E("reflect", "05_reflection", "optics", ("directions",), points=5),
-    _E("refract", "05_reflection", "optics", ("directions", "tir")),
+    _E("refract", "05_reflection", "optics", ("directions", "tir"), uses=("reflect",)),
     _E("fresnel_dielectric", "05_reflection", "optics", ("reflectance",)),
     _E("schlick", "05_reflection", "optics", ("reflectance",)),
     _E("safe_inverse", "06_bvh", "aabb", ("inverse",), points=5),
     _E("intersect_aabb", "06_bvh", "aabb", ("hit", "t_enter", "t_exit")),
     _E("build_bvh", "06_bvh", "bvh", ("bvh",), prelude=("BVH",)),
     _E("closest_hit", "06_bvh", "bvh", ("t", "prim", "u", "v", "stats"),
-       prelude=("BVH", "TraversalStats")),
-    _E("any_hit", "06_bvh", "bvh", ("hit", "stats"), prelude=("BVH", "TraversalStats")),
+       prelude=("BVH", "TraversalStats"), uses=("safe_inverse", "intersect_aabb")),
+    _E("any_hit", "06_bvh", "bvh", ("hit", "stats"), prelude=("BVH", "TraversalStats"),
+       uses=("safe_inverse", "intersect_aabb", "closest_hit")),
 ]}
 
 _PHONG = (("shading", "phong"), ("offset", "robust"))
