@@ -8,5 +8,6 @@
 Modules: ``config`` (exercises, points, limits: the one place to tune), ``truth`` (mpmath
 ground truth), ``cases`` (case generators, public and hidden), ``compare`` (one comparison for
 self-checks and grading), ``selfcheck`` (notebook self-checks), ``extract`` (exercise cells),
-``child`` (the sandboxed learner process), ``grade`` (orchestration and outputs).
+``sandbox`` (the operating-system boundary), ``worker`` (runs learner code inside it), ``wire`` (messages
+between the two), ``session`` (the grader side of a worker), ``grade`` (orchestration and outputs).
 """

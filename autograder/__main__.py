@@ -1,5 +1,5 @@
 """``python -m autograder grade PATH... [--chapter NN] [--out DIR] [--jobs N] [--timeout S]
-[--regrade] [--hidden-seed N | --config FILE]``; ``python -m autograder cases build``."""
+[--regrade] [--hidden-seed N | --config FILE] [--unsafe-no-sandbox]``; ``python -m autograder cases build``."""
 from __future__ import annotations
 
 import argparse
@@ -25,6 +25,9 @@ def main(argv=None) -> int:
                         "(/proc/<pid>/cmdline, ps). Without a seed only the public cases are graded.")
     g.add_argument("--config", default=None, help="JSON file with {\"hidden_seed\": N} (keep it readable by you only)")
     g.add_argument("--no-images", action="store_true", help="skip the image checks")
+    g.add_argument("--unsafe-no-sandbox", action="store_true",
+                   help="run learner code WITHOUT the sandbox, with your own permissions: only for work you trust "
+                        "(e.g. your own solutions) on a machine where the sandbox is unavailable")
     g.add_argument("--quiet", action="store_true")
     r = sub.add_parser("references", help="render the image checks' references into assets/reference/")
     r.add_argument("--out", default=None)
@@ -47,7 +50,7 @@ def main(argv=None) -> int:
                     f.write(_png(render_reference(check)))
                 print(path)
         return 0
-    from .grade import grade_batch, limits_with
+    from .grade import NoSandbox, grade_batch, limits_with
     seed = a.hidden_seed
     if seed is None and a.config:
         with open(a.config) as f:
@@ -62,8 +65,17 @@ def main(argv=None) -> int:
         print("warning: no hidden seed: grading on the public cases only; learners can see these cases. "
               "Set AUTOGRADER_HIDDEN_SEED or pass --config FILE (or --hidden-seed N).", file=sys.stderr)
     t0 = time.monotonic()
-    rows = grade_batch(a.paths, a.out, a.chapter, a.jobs, seed, limits_with(a.timeout), a.regrade,
-                       progress=not a.quiet, images=not a.no_images)
+    if a.unsafe_no_sandbox:
+        print("warning: --unsafe-no-sandbox: learner code runs with your permissions and can read, change or "
+              "delete your files and see the hidden seed. Use it for trusted work only.", file=sys.stderr)
+    try:
+        rows = grade_batch(a.paths, a.out, a.chapter, a.jobs, seed, limits_with(a.timeout), a.regrade,
+                           progress=not a.quiet, images=not a.no_images, isolate=not a.unsafe_no_sandbox)
+    except NoSandbox as exc:
+        print(f"cannot grade untrusted work here: {exc}.\nThe grader runs learner code only inside its sandbox "
+              "(see the README, 'What learner code can do'). To grade work you trust anyway, pass "
+              "--unsafe-no-sandbox.", file=sys.stderr)
+        return 2
     el = time.monotonic() - t0
     if not rows:
         print(f"no submissions (.ipynb or .py files) found in {' '.join(a.paths)}", file=sys.stderr)

@@ -100,12 +100,20 @@ CHAPTERS: dict[str, Chapter] = {
 
 @dataclass(frozen=True)
 class Limits:
-    timeout_s: float = 10.0          # wall clock per exercise (all its cases)
-    cell_timeout_s: float = 3.0      # defining one exercise cell
-    memory_mb: int = 2048            # RLIMIT_AS of the learner's process
+    """Limits of the learner's sandboxed process. Time limits are ``relative_limit`` times what the
+    course's version takes on the grading machine (measured at the start of a batch), and at
+    least the ``*_timeout_s`` floors."""
+    timeout_s: float = 10.0          # wall clock per exercise (all its public or hidden cases), at least
+    relative_limit: float = 50.0     # ... and at least this many times the reference's time
+    image_timeout_s: float = 30.0    # one render of an image check, at least
+    image_relative_limit: float = 200.0
+    cell_timeout_s: float = 3.0      # running one cell
+    memory_mb: int = 2048            # cgroup memory (with tmpfs and memfds) and RLIMIT_AS
+    max_tasks: int = 64              # processes and threads
+    cpu_s: int = 1800                # CPU seconds of one worker process
     output_bytes: int = 8192         # captured stdout/stderr shown in feedback
     file_bytes: int = 64 * 2**20     # RLIMIT_FSIZE: biggest file the learner's process may write
-    disk_bytes: int = 256 * 2**20    # all files in its working folder together
+    disk_bytes: int = 256 * 2**20    # size of its working folder (a tmpfs)
     max_restarts: int = 3            # after a crash, resume with the next case this often
     hidden_cases: int = 3            # random hidden batches per exercise
 

@@ -1,45 +1,44 @@
-"""Grade submissions: run each exercise in a sandboxed child, compare here, write results.
+"""Grade submissions: run the learner's code in a sandboxed worker, call its functions on the
+cases from here, compare here, write results.
 
 Per submission: ``results.json`` (Gradescope format) and ``feedback.md`` (+ diff images);
 per batch: ``gradebook.csv``. Every file is written atomically (temp file + rename), so an
 interrupted batch can be resumed: submissions with a ``results.json`` are skipped unless
-``regrade``.
+``regrade``. Learner code runs only inside :mod:`autograder.sandbox`; everything it returns
+is checked here (:mod:`autograder.compare`), and image checks are rendered here by the course's
+pipeline, which calls the learner's functions in the sandbox.
 """
 from __future__ import annotations
 
 import csv
 import io
 import json
+import importlib
+import importlib.util
+import itertools
 import os
-import shutil
-import signal
-import stat
-import subprocess
 import sys
 import tempfile
 import threading
 import time
-import zipfile
+import types
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass, field, replace
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 
 from . import cases as C
-from .compare import compare_case, unflatten
+from . import sandbox, wire
+from .compare import OutputError, compare_case, normalise
 from .config import CHAPTERS, EXERCISES, LIMITS, REFERENCE_DIR, ROOT, SCENES_DIR, Limits, chapter_key
-from .extract import Cell, extract
+from .extract import Cell, extract, graded_cells
+from .runcase import build_args, call_case
+from .session import NoSandbox, Reply, Session
 
 SOLUTIONS_DIR = str(ROOT / "solutions")
-GENERIC_HIDDEN_HINT = ("Hidden cases are like the public ones with other random rays, scales and dtypes "
-                       "(float32 and float64); check the edge cases in the hints above and compute in the input dtype.")
-SIGNALS = {signal.SIGSEGV: "a segmentation fault (SIGSEGV)", signal.SIGKILL: "being killed (SIGKILL: time or memory limit)",
-           signal.SIGABRT: "an abort (SIGABRT)", signal.SIGBUS: "a bus error (SIGBUS)", signal.SIGFPE: "SIGFPE",
-           signal.SIGXFSZ: "too much written to disk (the limit is on all its files and folders together)"}
-# The child of *this* checkout of the grader (not whichever copy is installed): -I keeps the
-# environment out, so the checkout is put on the path by hand.
-_CHILD = "import runpy, sys; sys.path.insert(0, sys.argv.pop()); runpy.run_module('autograder.child', run_name='__main__')"
+GENERIC_HIDDEN_HINT = ("hidden cases are of the same kinds as the public ones, with other rays, sizes and dtypes: "
+                       "your function is wrong on some inputs that the public cases do not show")
 
 
 def atomic_write(path: str | Path, data: bytes | str) -> None:
@@ -52,309 +51,123 @@ def atomic_write(path: str | Path, data: bytes | str) -> None:
     os.replace(tmp, path)
 
 
-# ---------------------------------------------------------------- running one exercise
+# ---------------------------------------------------------------- reference functions and times
 
-@dataclass
-class RunOutcome:
-    case_results: list[dict]
-    cell_errors: dict = field(default_factory=dict)
-    cell_output: str = ""
-    defined: bool = True
-    not_implemented: bool = False
-    problems: list[str] = field(default_factory=list)   # crashes, timeouts
-    seconds: float = 0.0
+def reference(name: str):
+    """The course's version of exercise ``name`` (runs on the grader's side only)."""
+    return getattr(importlib.import_module("solutions." + EXERCISES[name].module), name)
 
 
-def _strip(case: dict) -> dict:
-    """Only what the learner's code needs: never the expectations."""
-    return C.encode({k: case[k] for k in ("exercise", "name", "args", "kwargs", "repeat")})
+def _classes() -> dict[str, type]:
+    from solutions.bvh import BVH, TraversalStats
+    from solutions.camera import Camera
+    return {"Camera": Camera, "BVH": BVH, "TraversalStats": TraversalStats}
 
 
-def _child_env(taskdir: str) -> dict:
-    env = {"PATH": "/usr/bin:/bin", "HOME": taskdir, "TMPDIR": taskdir, "LANG": "C.UTF-8",
-           "PYTHONHASHSEED": "0", "MPLBACKEND": "Agg"}
-    for k in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMEXPR_NUM_THREADS"):
-        env[k] = "1"
-    return env
-
-
-def _graded_modules(chapter: str) -> list[str]:
-    """The ``solutions`` modules a learner of ``chapter`` may neither import nor read: those
-    with exercises in this chapter or a later one (earlier chapters' are the course's library)."""
-    later = list(CHAPTERS)[list(CHAPTERS).index(chapter):]
-    return sorted({EXERCISES[e].module for ch in later for e in CHAPTERS[ch].exercises})
-
-
-def _runnable(cells: list[Cell]) -> list[dict]:
-    """The cells the child runs (those that parse), with their index in the submission."""
-    return [{"name": c.name, "source": c.source, "index": i} for i, c in enumerate(cells) if not c.error]
-
-
-def _child_limits(limits: Limits) -> dict:
-    """The limits the child process applies to itself."""
-    return {"memory_mb": limits.memory_mb, "file_bytes": limits.file_bytes, "output_bytes": limits.output_bytes,
-            "cell_timeout_s": limits.cell_timeout_s, "case_timeout_s": limits.timeout_s}
-
-
-def _exit_reason(rc: int | None) -> str:
-    if rc is None:
-        return "ran past the time limit"
-    if rc < 0:
-        return f"ended with {SIGNALS.get(-rc, f'signal {-rc}')}"
-    return f"exited (exit code {rc}: sys.exit or os._exit?)"
-
-
-def run_exercise(cells: list[Cell], exercise: str, cases: list[dict], limits: Limits = LIMITS,
-                 blocked: list[str] | None = None, bad_cells: dict | None = None) -> RunOutcome:
-    """Run ``exercise`` on ``cases`` in a child process (restarted after a crash). ``bad_cells``
-    (cell index -> error) persists across the exercises of one submission: a cell that hung or
-    crashed the process once is skipped afterwards."""
-    bad_cells = {} if bad_cells is None else bad_cells
-    ex = EXERCISES[exercise]
-    blocked = blocked or _graded_modules(ex.chapter)
-    good = _runnable(cells)
-    out = RunOutcome([None] * len(cases))
-    for i, err in bad_cells.items():
-        out.cell_errors[cells[i].name] = err
-    t0 = time.monotonic()
-    budget = limits.timeout_s
-    taskdir = tempfile.mkdtemp(prefix=f"grade-{exercise}-")
+def _record(name: str, fields: dict):
+    """A record the worker sent as the course's dataclass of that name; its fields if they do not fit."""
+    cls = _classes().get(name)
     try:
-        task = {"exercise": exercise, "module": ex.module, "prelude": list(ex.prelude), "blocked": blocked,
-                "solutions_dir": SOLUTIONS_DIR, "cells": good, "cases": [_strip(c) for c in cases],
-                "limits": _child_limits(limits),
-                "start": 0, "skip_cells": [k for k, c in enumerate(good) if c["index"] in bad_cells]}
-        restarts = 0
-        while True:
-            for f in os.listdir(taskdir):
-                if f in ("progress", "head.json") or f.startswith("fd"):
-                    os.remove(os.path.join(taskdir, f))
-            atomic_write(os.path.join(taskdir, "task.json"), json.dumps(task))
-            remaining = budget - (time.monotonic() - t0)
-            rc = _spawn(taskdir, max(remaining, 0.5) + 3.0, limits.disk_bytes)  # + interpreter and numpy start-up
-            lines = _read(os.path.join(taskdir, "progress")).splitlines()
-            last = _progress_line(lines[-1] if lines else "", len(good), len(cases))
-            head = _head(os.path.join(taskdir, "head.json"), len(good))
-            if head:
-                out.cell_errors.update(head["cell_errors"])
-                out.cell_output = out.cell_output or head["cell_output"]
-                out.defined = head["defined"]
-                for k in head["slow_cells"]:
-                    bad_cells[good[k]["index"]] = out.cell_errors.get(good[k]["name"], "timed out")
-            for i in range(len(cases)):
-                if out.case_results[i] is None and os.path.exists(os.path.join(taskdir, f"out_{i:03d}.json")):
-                    out.case_results[i] = _collect(taskdir, i, cases[i])
-            if last == ["done"] or (head and not out.defined):
+        return cls(**fields) if cls else fields
+    except TypeError:
+        return fields
+
+
+_ref_seconds: dict = {}
+_ref_seconds_lock = threading.Lock()
+
+
+def reference_seconds(key: str, run) -> float:
+    """How long the reference takes for ``key`` on this machine (the best of three runs of ``run``),
+    measured once per process: time limits are multiples of it."""
+    with _ref_seconds_lock:
+        if key not in _ref_seconds:
+            best = float("inf")
+            for _ in range(3):
+                t0 = time.perf_counter()
+                run()
+                best = min(best, time.perf_counter() - t0)
+            _ref_seconds[key] = best
+        return _ref_seconds[key]
+
+
+def exercise_limit(ex: str, cases: list[dict], limits: Limits) -> tuple[float, float]:
+    """``(limit, reference seconds)`` for all of ``cases`` of ``ex``."""
+    def run():
+        for c in cases:
+            call_case(reference(ex), c, _classes())
+    ref = reference_seconds(f"exercise {ex} {len(cases)}", run)
+    return max(limits.timeout_s, limits.relative_limit * ref), ref
+
+
+def _limit_text(what: str, took: float, limit: float, ref: float, floor: float, factor: float) -> str:
+    return (f"time limit: {what} took more than {took:.1f} s; the limit is {limit:.1f} s "
+            f"({factor:g}x the course's version, {ref:.3f} s on this machine, and at least {floor:g} s)")
+
+
+# ---------------------------------------------------------------- running an exercise's cases
+
+def _counted(fn, calls: dict, name: str):
+    def counted(*a, **k):
+        calls[name] = calls.get(name, 0) + 1
+        return fn(*a, **k)
+    return counted
+
+
+def run_cases(session: Session, ex: str, cases: list[dict], limits: Limits, visible: bool = True) -> dict:
+    """Call the learner's ``ex`` on ``cases`` in ``session``: per-case results, problems, whether it
+    is implemented, and which reference functions it called (its ``uses``)."""
+    limit, ref = exercise_limit(ex, cases, limits)
+    used: dict[str, int] = {}
+    bind = {u: _counted(reference(u), used, u) for u in EXERCISES[ex].uses}
+    results, problems, spent, crashes = [], [], 0.0, 0
+    not_implemented, stop = False, ""
+    for case in cases:
+        if stop:
+            results.append({"score": 0.0, "ok": False, "messages": [stop], "info": [], "status": "not_run"})
+            continue
+        fields, notes, error, status, output = None, [], None, "ok", ""
+        for attempt in range(2 if case.get("repeat") else 1):
+            args, kwargs = build_args(case, _classes())
+            rep = session.call(ex, args, kwargs, max(limit - spent, 0.05), bind, records=_record)
+            spent += rep.seconds
+            output += rep.output
+            if rep.kind != "ok":
                 break
-            reason = _exit_reason(rc)
-            if last and last[0] == "cell":
-                k = int(last[1])
-                name = task["cells"][k]["name"] or "helper"
-                out.cell_errors[name] = f"running this cell {reason}; it was skipped"
-                bad_cells[good[k]["index"]] = out.cell_errors[name]
-                task["skip_cells"].append(k)
-            elif last and last[0] == "case":
-                i = int(last[1])
-                msg = (f"time limit ({limits.timeout_s:g} s for the exercise) exceeded: endless loop?" if rc is None
-                       else f"the Python process {reason} during this case")
-                if rc is not None and rc < 0 and -rc == signal.SIGKILL:
-                    msg = "the process was killed (memory limit or time limit)"
-                out.case_results[i] = {"score": 0.0, "ok": False, "messages": [msg], "info": [], "status": "crash"}
-                out.problems.append(f"case {cases[i]['name'] if cases[i]['public'] else '(hidden)'}: {msg}")
-                task["start"] = i + 1
-                if rc is None:
-                    break
+            try:
+                got, n = normalise(ex, rep.value)
+            except OutputError as exc:
+                rep = Reply("error", error=str(exc))
+                break
+            if attempt == 0:
+                fields, notes = got, n
             else:
-                boot = (_read(os.path.join(taskdir, "boot_error.txt")) or
-                        _read(os.path.join(taskdir, "boot.txt"))).strip().splitlines()
-                out.problems.append(f"the grading process {reason} before running your code"
-                                    + (f" [{boot[-1][:300]}]" if boot else ""))
-                break
-            restarts += 1
-            if restarts > limits.max_restarts or task["start"] >= len(cases) and last[:1] == ["case"]:
-                break
-            if time.monotonic() - t0 > budget:
-                break
-    finally:
-        _remove(taskdir)
-    for i, r in enumerate(out.case_results):
-        if r is None:
-            why = ("not run: " + out.problems[-1]) if out.problems else (
-                "not defined" if not out.defined else "not run")
-            out.case_results[i] = {"score": 0.0, "ok": False, "messages": [why], "info": [], "status": "not_run"}
-    out.not_implemented = any(r.get("status") == "not_implemented" for r in out.case_results)
-    out.seconds = time.monotonic() - t0
-    return out
-
-
-MAX_FOLDER_ENTRIES = 100_000
-
-
-def _folder_bytes(folder: str) -> float:
-    """Bytes in all files below ``folder`` (an explicit stack: folders can nest thousands deep);
-    ``inf`` past MAX_FOLDER_ENTRIES entries, which is as much a flood as too many bytes."""
-    total, entries, stack = 0, 0, [folder]
-    while stack:
-        try:
-            with os.scandir(stack.pop()) as it:
-                for e in it:
-                    entries += 1
-                    if entries > MAX_FOLDER_ENTRIES:
-                        return float("inf")
-                    if e.is_dir(follow_symlinks=False):
-                        stack.append(e.path)
-                    else:
-                        total += e.stat(follow_symlinks=False).st_size
-        except OSError:
-            pass
-    return total
-
-
-def _progress_line(line: str, n_cells: int, n_cases: int) -> list[str]:
-    """The child's last progress line, ``[]`` unless well formed (the learner can write it)."""
-    word = line.split()
-    if word == ["done"]:
-        return word
-    if len(word) == 2 and word[1].isdigit() and int(word[1]) < {"cell": n_cells, "case": n_cases}.get(word[0], 0):
-        return word
-    return []
-
-
-def _head(path: str, n_cells: int) -> dict | None:
-    """The child's report on defining the cells, with every field checked (the learner can write it)."""
-    head = _json(path)
-    if not isinstance(head, dict):
-        return None
-    errors = head.get("cell_errors")
-    slow = head.get("slow_cells")
-    return {"cell_errors": {str(k): str(v)[:2000] for k, v in errors.items()} if isinstance(errors, dict) else {},
-            "cell_output": str(head.get("cell_output", ""))[:20000], "defined": head.get("defined") is True,
-            "slow_cells": [k for k in slow if type(k) is int and 0 <= k < n_cells] if isinstance(slow, list) else []}
-
-
-def _remove(taskdir: str) -> None:
-    """Delete a task folder, including folders the learner made unreadable."""
-    def unlock(_func, path, _exc):
-        for p in (os.path.dirname(path), path):
-            try:
-                os.chmod(p, 0o700, follow_symlinks=False)
-            except (OSError, NotImplementedError):
-                pass
-    try:
-        shutil.rmtree(taskdir, onerror=unlock)   # retries once per entry after unlocking
-    except RecursionError:                       # folders nested thousands deep
-        pass
-    if os.path.exists(taskdir):
-        subprocess.run(["rm", "-rf", "--", taskdir], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-
-
-def _spawn(taskdir: str, timeout: float, disk_bytes: int = LIMITS.disk_bytes) -> int | None:
-    """Run the child on ``taskdir``: its exit code, ``None`` past ``timeout``, ``-SIGXFSZ`` if
-    its files together grew past ``disk_bytes``."""
-    with open(os.path.join(taskdir, "boot.txt"), "wb") as err:
-        p = subprocess.Popen([sys.executable, "-I", "-B", "-c", _CHILD, taskdir, str(ROOT)],
-                             cwd=taskdir, env=_child_env(taskdir), stdin=subprocess.DEVNULL,
-                             stdout=err, stderr=err, start_new_session=True)
-        deadline = time.monotonic() + timeout
-        try:
-            while True:
-                try:
-                    rc = p.wait(min(0.25, max(deadline - time.monotonic(), 0.01)))
-                    break
-                except subprocess.TimeoutExpired:
-                    if time.monotonic() >= deadline:
-                        rc = None
-                        break
-                    if _folder_bytes(taskdir) > disk_bytes:
-                        rc = -signal.SIGXFSZ
-                        break
-        finally:  # whatever happened here, the child's session goes, and whatever it left running
-            try:
-                os.killpg(p.pid, signal.SIGKILL)
-            except (ProcessLookupError, PermissionError):
-                pass
-            p.wait()
-        return rc
-
-
-# Files the child wrote are the learner's: read only regular files (a FIFO would block the
-# grader forever, a symlink could point anywhere), and only so much of them.
-MAX_RESULT_BYTES = 256 * 2**20
-
-
-def _open_regular(path: str):
-    """A binary file object for ``path`` if it is a regular file, else ``None``."""
-    try:
-        fd = os.open(path, os.O_RDONLY | os.O_NONBLOCK | os.O_NOFOLLOW)
-    except OSError:
-        return None
-    if not stat.S_ISREG(os.fstat(fd).st_mode):
-        os.close(fd)
-        return None
-    return os.fdopen(fd, "rb")
-
-
-def _read(path: str, limit: int = 1 << 16) -> str:
-    f = _open_regular(path)
-    if f is None:
-        return ""
-    with f:
-        return f.read(limit).decode("utf-8", "replace")
-
-
-def _json(path: str):
-    f = _open_regular(path)
-    if f is None:
-        return None
-    try:
-        with f:
-            return json.loads(f.read(1 << 22))
-    except (OSError, ValueError, RecursionError):
-        return None
-
-
-def _load_npz(path: str) -> dict:
-    """The arrays of a result file: plain arrays only, at most MAX_RESULT_BYTES uncompressed (a
-    small compressed file can hold gigabytes of zeros)."""
-    f = _open_regular(path)
-    if f is None:
-        raise ValueError("not a regular file")
-    with f:
-        with zipfile.ZipFile(f) as z:
-            if sum(i.file_size for i in z.infolist()) > MAX_RESULT_BYTES:
-                raise ValueError("results too large")
-        f.seek(0)
-        with np.load(f, allow_pickle=False) as z:
-            return {k: z[k] for k in z.files}
-
-
-def _meta(path: str) -> dict:
-    """A case's report from the child, with every field checked (the learner can write it)."""
-    meta = _json(path)
-    if not isinstance(meta, dict):
-        return {"status": "error", "error": "unreadable result", "notes": [], "output": ""}
-    notes = meta.get("notes")
-    return {"status": str(meta.get("status")), "error": None if meta.get("error") is None else str(meta["error"])[:2000],
-            "notes": [str(n)[:500] for n in notes[:50]] if isinstance(notes, list) else [],
-            "output": str(meta.get("output", ""))[:20000]}
-
-
-def _collect(taskdir: str, i: int, case: dict) -> dict:
-    meta = _meta(os.path.join(taskdir, f"out_{i:03d}.json"))
-    status = meta.get("status")
-    if status == "not_implemented":
-        return {"score": 0.0, "ok": False, "messages": ["not implemented yet"], "info": [], "status": status}
-    if status != "ok":
-        r = compare_case(case, None, meta.get("error") or status)
-        r.update(status=status, output=meta.get("output", ""))
-        return r
-    try:
-        flat = {k.replace("__", "."): v for k, v in _load_npz(os.path.join(taskdir, f"out_{i:03d}.npz")).items()}
-    except Exception as exc:  # noqa: BLE001 - a forged or broken file is the learner's problem
-        return {"score": 0.0, "ok": False, "messages": [f"results unreadable ({type(exc).__name__})"], "info": [], "status": "error"}
-    r = compare_case(case, unflatten(flat), None, meta.get("notes"))
-    r.update(status="ok", output=meta.get("output", ""))
-    return r
+                fields.update({k + "#2": v for k, v in got.items()})
+        if rep.kind == "not_implemented":
+            not_implemented = True
+            results.append({"score": 0.0, "ok": False, "messages": ["not implemented yet"], "info": [],
+                            "status": "not_implemented"})
+            continue
+        if rep.kind == "timeout":
+            error, status = _limit_text(f"`{ex}` on its {len(cases)} cases", spent, limit, ref,
+                                        limits.timeout_s, limits.relative_limit), "timeout"
+            stop = "not run: the exercise's time limit was reached"
+        elif rep.kind == "crash":
+            error, status = rep.error, "crash"
+            crashes += 1
+            if crashes > limits.max_restarts:
+                stop = f"not run: the Python process crashed {crashes} times"
+        elif rep.kind == "error":
+            error, status = rep.error, "error"
+        if error is not None:
+            fields = None
+        r = compare_case(case, fields, error, notes)
+        r.update(status=status, output=output if visible else "")
+        if status in ("timeout", "crash"):
+            problems.append(f"case {case['name'] if visible else '(hidden)'}: {error}")
+        results.append(r)
+    return {"results": results, "problems": problems, "not_implemented": not_implemented, "used": used,
+            "seconds": spent}
 
 
 # ---------------------------------------------------------------- image checks
@@ -393,57 +206,178 @@ def render_reference(check) -> np.ndarray:
     return to_uint8(render(scene, *check.size)[0])
 
 
-def run_image(cells: list[Cell], chapter: str, check, limits: Limits = LIMITS, bad_cells: dict | None = None) -> dict:
-    """Render the check's scene in a child with the learner's functions; compare here."""
-    from .compare import compare_images, to_uint8
-    exs = list(CHAPTERS[chapter].exercises)
-    good = _runnable(cells)
-    prelude: dict[str, list[str]] = {}
-    for e in exs:
-        m = EXERCISES[e].module
-        prelude[m] = sorted(set(prelude.get(m, ())) | set(EXERCISES[e].prelude))
-    task = {"mode": "image", "exercise": check.name, "exercises": exs, "module": EXERCISES[exs[0]].module,
-            "exercise_modules": {e: EXERCISES[e].module for e in exs}, "prelude": [], "prelude_by_module": prelude,
-            "blocked": _graded_modules(chapter), "solutions_dir": SOLUTIONS_DIR, "cells": good,
-            "cases": [], "scene": str(SCENES_DIR / check.scene), "settings": [list(kv) for kv in check.settings],
-            "size": list(check.size), "skip_cells": [k for k, c in enumerate(good) if c["index"] in (bad_cells or {})],
-            "limits": _child_limits(limits)}
-    res = {"name": check.name, "max_score": check.points, "score": 0.0, "fraction_ok": 0.0, "message": "", "diff": None,
-           "got": None}
-    taskdir = tempfile.mkdtemp(prefix=f"grade-image-{check.name}-")
+_copies = itertools.count()
+
+
+def _library_copy() -> str:
+    """A fresh copy of the ``solutions`` package under a name of its own, whose functions can be
+    swapped for one render without touching the package other threads use."""
+    name = f"_solutions_render_{next(_copies)}"
+    spec = importlib.util.spec_from_file_location(name, SOLUTIONS_DIR + "/__init__.py",
+                                                  submodule_search_locations=[SOLUTIONS_DIR])
+    mod = importlib.util.module_from_spec(spec)
+    sys.modules[name] = mod
+    spec.loader.exec_module(mod)
+    for f in sorted(os.listdir(SOLUTIONS_DIR)):
+        if f.endswith(".py") and f not in ("__init__.py", "__main__.py", "widgets.py"):
+            importlib.import_module(f"{name}.{f[:-3]}")
+    return name
+
+
+def _drop_copy(name: str) -> None:
+    for k in [k for k in sys.modules if k == name or k.startswith(name + ".")]:
+        del sys.modules[k]
+
+
+def _swap(pkg: str, name: str, new) -> None:
+    """Every use of exercise ``name`` in the copy ``pkg`` (module globals, default arguments) -> ``new``."""
+    mods = [m for k, m in sys.modules.items() if k.startswith(pkg + ".")]
+    old = getattr(sys.modules[f"{pkg}.{EXERCISES[name].module}"], name)
+    for m in mods:
+        for k, v in list(vars(m).items()):
+            if v is old:
+                setattr(m, k, new)
+            elif isinstance(v, types.FunctionType):
+                if v.__defaults__ and any(d is old for d in v.__defaults__):
+                    v.__defaults__ = tuple(new if d is old else d for d in v.__defaults__)
+                if v.__kwdefaults__ and any(d is old for d in v.__kwdefaults__.values()):
+                    v.__kwdefaults__ = {k2: new if d is old else d for k2, d in v.__kwdefaults__.items()}
+
+
+class _RenderStop(Exception):
+    """A learner function failed inside a render: the render stops with this message."""
+
+
+def _proxy(session: Session, ex: str, pkg: str, state: dict, bind: dict):
+    """A stand-in for exercise ``ex`` in the copy ``pkg`` that calls the learner's version."""
+    classes = {}
+    for m in ("bvh", "camera"):
+        mod = sys.modules[f"{pkg}.{m}"]
+        classes.update({n: getattr(mod, n) for n in ("BVH", "TraversalStats", "Camera") if hasattr(mod, n)})
+
+    def record(name, fields):
+        if name not in classes:
+            raise wire.WireError(f"returned a {name}")
+        return classes[name](**fields)
+
+    def call(*args, **kwargs):
+        left = state["deadline"] - time.monotonic()
+        if left <= 0:
+            raise _RenderStop("timeout")
+        state["calls"][ex] = state["calls"].get(ex, 0) + 1
+        rep = session.call(ex, list(args), kwargs, left, bind, records=record)
+        if rep.kind == "timeout":
+            raise _RenderStop("timeout")
+        if rep.kind != "ok":
+            state["error"] = (ex, rep.kind, rep.error or rep.kind)
+            raise _RenderStop(rep.kind)
+        return rep.value
+    call.__name__ = ex
+    return call
+
+
+def render_with(session: Session, chapter: str, check, learner: set[str], limit: float, solo: bool = False) -> dict:
+    """Render ``check`` with the course's pipeline on this side, the exercises in ``learner`` being
+    the learner's (called in the sandbox) and the rest the course's. ``solo``: the learner's
+    functions call the course's versions of the exercises they use. Returns ``{"image" | "error",
+    "calls", "seconds"}``."""
+    from .compare import to_uint8
+    pkg = _library_copy()
+    state = {"deadline": time.monotonic() + limit, "calls": {}, "error": None}
+    t0 = time.monotonic()
     try:
-        atomic_write(os.path.join(taskdir, "task.json"), json.dumps(task))
-        rc = _spawn(taskdir, limits.timeout_s + limits.cell_timeout_s * max(1, len(good)) + 3.0)
-        meta = _json(os.path.join(taskdir, "out_000.json"))
-        if meta is None:
-            res["message"] = f"the render {_exit_reason(rc)}"
-            return res
-        if meta.get("missing"):
-            res["message"] = "not rendered: " + ", ".join(f"`{m}`" for m in meta["missing"]) + " not defined"
-            return res
-        if meta["status"] != "ok":
-            res["message"] = ("not rendered: an exercise is not implemented yet" if meta["status"] == "not_implemented"
-                              else f"the render failed: {meta.get('error')}")
-            return res
-        try:
-            got = to_uint8(_load_npz(os.path.join(taskdir, "out_000.npz"))["image"])
-        except Exception as exc:  # noqa: BLE001
-            res["message"] = f"render result unreadable ({type(exc).__name__})"
-            return res
+        for ex in learner:
+            bind = {u: reference(u) for u in EXERCISES[ex].uses} if solo else {}
+            _swap(pkg, ex, _proxy(session, ex, pkg, state, bind))
+        scene = sys.modules[f"{pkg}.scene"].load_scene(str(SCENES_DIR / check.scene))
+        for k, v in check.settings:
+            setattr(scene.settings, k, v)
+        with np.errstate(all="ignore"):
+            image = to_uint8(sys.modules[f"{pkg}.render"].render(scene, *check.size)[0])
+        out = {"image": image}
+    except _RenderStop as exc:
+        if str(exc) == "timeout":
+            out = {"error": "timeout"}
+        else:
+            ex, kind, err = state["error"]
+            out = {"error": kind, "exercise": ex, "message": err}
+    except MemoryError:
+        out = {"error": "error", "message": "the render ran out of memory with your functions"}
+    except Exception as exc:  # noqa: BLE001 - what the learner's functions returned broke the pipeline
+        out = {"error": "error", "message": f"with what your functions returned, the render failed: "
+                                            f"{type(exc).__name__}: {str(exc)[:300]}"}
     finally:
-        _remove(taskdir)
+        _drop_copy(pkg)
+    out.update(calls=state["calls"], seconds=time.monotonic() - t0)
+    return out
+
+
+def image_limit(check, limits: Limits) -> tuple[float, float]:
+    ref = reference_seconds(f"image {check.name}", lambda: render_reference(check))
+    return max(limits.image_timeout_s, limits.image_relative_limit * ref), ref
+
+
+def run_image(session: Session, chapter: str, check, limits: Limits = LIMITS) -> dict:
+    """Render the check's scene with the learner's functions and compare it here. If it fails,
+    render once per exercise it involves, that one the learner's and the others the course's, to
+    name which broke it; each such exercise's share of the points is kept when its own render is right."""
+    from .compare import compare_images
     exp = reference_image(check)
-    cmp = compare_images(got, exp, check.tolerance)
-    if cmp.get("error"):
-        res["message"] = cmp["error"]
+    limit, ref = image_limit(check, limits)
+    mine = [e for e in CHAPTERS[chapter].exercises if e in session.defined]
+    res = {"name": check.name, "max_score": check.points, "score": 0.0, "fraction_ok": 0.0, "message": "",
+           "diff": None, "got": None, "broken": []}
+    missing = [e for e in CHAPTERS[chapter].exercises if e not in session.defined]
+    r = render_with(session, chapter, check, set(mine), limit)
+    if r.get("error") == "timeout":
+        res["message"] = "the render " + _limit_text("with your functions", r["seconds"], limit, ref,
+                                                     limits.image_timeout_s, limits.image_relative_limit)
         return res
-    f = cmp["fraction_ok"]
-    res.update(fraction_ok=f, diff=cmp["diff"], got=got, expected=exp)
-    res["score"] = check.points if f >= check.min_fraction_ok else 0.0
-    res["message"] = (f"{1 - f:.2%} of pixels differ by more than {check.tolerance} levels "
-                      f"(max difference {cmp['max_diff']}, PSNR {cmp['psnr']:.1f} dB; at most "
-                      f"{1 - check.min_fraction_ok:.1%} may differ)")
+    if r.get("error") == "not_implemented":
+        res["message"] = f"not rendered: `{r['exercise']}` is not implemented yet"
+        return res
+    if r.get("error") == "crash":
+        res["message"] = f"the render failed: `{r['exercise']}`: {r['message']}"
+        return res
+    cmp = compare_images(r["image"], exp, check.tolerance) if "image" in r else None
+    if cmp and not cmp.get("error") and cmp["fraction_ok"] >= check.min_fraction_ok:
+        res.update(score=check.points, fraction_ok=cmp["fraction_ok"], diff=cmp["diff"], got=r["image"], expected=exp)
+        res["message"] = _image_text(cmp, check) + (f" (not rendered with: {', '.join(missing)})" if missing else "")
+        return res
+    first = (f"`{r['exercise']}`: {r['message']}" if "exercise" in r else r.get("message")) if "image" not in r \
+        else (cmp["error"] if cmp.get("error") else _image_text(cmp, check))
+    if cmp and not cmp.get("error"):
+        res.update(fraction_ok=cmp["fraction_ok"], diff=cmp["diff"], got=r["image"], expected=exp)
+    # which exercise broke it: those the render called, and those they use
+    involved = [e for e in mine if e in r["calls"]]
+    involved += [u for e in list(involved) for u in EXERCISES[e].uses if u in mine and u not in involved]
+    good, bad = [], []
+    for e in involved:
+        s = render_with(session, chapter, check, {e}, limit, solo=True)
+        ok = "image" in s and (c := compare_images(s["image"], exp, check.tolerance)) and not c.get("error") \
+            and c["fraction_ok"] >= check.min_fraction_ok
+        (good if ok else bad).append(e)
+    res["broken"] = bad
+    if involved:
+        share = check.points / len(involved)
+        res["score"] = round(share * len(good), 4) if bad else round(check.points / 2, 4)
+    names = lambda es: ", ".join(f"`{e}`" for e in es)  # noqa: E731
+    if bad:
+        why = (f"with the course's versions of the others, the image goes wrong with your {names(bad)}"
+               + (f"; it is right with your {names(good)}" if good else ""))
+    elif involved:
+        why = ("each of your functions renders it right with the course's others, but not all of them together "
+               "(half the points)")
+    else:
+        why = ""
+    res["message"] = first + (f" — {why}" if why else "")
     return res
+
+
+def _image_text(cmp: dict, check) -> str:
+    f = cmp["fraction_ok"]
+    return (f"{1 - f:.2%} of pixels differ by more than {check.tolerance} levels (max difference {cmp['max_diff']}, "
+            f"PSNR {cmp['psnr']:.1f} dB; at most {1 - check.min_fraction_ok:.1%} may differ)")
 
 
 # ---------------------------------------------------------------- one submission
@@ -472,15 +406,27 @@ def _weighted(results: list[dict], cases: list[dict], pts: float) -> float:
     return pts * sum(r["score"] * c["weight"] for r, c in zip(results, cases)) / w if w else 0.0
 
 
+def isolation_problem(isolate: bool) -> str | None:
+    """Why learner code cannot be isolated here (``None`` if it can, or if ``isolate`` is off)."""
+    return sandbox.problem() if isolate else None
+
+
 def grade_submission(path: str | Path, chapter: str | None = None, hidden_seed: int | None = None,
-                     limits: Limits = LIMITS, exercises: list[str] | None = None, images: bool = True) -> dict:
-    """Grade one notebook or .py file; returns the report (see :func:`results_json`)."""
+                     limits: Limits = LIMITS, exercises: list[str] | None = None, images: bool = True,
+                     isolate: bool = True) -> dict:
+    """Grade one notebook or .py file; returns the report (see :func:`results_json`).
+
+    ``isolate=False`` runs learner code without the sandbox: for trusted work only."""
     path = Path(path)
     t0 = time.monotonic()
-    report = {"submission": str(path), "tests": [], "notes": [], "exercises": {}}
+    report = {"submission": str(path), "tests": [], "notes": [], "exercises": {}, "images": {}}
+    problem = isolation_problem(isolate)
+    if problem:
+        raise NoSandbox(problem)
     try:
-        cells, _meta = extract(path)
-        chapter = chapter_key(chapter) if chapter else detect_chapter(path, cells)
+        found, _meta = extract(path)
+        chapter = chapter_key(chapter) if chapter else detect_chapter(path, found)
+        cells = graded_cells(path, chapter)
     except (ValueError, OSError) as exc:
         chapter = chapter_key(chapter) if chapter else None
         report["notes"].append(str(exc))
@@ -492,14 +438,34 @@ def grade_submission(path: str | Path, chapter: str | None = None, hidden_seed: 
     for c in cells:
         if c.error:
             report["notes"].append(c.error)
-    bad_cells: dict = {}
-    for ex in exercises or CHAPTERS[chapter].exercises:
-        report["exercises"][ex] = grade_exercise(cells, ex, chapter, hidden_seed, limits, bad_cells)
-    report["images"] = {}
-    if images:
-        for check in CHAPTERS[chapter].images:
-            if (SCENES_DIR / check.scene).exists():
-                report["images"][check.name] = run_image(cells, chapter, check, limits, bad_cells)
+        if c.note:
+            report["notes"].append(c.note)
+    runnable = [{"name": c.name or c.label or "top-level code", "source": c.source} for c in cells if not c.error]
+    run_index = [i for i, c in enumerate(cells) if not c.error]
+    public = Session(runnable, chapter, limits, isolate)
+    hidden = Session(runnable, chapter, limits, isolate) if hidden_seed is not None else None
+    try:
+        for ex in exercises or CHAPTERS[chapter].exercises:
+            report["exercises"][ex] = grade_exercise(cells, ex, chapter, hidden_seed, limits, public, hidden)
+        if images and not exercises:
+            for check in CHAPTERS[chapter].images:
+                if (SCENES_DIR / check.scene).exists():
+                    try:
+                        public.ensure()
+                    except RuntimeError as exc:
+                        report["images"][check.name] = {"name": check.name, "max_score": check.points,
+                                                        "score": 0.0, "message": str(exc), "diff": None}
+                        continue
+                    report["images"][check.name] = run_image(public, chapter, check, limits)
+    finally:
+        public.close()
+        if hidden:
+            hidden.close()
+    failed = {runnable[k]["name"]: v for k, v in public.cell_errors.items() if cells[run_index[k]].name == ""}
+    for name, err in failed.items():
+        report["notes"].append(f"{name} failed: {err}")
+    if public.cell_output.strip():
+        report["notes"].append("output while running your cells:\n" + public.cell_output[:2000])
     parts = list(report["exercises"].values()) + list(report["images"].values())
     report["score"] = sum(e["score"] for e in parts)
     report["max_score"] = sum(e["max_score"] for e in parts)
@@ -508,59 +474,60 @@ def grade_submission(path: str | Path, chapter: str | None = None, hidden_seed: 
 
 
 def grade_exercise(cells: list[Cell], ex: str, chapter: str, hidden_seed: int | None, limits: Limits,
-                   bad_cells: dict | None = None) -> dict:
+                   public: Session, hidden: Session | None = None) -> dict:
     """Grade one exercise on its public (and, with a seed, hidden) cases: score, per-case results, feedback."""
-    public = C.public_cases(ex)
-    hidden = C.hidden_cases(ex, hidden_seed) if hidden_seed is not None else []
-    pub_pts, hid_pts = _points(chapter, ex, hidden)
+    pub_cases = C.public_cases(ex)
+    hid_cases = C.hidden_cases(ex, hidden_seed) if hidden_seed is not None and hidden is not None else []
+    pub_pts, hid_pts = _points(chapter, ex, hid_cases)
     mine = [c for c in cells if c.name == ex]
-    syntax = [c.error for c in mine if c.error]
     res = {"name": ex, "max_score": pub_pts + hid_pts, "score": 0.0, "public": [], "hidden_passed": 0,
-           "hidden_total": len(hidden), "feedback": [], "status": "graded"}
-    if not mine:
-        res.update(status="missing", feedback=[f"no exercise cell for `{ex}` was found (its first line must be "
-                                               f"`# EXERCISE: {ex}`)"])
+           "hidden_total": len(hid_cases), "feedback": [], "status": "graded"}
+    if mine and all(c.error for c in mine):
+        res.update(status="syntax", feedback=[mine[-1].error + " — fix it and run the cell; nothing else was graded for this exercise"])
         return res
-    if syntax and all(c.error for c in mine):
-        res.update(status="syntax", feedback=[syntax[-1] + " — fix it and run the cell; nothing else was graded for this exercise"])
+    try:
+        public.ensure()
+    except RuntimeError as exc:
+        res.update(status="crash", feedback=[str(exc)])
         return res
-    # Hidden cases run in a process of their own. Nothing learner code prints or raises there
-    # is shown, only which cases pass, so code that finds the hidden inputs (its own arguments,
-    # or anything in its process) has no way to put them into the feedback.
-    run = run_exercise(cells, ex, public, limits, bad_cells=bad_cells)
+    labels = {k: c["name"] for k, c in enumerate(public.cells)}
+    own = [labels[k] for k in public.cell_errors if labels.get(k) == ex]
+    if own:
+        res["feedback"].append(f"running the `{ex}` cell failed: " +
+                               next(v for k, v in public.cell_errors.items() if labels.get(k) == ex))
+    if ex not in public.defined:
+        if not mine:
+            res.update(status="missing", feedback=[f"no exercise cell for `{ex}` was found (its first line must be "
+                                                   f"`# EXERCISE: {ex}`)"])
+        else:
+            res.update(status="undefined")
+            res["feedback"].append(f"`{ex}` is not defined after running your cells")
+        return res
+    run = run_cases(public, ex, pub_cases, limits, visible=True)
+    if run["not_implemented"]:
+        res.update(status="not_implemented", score=0.0,
+                   feedback=[f"`{ex}`: not implemented yet (the cell still raises NotImplementedError)"])
+        return res
     hres = []
-    if hidden and run.defined and not run.not_implemented:
-        secret = run_exercise(cells, ex, hidden, limits, bad_cells=dict(bad_cells))  # its findings are not shown
-        hres = secret.case_results
-        if secret.problems:
-            run.problems.append("case (hidden): crashed or ran out of time")
-    pres = run.case_results
-    if run.cell_errors.get(ex):
-        res["feedback"].append(f"running the `{ex}` cell failed: {run.cell_errors[ex]}")
-    others = {k: v for k, v in run.cell_errors.items() if k != ex}
-    for k, v in others.items():
-        res["feedback"].append(f"note: the `{k or 'helper'}` cell failed: {v}")
-    if not run.defined:
-        res.update(status="undefined")
-        res["feedback"].append(f"`{ex}` is not defined after running the exercise cells")
-        return res
-    if run.not_implemented:
-        res.update(status="not_implemented", score=0.0)
-        res["feedback"] = [f"`{ex}`: not implemented yet (the cell still raises NotImplementedError)"]
-        return res
-    score = _weighted(pres, public, pub_pts) + (_weighted(hres, hidden, hid_pts) if hidden else 0.0)
+    if hid_cases:
+        # Hidden cases run in a process of their own: nothing learner code prints, raises or
+        # returns there is shown, only how many cases pass.
+        secret = run_cases(hidden, ex, hid_cases, limits, visible=False)
+        hres = secret["results"]
+        if secret["problems"]:
+            run["problems"].append("a hidden case crashed or ran out of time")
+    pres = run["results"]
+    score = _weighted(pres, pub_cases, pub_pts) + (_weighted(hres, hid_cases, hid_pts) if hid_cases else 0.0)
     res["score"] = round(score, 4)
     res["public"] = [{"name": c["name"], "score": r["score"], "ok": r["ok"], "messages": r["messages"],
-                      "hint": c["hint"], "info": r["info"], "output": r.get("output", "")} for c, r in zip(public, pres)]
+                      "hint": c["hint"], "info": r["info"], "output": r.get("output", "")} for c, r in zip(pub_cases, pres)]
     res["hidden_passed"] = sum(r["ok"] for r in hres)
-    res["problems"] = [p for p in run.problems if "(hidden)" not in p]
-    if any("(hidden)" in p for p in run.problems):
-        res["problems"].append("a hidden case crashed or ran out of time")
-    res["seconds"] = run.seconds
-    notes = sorted({n for r in pres for n in r.get("info", []) if "converted" in n})
-    res["feedback"] += notes
-    if run.cell_output.strip():
-        res["feedback"].append("output while defining the cells:\n" + run.cell_output[:2000])
+    res["problems"] = run["problems"]
+    res["seconds"] = run["seconds"]
+    if run["used"]:
+        res["feedback"].append(f"graded with the course's {', '.join(f'`{u}`' for u in sorted(run['used']))} "
+                               f"where your `{ex}` calls it, so a mistake there costs points in that exercise only")
+    res["feedback"] += sorted({n for r in pres for n in r.get("info", []) if "converted" in n})
     return res
 
 
@@ -645,43 +612,67 @@ def write_outputs(report: dict, out_dir: Path) -> None:
 
 # ---------------------------------------------------------------- batches
 
-def find_submissions(paths: list[str]) -> list[tuple[str, Path]]:
+def _refusal(p: Path, inside: Path | None) -> str:
+    """Why submission ``p`` is refused ('' if it is not): a symbolic link, or a file outside its folder."""
+    if p.is_symlink():
+        return f"{p.name} is a symbolic link: hand in the notebook itself"
+    if inside is not None and not (os.path.realpath(p) + os.sep).startswith(os.path.realpath(inside) + os.sep):
+        return f"{p.name} resolves outside the submission folder"
+    if not p.is_file():
+        return f"{p.name} is not a regular file"
+    return ""
+
+
+def _learner_files(folder: Path) -> list[Path]:
+    """Notebooks and .py files below a learner's folder, without following symbolic links to folders."""
+    out = []
+    for top, dirs, files in os.walk(folder, followlinks=False):
+        dirs[:] = sorted(d for d in dirs if d != ".ipynb_checkpoints" and not d.startswith("."))
+        out += [Path(top) / f for f in sorted(files) if f.endswith((".ipynb", ".py"))]
+    return out
+
+
+def find_submissions(paths: list[str], refused: dict | None = None) -> list[tuple[str, Path]]:
     """``(id, file)`` for every submission in ``paths`` (files, or folders of files or of per-learner folders).
 
     Ids name the output folders: made safe (no path separators, never ``.``, ``..`` or hidden) and
     unique (case-insensitively) against every other id and the batch's own files: each id keeps its
-    plain name if it is the first with it, later ones get ``-2``, ``-3``... skipping taken names."""
+    plain name if it is the first with it, later ones get ``-2``, ``-3``... skipping taken names.
+    Submissions that are symbolic links or resolve outside their folder are refused: their id
+    maps to the reason in ``refused`` (they keep a row in the gradebook)."""
     subs = []
     for p in map(Path, paths):
-        if p.is_dir():
+        if p.is_dir() and not p.is_symlink():
             for q in sorted(p.iterdir()):
                 if q.name.startswith("."):
                     continue
-                if q.is_file() and q.suffix in (".ipynb", ".py"):
-                    subs.append((q.stem, q))
-                elif q.is_dir():
-                    nbs = sorted(x for x in q.rglob("*") if x.suffix in (".ipynb", ".py") and ".ipynb_checkpoints" not in x.parts)
+                if q.suffix in (".ipynb", ".py") and (q.is_file() or q.is_symlink()):
+                    subs.append((q.stem, q, _refusal(q, p)))
+                elif q.is_dir() and not q.is_symlink():
+                    nbs = _learner_files(q)
                     if nbs:
                         nbp = [x for x in nbs if x.suffix == ".ipynb"] or nbs
-                        subs.append((q.name, nbp[0]))
+                        subs.append((q.name, nbp[0], _refusal(nbp[0], q)))
+                elif q.is_symlink():
+                    subs.append((q.name, q, f"{q.name} is a symbolic link: hand in the notebook itself"))
         elif p.suffix in (".ipynb", ".py"):
-            subs.append((p.stem, p))
+            subs.append((p.stem, p, _refusal(p, None)))
         else:
             raise SystemExit(f"{p}: not a notebook, .py file or folder")
     files, unique = set(), []
-    for sid, p in subs:   # the same file named twice (a folder and a file in it) is graded once
-        key = os.path.realpath(p)
+    for sid, p, why in subs:   # the same file named twice (a folder and a file in it) is graded once
+        key = str(p.absolute()) if why else os.path.realpath(p)
         if key not in files:
             files.add(key)
-            unique.append((_safe_id(sid), p))
+            unique.append((_safe_id(sid), p, why))
     taken = {n.casefold() for n in BATCH_FILES}
     ids: list[str | None] = []
-    for sid, _ in unique:
+    for sid, _, _ in unique:
         keep = sid.casefold() not in taken
         ids.append(sid if keep else None)
         taken.add(sid.casefold())
     out = []
-    for (sid, p), got in zip(unique, ids):
+    for (sid, p, why), got in zip(unique, ids):
         if got is None:
             n = 2
             while f"{sid}-{n}".casefold() in taken:
@@ -689,6 +680,8 @@ def find_submissions(paths: list[str]) -> list[tuple[str, Path]]:
             got = f"{sid}-{n}"
             taken.add(got.casefold())
         out.append((got, p))
+        if why and refused is not None:
+            refused[got] = why
     return out
 
 
@@ -715,13 +708,13 @@ def _case_version() -> str:
 
 
 def _fingerprint(p: Path, chapter: str | None, hidden_seed: int | None, limits: Limits, images: bool,
-                 case_version: str) -> str:
+                 case_version: str, isolate: bool = True) -> str:
     """What a submission's results depend on; a resumed batch grades again when it changes."""
     import dataclasses
     import hashlib
     data = {"file": p.name, "sha256": hashlib.sha256(p.read_bytes()).hexdigest(), "hidden_seed": hidden_seed,
             "chapter": chapter_key(chapter) if chapter else None, "limits": dataclasses.asdict(limits),
-            "images": bool(images), "cases": case_version}
+            "images": bool(images), "cases": case_version, "isolate": bool(isolate)}
     return hashlib.sha256(json.dumps(data, sort_keys=True, default=str).encode()).hexdigest()
 
 
@@ -804,14 +797,28 @@ class Progress:
             self.stream.flush()
 
 
+def _json(path: str):
+    """A JSON file the grader wrote itself (``None`` if missing or unreadable)."""
+    try:
+        with open(path) as f:
+            return json.load(f)
+    except (OSError, ValueError):
+        return None
+
+
 def grade_batch(paths: list[str], out: str, chapter: str | None = None, jobs: int = 1,
                 hidden_seed: int | None = None, limits: Limits = LIMITS, regrade: bool = False,
-                progress: bool = True, images: bool = True) -> list[dict]:
+                progress: bool = True, images: bool = True, isolate: bool = True) -> list[dict]:
     """Grade every submission in ``paths`` into ``out``; returns one gradebook row each.
 
     Resumes unless ``regrade``: a submission with a ``results.json`` is not graded again if its
-    fingerprint (file, hidden seed, chapter, limits, images, case set) is the one it was graded with."""
-    subs = find_submissions(paths)
+    fingerprint (file, hidden seed, chapter, limits, images, case set) is the one it was graded with.
+    Raises :class:`NoSandbox` if learner code cannot be isolated here and ``isolate`` is on."""
+    problem = isolation_problem(isolate)
+    if problem:
+        raise NoSandbox(problem)
+    refused: dict[str, str] = {}
+    subs = find_submissions(paths, refused)
     out_dir = Path(out)
     single = len(subs) == 1 and not Path(paths[0]).is_dir()
     prog = Progress(len(subs), sys.stderr if progress else io.StringIO())
@@ -828,8 +835,14 @@ def grade_batch(paths: list[str], out: str, chapter: str | None = None, jobs: in
         sid, p = item
         d = out_dir if single else out_dir / sid
         done = d / "results.json"
+        if sid in refused:
+            rep = {"submission": str(p), "chapter": None, "notes": [f"not graded: {refused[sid]}"], "exercises": {},
+                   "images": {}, "score": 0.0, "max_score": 0.0}
+            write_outputs(rep, d)
+            prog.step(f"refused: {sid}")
+            return {"id": sid, "path": str(p), "score": 0.0, "max_score": 0.0, "status": f"refused: {refused[sid]}"}
         try:
-            fp = _fingerprint(p, chapter, hidden_seed, limits, images, version)
+            fp = _fingerprint(p, chapter, hidden_seed, limits, images, version, isolate)
         except (OSError, ValueError):
             fp = None
         old = state.get(sid) if isinstance(state.get(sid), dict) else {}
@@ -838,16 +851,15 @@ def grade_batch(paths: list[str], out: str, chapter: str | None = None, jobs: in
             return {"id": sid, "path": str(p), **_summary_from(done, old)}
         changed = done.exists() and not regrade
         try:
-            rep = grade_submission(p, chapter, hidden_seed, limits, images=images)
+            rep = grade_submission(p, chapter, hidden_seed, limits, images=images, isolate=isolate)
             if done.exists():   # no stale diff images from an earlier grading
                 for f in d.glob("image_*.png"):
                     if f.stem.rsplit("_", 1)[-1] in ("got", "expected", "diff"):
                         f.unlink()
             write_outputs(rep, d)
-            row = {"id": sid, "path": str(p), "chapter": rep.get("chapter"), "score": rep.get("score", 0.0),
-                   "max_score": rep.get("max_score", 0.0), "status": batch_status(rep),
-                   "seconds": round(rep.get("seconds", 0.0), 2),
-                   **{k: round(v["score"], 3) for k, v in rep["exercises"].items()}}
+            row = {"id": sid, "path": str(p), "status": batch_status(rep), "seconds": round(rep.get("seconds", 0.0), 2),
+                   **_summary_from(done)}
+            row["status"] = batch_status(rep)
             if fp is not None:
                 with state_lock:
                     state[sid] = {"fingerprint": fp, "status": row["status"], "seconds": row["seconds"]}
@@ -868,19 +880,22 @@ def grade_batch(paths: list[str], out: str, chapter: str | None = None, jobs: in
 def _summary_from(path: Path, state: dict | None = None) -> dict:
     """A gradebook row from a ``results.json`` (and the status it was graded with, from ``state``)."""
     r = _json(str(path)) or {}
-    status = (state or {}).get("status") or "ok"
     row = {"score": r.get("score", 0.0), "max_score": r.get("max_score", 0.0),
-           "status": _short(status, 199 - len(" (resumed)")) + " (resumed)",
-           "chapter": (r.get("extra_data") or {}).get("chapter"), "seconds": (state or {}).get("seconds")}
+           "chapter": (r.get("extra_data") or {}).get("chapter")}
+    if state is not None:
+        row.update(status=_short(state.get("status") or "ok", 199 - len(" (resumed)")) + " (resumed)",
+                   seconds=state.get("seconds"))
     for t in r.get("tests", []):
         row[t["name"].split(": ", 1)[-1]] = t["score"]
     return row
 
 
 def write_gradebook(rows: list[dict], path: Path) -> None:
-    """One CSV row per submission: totals and the score of every exercise."""
+    """One CSV row per submission: totals, and the score of every exercise and image check (as
+    rounded in ``results.json``, so a resumed row reads the same as a fresh one)."""
     fixed = ["id", "path", "chapter", "score", "max_score", "status", "seconds"]
-    extra = [e for e in EXERCISES if any(e in r for r in rows)]
+    images = [f"image {c.name}" for ch in CHAPTERS.values() for c in ch.images]
+    extra = [e for e in list(EXERCISES) + images if any(e in r for r in rows)]
     buf = io.StringIO()
     w = csv.DictWriter(buf, fieldnames=fixed + extra, extrasaction="ignore")
     w.writeheader()
