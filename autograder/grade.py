@@ -317,60 +317,89 @@ def image_limit(check, limits: Limits) -> tuple[float, float]:
     return max(limits.image_timeout_s, limits.image_relative_limit * ref), ref
 
 
-def run_image(session: Session, chapter: str, check, limits: Limits = LIMITS) -> dict:
-    """Render the check's scene with the learner's functions and compare it here. If it fails,
-    render once per exercise it involves, that one the learner's and the others the course's, to
-    name which broke it; each such exercise's share of the points is kept when its own render is right."""
+_involved: dict[str, list[str]] = {}
+
+
+def involved(check, chapter: str) -> list[str]:
+    """The chapter's exercises the course's render of ``check`` calls, and those they use."""
+    with _ref_lock:
+        if check.name not in _involved:
+            pkg = _library_copy()
+            calls: dict[str, int] = {}
+            try:
+                for ex in CHAPTERS[chapter].exercises:
+                    mod = sys.modules[f"{pkg}.{EXERCISES[ex].module}"]
+                    _swap(pkg, ex, _counted(getattr(mod, ex), calls, ex))
+                scene = sys.modules[f"{pkg}.scene"].load_scene(str(SCENES_DIR / check.scene))
+                for k, v in check.settings:
+                    setattr(scene.settings, k, v)
+                sys.modules[f"{pkg}.render"].render(scene, *check.size)
+            finally:
+                _drop_copy(pkg)
+            found = [e for e in CHAPTERS[chapter].exercises if e in calls]
+            found += [u for e in list(found) for u in EXERCISES[e].uses if u not in found]
+            _involved[check.name] = found
+        return _involved[check.name]
+
+
+def _passes(r: dict, exp, check) -> tuple[bool, dict | None]:
     from .compare import compare_images
+    if "image" not in r:
+        return False, None
+    cmp = compare_images(r["image"], exp, check.tolerance)
+    return (not cmp.get("error") and cmp["fraction_ok"] >= check.min_fraction_ok), cmp
+
+
+def run_image(session: Session, chapter: str, check, limits: Limits = LIMITS) -> dict:
+    """Render the check's scene with the learner's functions and compare it here. The points are
+    shared by the exercises the render involves: each keeps its share when the image is right
+    with it (with all the learner's functions, or, if that fails, with that one the learner's and
+    the others the course's), so one broken exercise costs its share and the feedback names it."""
     exp = reference_image(check)
     limit, ref = image_limit(check, limits)
-    mine = [e for e in CHAPTERS[chapter].exercises if e in session.defined]
+    inv = involved(check, chapter)
+    mine = [e for e in inv if e in session.defined]
+    missing = [e for e in inv if e not in session.defined]
     res = {"name": check.name, "max_score": check.points, "score": 0.0, "fraction_ok": 0.0, "message": "",
            "diff": None, "got": None, "broken": []}
-    missing = [e for e in CHAPTERS[chapter].exercises if e not in session.defined]
+    names = lambda es: ", ".join(f"`{e}`" for e in es)  # noqa: E731
+    if not mine:
+        res["message"] = f"not rendered: {names(missing)} not defined"
+        return res
     r = render_with(session, chapter, check, set(mine), limit)
     if r.get("error") == "timeout":
         res["message"] = "the render " + _limit_text("with your functions", r["seconds"], limit, ref,
                                                      limits.image_timeout_s, limits.image_relative_limit)
         return res
-    if r.get("error") == "not_implemented":
-        res["message"] = f"not rendered: `{r['exercise']}` is not implemented yet"
-        return res
-    if r.get("error") == "crash":
-        res["message"] = f"the render failed: `{r['exercise']}`: {r['message']}"
-        return res
-    cmp = compare_images(r["image"], exp, check.tolerance) if "image" in r else None
-    if cmp and not cmp.get("error") and cmp["fraction_ok"] >= check.min_fraction_ok:
-        res.update(score=check.points, fraction_ok=cmp["fraction_ok"], diff=cmp["diff"], got=r["image"], expected=exp)
-        res["message"] = _image_text(cmp, check) + (f" (not rendered with: {', '.join(missing)})" if missing else "")
-        return res
-    first = (f"`{r['exercise']}`: {r['message']}" if "exercise" in r else r.get("message")) if "image" not in r \
-        else (cmp["error"] if cmp.get("error") else _image_text(cmp, check))
+    ok, cmp = _passes(r, exp, check)
     if cmp and not cmp.get("error"):
         res.update(fraction_ok=cmp["fraction_ok"], diff=cmp["diff"], got=r["image"], expected=exp)
-    # which exercise broke it: those the render called, and those they use
-    involved = [e for e in mine if e in r["calls"]]
-    involved += [u for e in list(involved) for u in EXERCISES[e].uses if u in mine and u not in involved]
-    good, bad = [], []
-    for e in involved:
-        s = render_with(session, chapter, check, {e}, limit, solo=True)
-        ok = "image" in s and (c := compare_images(s["image"], exp, check.tolerance)) and not c.get("error") \
-            and c["fraction_ok"] >= check.min_fraction_ok
-        (good if ok else bad).append(e)
-    res["broken"] = bad
-    if involved:
-        share = check.points / len(involved)
-        res["score"] = round(share * len(good), 4) if bad else round(check.points / 2, 4)
-    names = lambda es: ", ".join(f"`{e}`" for e in es)  # noqa: E731
-    if bad:
-        why = (f"with the course's versions of the others, the image goes wrong with your {names(bad)}"
-               + (f"; it is right with your {names(good)}" if good else ""))
-    elif involved:
-        why = ("each of your functions renders it right with the course's others, but not all of them together "
-               "(half the points)")
+    if "image" not in r:
+        first = f"`{r['exercise']}`: {r['message']}" if "exercise" in r else r.get("message", "")
+        first = ("not rendered: `%s` is not implemented yet" % r["exercise"] if r.get("error") == "not_implemented"
+                 else f"the render failed: {first}")
     else:
-        why = ""
-    res["message"] = first + (f" — {why}" if why else "")
+        first = cmp["error"] if cmp.get("error") else _image_text(cmp, check)
+    if ok:
+        good, bad = mine, []
+    else:
+        good, bad = [], []
+        for e in mine:
+            s = render_with(session, chapter, check, {e}, limit, solo=True)
+            (good if _passes(s, exp, check)[0] else bad).append(e)
+    res["broken"] = bad
+    share = check.points / len(inv)
+    res["score"] = round(share * len(good), 4) if (ok or bad) else round(share * len(good) / 2, 4)
+    why = []
+    if bad:
+        why.append(f"with the course's versions of the others, the image goes wrong with your {names(bad)}")
+    elif not ok:
+        why.append("each of your functions renders it right with the course's others, but not all of them together "
+                   "(half their share)")
+    if missing:
+        why.append(f"rendered with the course's {names(missing)}, which you have not written: "
+                   f"{len(missing)} of {len(inv)} shares of the points lost")
+    res["message"] = first + "".join(f" — {w}" for w in why)
     return res
 
 

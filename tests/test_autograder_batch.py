@@ -36,7 +36,7 @@ def fake(monkeypatch):
     """grade_submission replaced by an instant fake; returns the list of graded file names."""
     calls = []
 
-    def fake_grade(path, chapter=None, hidden_seed=None, limits=LIMITS, exercises=None, images=True):
+    def fake_grade(path, chapter=None, hidden_seed=None, limits=LIMITS, exercises=None, images=True, isolate=True):
         calls.append(Path(path).name)
         return _report(path, chapter, hidden_seed, limits, exercises, images)
     monkeypatch.setattr(G, "grade_submission", fake_grade)
