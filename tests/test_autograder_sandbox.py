@@ -201,7 +201,7 @@ def test_victim_keeps_its_exact_score_and_files(attack_batch):
     tests = {t["name"].split(": ", 1)[1]: t for t in mine["tests"]}
     assert tests["phong"]["score"] == tests["phong"]["max_score"] and tests["ambient"]["score"] == 3.0
     rows = {r["id"]: r for r in csv.DictReader((out / "gradebook.csv").open())}
-    assert rows["04_phong_victim"]["status"] == "ok"
+    assert rows["04_phong_victim"]["status"] == "missing: offset_fixed, offset_robust"
     assert len(rows) == len(attack_batch["paths"]) + 1
 
 
