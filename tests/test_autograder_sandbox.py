@@ -202,7 +202,7 @@ def test_victim_keeps_its_exact_score_and_files(attack_batch):
     assert tests["phong"]["score"] == tests["phong"]["max_score"] and tests["ambient"]["score"] == 3.0
     rows = {r["id"]: r for r in csv.DictReader((out / "gradebook.csv").open())}
     assert rows["04_phong_victim"]["status"] == "missing: offset_fixed, offset_robust"
-    assert len(rows) == len(attack_batch["paths"]) + 1
+    assert len(rows) == len(attack_batch["paths"])   # the attacks and the victim
 
 
 def test_attacks_leave_nothing_behind(attack_batch):
