@@ -491,6 +491,7 @@ def grade_submission(path: str | Path, chapter: str | None = None, hidden_seed: 
         if hidden:
             hidden.close()
     failed = {runnable[k]["name"]: v for k, v in public.cell_errors.items() if cells[run_index[k]].name == ""}
+    report["failed_cells"] = list(failed)
     for name, err in failed.items():
         report["notes"].append(f"{name} failed: {err}")
     if public.cell_output.strip():
@@ -796,6 +797,8 @@ def batch_status(report: dict) -> str:
             kinds.discard("not_run")   # what a timeout or crash left over
         for k in kinds:
             found.setdefault(k, []).append(name)
+    for label in report.get("failed_cells", []):
+        found.setdefault("cell_error", []).append(label.split(" (")[0])
     for name, im in report.get("images", {}).items():
         msg = im.get("message", "")
         k = _problem_kind(msg) if msg.startswith("the render ") else None
