@@ -78,12 +78,14 @@ def stage(chapter: str) -> str:
             atexit.register(shutil.rmtree, _stage_root[0], True)
         d = Path(_stage_root[0]) / chapter / "lib"
         (d / "solutions").mkdir(parents=True)
+        (d / "agworker").mkdir()
+        (d / "agworker" / "__init__.py").write_text('"""The grading worker, as staged for the sandbox."""\n')
         for f in ("worker.py", "wire.py"):
-            shutil.copyfile(HERE / f, d / f)
+            shutil.copyfile(HERE / f, d / "agworker" / f)
         (d / "solutions" / "__init__.py").write_text('"""The course library modules available while grading."""\n')
         for m in library_modules(chapter):
             shutil.copyfile(SOLUTIONS / f"{m}.py", d / "solutions" / f"{m}.py")
-        for p in [d.parent, d, d / "solutions", *d.rglob("*")]:
+        for p in [d.parent, d, *d.rglob("*")]:
             os.chmod(p, 0o755 if p.is_dir() else 0o644)
         _stages[chapter] = str(d)
         return str(d)
@@ -147,7 +149,7 @@ class Session:
 
     def _command(self, stage_dir: str) -> list[str]:
         return [sys.executable, "-I", "-B", "-c",
-                f"import sys; sys.path.insert(0, {stage_dir!r}); import worker; worker.main()"]
+                f"import sys; sys.path.insert(0, {stage_dir!r}); from agworker import worker; worker.main()"]
 
     def _start(self) -> None:
         lim = self.limits

@@ -1,7 +1,7 @@
 """The learner's side of grading: run a submission's cells, then answer calls of its functions.
 
-Runs inside the sandbox (:mod:`autograder.sandbox`) from the folder the grader staged, with
-numpy, :mod:`wire` and the library modules learner code may use. It reads framed messages on
+Runs inside the sandbox (:mod:`autograder.sandbox`) from the folder the grader staged (this
+module and :mod:`wire` as the package ``agworker``, and the library modules learner code may use). It reads framed messages on
 stdin and answers on the descriptor stdout had; stdout and stderr themselves go to /dev/null
 (what learner code prints through Python is captured per cell and per call). Messages::
 
@@ -111,8 +111,9 @@ def main() -> None:
     os.dup2(null, 1)
     os.dup2(null, 2)
     import numpy as np
-    import wire
     from solutions import validate, vec
+
+    from . import wire
 
     init = wire.receive(IN)
     _limits(init["limits"])
