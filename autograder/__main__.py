@@ -33,7 +33,12 @@ def main(argv=None) -> int:
     r.add_argument("--out", default=None)
     c = sub.add_parser("cases", help="build / count the public cases")
     c.add_argument("rest", nargs=argparse.REMAINDER)
+    gs = sub.add_parser("gradescope", help="build a Gradescope autograder.zip, or run it (inside the container)")
+    gs.add_argument("rest", nargs=argparse.REMAINDER)
     a = p.parse_args(argv)
+    if a.cmd == "gradescope":
+        from .gradescope import main as gradescope_main
+        return gradescope_main(a.rest)
     if a.cmd == "cases":
         from .cases import main as cases_main
         return cases_main(a.rest)

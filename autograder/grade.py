@@ -435,17 +435,23 @@ def _weighted(results: list[dict], cases: list[dict], pts: float) -> float:
     return pts * sum(r["score"] * c["weight"] for r, c in zip(results, cases)) / w if w else 0.0
 
 
-def isolation_problem(isolate: bool) -> str | None:
-    """Why learner code cannot be isolated here (``None`` if it can, or if ``isolate`` is off)."""
-    return sandbox.problem() if isolate else None
+def isolation_mode(isolate: bool | str) -> str:
+    """``True`` -> the full sandbox, ``False`` -> none, or a mode of :data:`autograder.sandbox.MODES`."""
+    return "namespaces" if isolate is True else "none" if isolate is False else isolate
+
+
+def isolation_problem(isolate: bool | str) -> str | None:
+    """Why learner code cannot be isolated here (``None`` if it can, or if isolation is off)."""
+    return sandbox.problem_for(isolation_mode(isolate))
 
 
 def grade_submission(path: str | Path, chapter: str | None = None, hidden_seed: int | None = None,
                      limits: Limits = LIMITS, exercises: list[str] | None = None, images: bool = True,
-                     isolate: bool = True) -> dict:
+                     isolate: bool | str = True) -> dict:
     """Grade one notebook or .py file; returns the report (see :func:`results_json`).
 
-    ``isolate=False`` runs learner code without the sandbox: for trusted work only."""
+    ``isolate``: see :func:`isolation_mode`; ``False`` runs learner code without the sandbox, for
+    trusted work only."""
     path = Path(path)
     t0 = time.monotonic()
     report = {"submission": str(path), "tests": [], "notes": [], "exercises": {}, "images": {}}
@@ -471,11 +477,12 @@ def grade_submission(path: str | Path, chapter: str | None = None, hidden_seed: 
             report["notes"].append(c.note)
     runnable = [{"name": c.name or c.label or "top-level code", "source": c.source} for c in cells if not c.error]
     run_index = [i for i, c in enumerate(cells) if not c.error]
-    public = Session(runnable, chapter, limits, isolate)
-    hidden = Session(runnable, chapter, limits, isolate) if hidden_seed is not None else None
+    mode = isolation_mode(isolate)
+    public = Session(runnable, chapter, limits, mode)
+    hidden = Session(runnable, chapter, limits, mode) if hidden_seed is not None else None
     try:
         for ex in exercises or CHAPTERS[chapter].exercises:
-            report["exercises"][ex] = grade_exercise(cells, ex, chapter, hidden_seed, limits, public, hidden)
+            report["exercises"][ex] = grade_public(cells, ex, chapter, hidden_seed, limits, public, hidden is not None)
         if images and not exercises:
             for check in CHAPTERS[chapter].images:
                 if (SCENES_DIR / check.scene).exists():
@@ -486,6 +493,9 @@ def grade_submission(path: str | Path, chapter: str | None = None, hidden_seed: 
                                                         "score": 0.0, "message": str(exc), "diff": None}
                         continue
                     report["images"][check.name] = run_image(public, chapter, check, limits)
+        public.close()   # before any hidden run starts
+        for ex, res in report["exercises"].items():
+            finish_exercise(res, hidden, limits)
     finally:
         public.close()
         if hidden:
@@ -506,8 +516,17 @@ def grade_submission(path: str | Path, chapter: str | None = None, hidden_seed: 
 def grade_exercise(cells: list[Cell], ex: str, chapter: str, hidden_seed: int | None, limits: Limits,
                    public: Session, hidden: Session | None = None) -> dict:
     """Grade one exercise on its public (and, with a seed, hidden) cases: score, per-case results, feedback."""
+    return finish_exercise(grade_public(cells, ex, chapter, hidden_seed, limits, public, hidden is not None),
+                           hidden, limits)
+
+
+def grade_public(cells: list[Cell], ex: str, chapter: str, hidden_seed: int | None, limits: Limits,
+                 public: Session, with_hidden: bool = True) -> dict:
+    """The public half of :func:`grade_exercise`; :func:`finish_exercise` runs the hidden cases.
+    The two halves are apart so that no public run follows a hidden one: learner code in a
+    hidden run has nobody to pass what it saw to."""
     pub_cases = C.public_cases(ex)
-    hid_cases = C.hidden_cases(ex, hidden_seed) if hidden_seed is not None and hidden is not None else []
+    hid_cases = C.hidden_cases(ex, hidden_seed) if hidden_seed is not None and with_hidden else []
     pub_pts, hid_pts = _points(chapter, ex, hid_cases)
     mine = [c for c in cells if c.name == ex]
     res = {"name": ex, "max_score": pub_pts + hid_pts, "score": 0.0, "public": [], "hidden_passed": 0,
@@ -538,26 +557,33 @@ def grade_exercise(cells: list[Cell], ex: str, chapter: str, hidden_seed: int | 
         res.update(status="not_implemented", score=0.0,
                    feedback=[f"`{ex}`: not implemented yet (the cell still raises NotImplementedError)"])
         return res
-    hres = []
-    if hid_cases:
-        # Hidden cases run in a process of their own: nothing learner code prints, raises or
-        # returns there is shown, only how many cases pass.
-        secret = run_cases(hidden, ex, hid_cases, limits, visible=False)
-        hres = secret["results"]
-        if secret["problems"]:
-            run["problems"].append("a hidden case crashed or ran out of time")
     pres = run["results"]
-    score = _weighted(pres, pub_cases, pub_pts) + (_weighted(hres, hid_cases, hid_pts) if hid_cases else 0.0)
-    res["score"] = round(score, 4)
+    res["score"] = round(_weighted(pres, pub_cases, pub_pts), 4)
     res["public"] = [{"name": c["name"], "score": r["score"], "ok": r["ok"], "messages": r["messages"],
                       "hint": c["hint"], "info": r["info"], "output": r.get("output", "")} for c, r in zip(pub_cases, pres)]
-    res["hidden_passed"] = sum(r["ok"] for r in hres)
     res["problems"] = run["problems"]
     res["seconds"] = run["seconds"]
     if run["used"]:
         res["feedback"].append(f"graded with the course's {', '.join(f'`{u}`' for u in sorted(run['used']))} "
                                f"where your `{ex}` calls it, so a mistake there costs points in that exercise only")
     res["feedback"] += sorted({n for r in pres for n in r.get("info", []) if "converted" in n})
+    if hid_cases:
+        res["_hidden"] = (hid_cases, hid_pts)
+    return res
+
+
+def finish_exercise(res: dict, hidden: Session | None, limits: Limits) -> dict:
+    """Run the hidden cases of an exercise graded by :func:`grade_public` in ``hidden``, a process of
+    their own: nothing learner code prints, raises or returns there is shown, only how many pass."""
+    pending = res.pop("_hidden", None)
+    if pending is None or hidden is None:
+        return res
+    hid_cases, hid_pts = pending
+    secret = run_cases(hidden, res["name"], hid_cases, limits, visible=False)
+    res["score"] = round(res["score"] + _weighted(secret["results"], hid_cases, hid_pts), 4)
+    res["hidden_passed"] = sum(r["ok"] for r in secret["results"])
+    if secret["problems"]:
+        res["problems"].append("a hidden case crashed or ran out of time")
     return res
 
 
@@ -738,13 +764,13 @@ def _case_version() -> str:
 
 
 def _fingerprint(p: Path, chapter: str | None, hidden_seed: int | None, limits: Limits, images: bool,
-                 case_version: str, isolate: bool = True) -> str:
+                 case_version: str, isolate: bool | str = True) -> str:
     """What a submission's results depend on; a resumed batch grades again when it changes."""
     import dataclasses
     import hashlib
     data = {"file": p.name, "sha256": hashlib.sha256(p.read_bytes()).hexdigest(), "hidden_seed": hidden_seed,
             "chapter": chapter_key(chapter) if chapter else None, "limits": dataclasses.asdict(limits),
-            "images": bool(images), "cases": case_version, "isolate": bool(isolate)}
+            "images": bool(images), "cases": case_version, "isolate": isolation_mode(isolate)}
     return hashlib.sha256(json.dumps(data, sort_keys=True, default=str).encode()).hexdigest()
 
 
@@ -840,7 +866,7 @@ def _json(path: str):
 
 def grade_batch(paths: list[str], out: str, chapter: str | None = None, jobs: int = 1,
                 hidden_seed: int | None = None, limits: Limits = LIMITS, regrade: bool = False,
-                progress: bool = True, images: bool = True, isolate: bool = True) -> list[dict]:
+                progress: bool = True, images: bool = True, isolate: bool | str = True) -> list[dict]:
     """Grade every submission in ``paths`` into ``out``; returns one gradebook row each.
 
     Resumes unless ``regrade``: a submission with a ``results.json`` is not graded again if its

@@ -192,6 +192,8 @@ def bwrap_args(stage: str, tmp_bytes: int, uid: int, hide: list[str], env: dict[
          "--die-with-parent", "--new-session", "--hostname", "sandbox", "--clearenv"]
     for k, v in env.items():
         a += ["--setenv", k, v]
+    # the working folder first: a Python installation under /tmp is mounted on top of it
+    a += ["--perms", "1777", "--size", str(int(tmp_bytes)), "--tmpfs", "/tmp"]
     a += ["--ro-bind", "/usr", "/usr"]
     for d in ("/bin", "/sbin", "/lib", "/lib32", "/lib64", "/libx32"):
         if os.path.islink(d):
@@ -209,18 +211,53 @@ def bwrap_args(stage: str, tmp_bytes: int, uid: int, hide: list[str], env: dict[
         a += ["--ro-bind", p, p]
     for h in _masked(mounted, hide):
         a += ["--tmpfs", h]
-    a += ["--ro-bind", stage, STAGE_MOUNT, "--proc", "/proc", "--dev", "/dev",
-          "--perms", "1777", "--size", str(int(tmp_bytes)), "--tmpfs", "/tmp", "--chdir", "/tmp"]
+    a += ["--ro-bind", stage, STAGE_MOUNT, "--proc", "/proc", "--dev", "/dev", "--chdir", "/tmp"]
     a += ["setpriv", f"--reuid={uid}", f"--regid={uid}", "--clear-groups", "--inh-caps=-all",
           "--bounding-set=-all", "--no-new-privs", "--"]
     return a
 
 
+def _kill_uid(uid: int) -> None:
+    """SIGKILL every process of ``uid`` (the uid mode has no pid namespace to end them)."""
+    for _ in range(20):
+        found = False
+        for d in Path("/proc").iterdir():
+            if d.name.isdigit():
+                try:
+                    if d.stat().st_uid == uid:
+                        os.kill(int(d.name), signal.SIGKILL)
+                        found = True
+                except OSError:
+                    pass
+        if not found:
+            return
+        time.sleep(0.02)
+
+
+def _remove_owned(uid: int, folders=("/tmp", "/var/tmp", "/dev/shm")) -> None:
+    """Delete what ``uid`` left in the shared temporary folders (uid mode)."""
+    for top in folders:
+        try:
+            entries = list(os.scandir(top))
+        except OSError:
+            continue
+        for e in entries:
+            try:
+                if e.stat(follow_symlinks=False).st_uid == uid:
+                    if e.is_dir(follow_symlinks=False):
+                        shutil.rmtree(e.path, ignore_errors=True)
+                    else:
+                        os.unlink(e.path)
+            except OSError:
+                pass
+
+
 class Sandboxed:
     """A running sandboxed process: ``proc`` (its pipes), ``cgroup``; :meth:`close` ends it all."""
 
-    def __init__(self, proc: subprocess.Popen, cgroup: Cgroup | None, slot: int | None):
-        self.proc, self.cgroup, self.slot = proc, cgroup, slot
+    def __init__(self, proc: subprocess.Popen, cgroup: Cgroup | None, slot: int | None,
+                 uid: int | None = None, work: str | None = None):
+        self.proc, self.cgroup, self.slot, self.uid, self.work = proc, cgroup, slot, uid, work
 
     def out_of_memory(self) -> bool:
         return bool(self.cgroup and self.cgroup.out_of_memory())
@@ -241,17 +278,34 @@ class Sandboxed:
             pass
         if self.cgroup:
             self.cgroup.remove()
+        if self.uid is not None:   # uid mode: no namespace ends its processes or takes its files away
+            _kill_uid(self.uid)
+            if self.work:
+                shutil.rmtree(self.work, ignore_errors=True)
+            _remove_owned(self.uid)
+            self.uid = None
         if self.slot is not None:
             _free_slot(self.slot)
             self.slot = None
 
 
+MODES = ("namespaces", "uid", "none")
+
+
 def start(command, stage: str, memory_bytes: int, tmp_bytes: int, max_tasks: int,
-          env: dict[str, str], hide: list[str], isolate: bool = True) -> Sandboxed:
+          env: dict[str, str], hide: list[str], mode: str = "namespaces") -> Sandboxed:
     """Start ``command(stage_path)`` (the argv, given where the staged folder is as the process
-    sees it) with pipes on its stdin and stdout; stderr is discarded. ``isolate=False`` runs it
-    as a plain child (trusted work only: it then has the grader's permissions)."""
-    if not isolate:
+    sees it) with pipes on its stdin and stdout; stderr is discarded.
+
+    ``mode``: ``"namespaces"`` (the full sandbox), ``"uid"`` (only setpriv and, where there are
+    some, cgroups: for a container of its own per submission, such as Gradescope's, where
+    namespaces are not available; the grader's files must be unreadable to other users there),
+    ``"none"`` (a plain child: trusted work only, with the grader's permissions)."""
+    if mode not in MODES:
+        raise ValueError(f"unknown isolation mode {mode!r}; one of {', '.join(MODES)}")
+    if mode == "uid":
+        return _start_uid(command, stage, memory_bytes, max_tasks, env)
+    if mode == "none":
         tmp = os.path.join(os.path.dirname(stage), "work")
         os.makedirs(tmp, exist_ok=True)
         proc = subprocess.Popen(command(stage), stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL,
@@ -276,6 +330,47 @@ def start(command, stage: str, memory_bytes: int, tmp_bytes: int, max_tasks: int
     return Sandboxed(proc, cg, slot)
 
 
+def _start_uid(command, stage: str, memory_bytes: int, max_tasks: int, env: dict[str, str]) -> Sandboxed:
+    import tempfile
+    slot = _take_slot()
+    uid = UID_BASE + slot
+    work = tempfile.mkdtemp(prefix="autograder-work-")
+    os.chown(work, uid, uid)
+    try:
+        cg = Cgroup(f"autograder-{os.getpid()}-{slot}", memory_bytes, max_tasks) if _cgroups_ok() else None
+    except OSError:
+        cg = None
+    wrapper = ['for f in $AG_CGROUP_PROCS; do echo $$ > "$f" || exit 125; done; unset AG_CGROUP_PROCS; exec "$@"']
+    argv = ["/bin/sh", "-c", *wrapper, "sh", "setpriv", f"--reuid={uid}", f"--regid={uid}", "--clear-groups",
+            "--inh-caps=-all", "--bounding-set=-all", "--no-new-privs", "--"] + command(stage)
+    proc = subprocess.Popen(argv, stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, cwd=work,
+                            env={**env, "HOME": work, "TMPDIR": work,
+                                 "AG_CGROUP_PROCS": " ".join(cg.procs) if cg else ""},
+                            start_new_session=True)
+    return Sandboxed(proc, cg, slot, uid, work)
+
+
+def _cgroups_ok() -> bool:
+    own = _own_cgroups()
+    return all(c in own and os.access(own[c], os.W_OK) for c in ("memory", "pids"))
+
+
+def uid_problem() -> str | None:
+    """What keeps this machine from the uid mode (``None``: nothing)."""
+    if not sys.platform.startswith("linux"):
+        return f"the uid mode needs Linux; this is {sys.platform}"
+    if os.geteuid() != 0:
+        return "the uid mode must be started as root (it runs learner code under a uid of its own)"
+    if shutil.which("setpriv") is None:
+        return "`setpriv` is not installed (Debian/Ubuntu: apt-get install util-linux)"
+    return None
+
+
+def problem_for(mode: str) -> str | None:
+    """What keeps this machine from isolation ``mode`` (``None``: nothing)."""
+    return problem() if mode == "namespaces" else uid_problem() if mode == "uid" else None
+
+
 @lru_cache(maxsize=None)
 def problem() -> str | None:
     """What keeps this machine from isolating learner code (``None``: nothing)."""
@@ -287,10 +382,8 @@ def problem() -> str | None:
     for tool, pkg in (("bwrap", "bubblewrap"), ("setpriv", "util-linux")):
         if shutil.which(tool) is None:
             return f"`{tool}` is not installed (Debian/Ubuntu: apt-get install {pkg})"
-    own = _own_cgroups()
-    for ctrl in ("memory", "pids"):
-        if ctrl not in own or not os.access(own[ctrl], os.W_OK):
-            return f"no writable {ctrl} cgroup for this process (needed to limit memory, tmpfs and processes)"
+    if not _cgroups_ok():
+        return "no writable memory and pids cgroups for this process (needed to limit memory, tmpfs and processes)"
     stage = Path(__file__).resolve().parent
     try:
         sb = start(lambda _: ["/bin/true"], str(stage), 64 * 2**20, 2**20, 8, {}, [])

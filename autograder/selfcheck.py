@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import base64
 import importlib
-import io
 import os
 from typing import Callable
 
@@ -86,16 +85,14 @@ def check(name: str, fn: Callable | None, *, verbose: bool = True) -> Callable:
 
 
 def _png(image: np.ndarray) -> bytes:
-    from PIL import Image
-    buf = io.BytesIO()
-    Image.fromarray(to_uint8(image)).save(buf, format="PNG", compress_level=1)
-    return buf.getvalue()
+    from solutions.image import encode_png
+    return encode_png(to_uint8(image))
 
 
 def load_reference(reference: str) -> np.ndarray:
     """``assets/reference/<reference>`` as (H, W, 3) uint8."""
-    from PIL import Image
-    return np.asarray(Image.open(os.path.join(REFERENCE_DIR, reference)).convert("RGB"))
+    from solutions.image import load_png
+    return load_png(os.path.join(REFERENCE_DIR, reference))
 
 
 def check_image(image: np.ndarray, reference: str, tolerance: int = 1, *, verbose: bool = True) -> dict:

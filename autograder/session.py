@@ -133,11 +133,11 @@ class Reply:
 @dataclass
 class Session:
     """A sandboxed worker with ``cells`` defined. ``cells``: ``[{"name", "source"}]`` in the
-    order they run; ``isolate=False`` runs the worker unsandboxed (trusted work only)."""
+    order they run; ``mode``: the isolation of :func:`autograder.sandbox.start`."""
     cells: list[dict]
     chapter: str
     limits: Limits
-    isolate: bool = True
+    mode: str = "namespaces"
     cell_errors: dict[int, str] = field(default_factory=dict)
     cell_output: str = ""
     defined: set[str] = field(default_factory=set)
@@ -156,7 +156,7 @@ class Session:
         self.starts += 1
         self._sb = sandbox.start(self._command, stage(self.chapter), lim.memory_mb * 2**20, lim.disk_bytes,
                                  lim.max_tasks, child_env(), [str(ROOT)] + sandbox.installed_copies(),
-                                 isolate=self.isolate)
+                                 mode=self.mode)
 
     def _fds(self) -> tuple[int, int]:
         return self._sb.proc.stdin.fileno(), self._sb.proc.stdout.fileno()
