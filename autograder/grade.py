@@ -271,9 +271,34 @@ def _proxy(session: Session, ex: str, pkg: str, state: dict, bind: dict):
         if rep.kind != "ok":
             state["error"] = (ex, rep.kind, rep.error or rep.kind)
             raise _RenderStop(rep.kind)
+        # The pipeline computes on with what came back: a wrong shape would broadcast into
+        # arrays far larger than any render needs. The course's version says what to expect.
+        try:
+            want = reference(ex)(*args, **kwargs)
+        except Exception:  # noqa: BLE001 - nothing to compare with
+            want = None
+        wrong = _shape_mismatch(rep.value, want)
+        if wrong:
+            state["error"] = (ex, "error", wrong)
+            raise _RenderStop("error")
         return rep.value
     call.__name__ = ex
     return call
+
+
+def _shape_mismatch(got, want, where: str = "the result") -> str:
+    """How ``got`` differs in structure or array shape from ``want`` ('' if it does not)."""
+    if isinstance(want, tuple):
+        if not isinstance(got, (tuple, list)) or len(got) != len(want):
+            return f"{where} is not a tuple of {len(want)} values"
+        for k, (g, w) in enumerate(zip(got, want)):
+            msg = _shape_mismatch(g, w, f"value {k + 1} of the result")
+            if msg:
+                return msg
+        return ""
+    if isinstance(want, np.ndarray) and np.shape(got) != want.shape:
+        return f"{where} has shape {np.shape(got)}, expected {want.shape}"
+    return ""
 
 
 def render_with(session: Session, chapter: str, check, learner: set[str], limit: float, solo: bool = False) -> dict:
