@@ -29,7 +29,7 @@ from .config import CHAPTERS, EXERCISES, ROOT, Limits
 SOLUTIONS = ROOT / "solutions"
 HERE = Path(__file__).resolve().parent
 MAX_REPLY_BYTES = 256 * 2**20
-MAX_CALLBACK_BYTES = 64 * 2**20
+MAX_CALLBACK_ELEMENTS = 1 << 22   # what a callback's arrays may broadcast to (the cases need far less)
 START_S = 20.0   # interpreter and numpy start-up inside the sandbox, on a loaded machine
 
 _stages: dict[str, str] = {}
@@ -283,8 +283,25 @@ class Session:
             args, kwargs = msg.get("args") or [], msg.get("kwargs") or {}
             if not isinstance(args, list) or not isinstance(kwargs, dict):
                 raise TypeError("malformed call")
+            _not_too_big(list(args) + list(kwargs.values()))
             value = table[h](*args, **kwargs)
         except Exception as exc:  # noqa: BLE001 - the learner's arguments may be anything
             wire.send(w, {"op": "raise", "error": f"{type(exc).__name__}: {str(exc)[:300]}"})
             return
         wire.send(w, {"op": "return", "value": value}, table)
+
+
+def _not_too_big(values: list) -> None:
+    """Refuse a callback whose arrays would broadcast into more than MAX_CALLBACK_ELEMENTS: the
+    reference runs in the grader, and learner code must not make it allocate gigabytes."""
+    import numpy as np
+    shapes = [np.shape(v) for v in values if isinstance(v, np.ndarray)]
+    total = sum(int(np.prod(s, dtype=np.int64)) for s in shapes)
+    lead = [s[:-1] if len(s) > 1 else s for s in shapes]
+    try:
+        spread = int(np.prod(np.broadcast_shapes(*lead), dtype=np.int64)) if lead else 0
+    except ValueError:
+        spread = 0
+    if max(total, spread) > MAX_CALLBACK_ELEMENTS:
+        raise ValueError(f"arrays of {max(total, spread):,} elements: more than a callback may take "
+                         f"({MAX_CALLBACK_ELEMENTS:,})")
