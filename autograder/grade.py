@@ -176,12 +176,17 @@ REFERENCE_CACHE = Path(tempfile.gettempdir()) / "autograder-reference-cache"
 _ref_lock = threading.Lock()
 
 
+_ref_images: dict[str, np.ndarray] = {}
+
+
 def reference_image(check) -> np.ndarray:
     """``assets/reference/grade_<name>.png`` if committed, else the reference pipeline's render
     (made once, in this trusted process, and cached)."""
     from .selfcheck import load_reference
+    if check.reference in _ref_images:
+        return _ref_images[check.reference]
     if (REFERENCE_DIR / check.reference).exists():
-        return load_reference(check.reference)
+        return _ref_images.setdefault(check.reference, load_reference(check.reference))
     with _ref_lock:
         scene = SCENES_DIR / check.scene
         key = f"{check.reference[:-4]}_{int(scene.stat().st_mtime)}_{check.size[0]}x{check.size[1]}.npy"

@@ -258,6 +258,12 @@ class Sandboxed:
     def __init__(self, proc: subprocess.Popen, cgroup: Cgroup | None, slot: int | None,
                  uid: int | None = None, work: str | None = None):
         self.proc, self.cgroup, self.slot, self.uid, self.work = proc, cgroup, slot, uid, work
+        for f in (proc.stdin, proc.stdout):   # arrays go through these: 1 MB pipes, not 64 kB
+            try:
+                import fcntl
+                fcntl.fcntl(f.fileno(), getattr(fcntl, "F_SETPIPE_SZ", 1031), 1 << 20)
+            except (OSError, ValueError, AttributeError):
+                pass
 
     def out_of_memory(self) -> bool:
         return bool(self.cgroup and self.cgroup.out_of_memory())
