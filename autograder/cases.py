@@ -93,9 +93,62 @@ def ignore(field):
     return {"field": field, "kind": "ignore"}
 
 
+# Case inputs must be bit-identical on every CPU: numpy's reductions (sum, norm, einsum, @) and
+# transcendental functions take SIMD- and BLAS-dependent paths, so they are never used on case
+# data. Draws are rounded to dyadic numbers (exact, machine-independent), derived values use
+# correctly rounded elementwise operations only (+ - * / sqrt on columns), and anything
+# transcendental comes from mpmath (:mod:`autograder.truth`).
+DYADIC_BITS = 40
+
+
+def dyadic(x, bits=DYADIC_BITS):
+    """``x`` rounded to ``bits`` significant bits (frexp, round, ldexp: all exact)."""
+    m, e = np.frexp(np.asarray(x, F64))
+    out = np.ldexp(np.round(np.ldexp(m, bits)), e - bits)
+    return out if np.ndim(x) else float(out)
+
+
+class Draws:
+    """A seeded generator whose float draws are :func:`dyadic`: the same numbers whatever libm
+    or SIMD path produced the underlying variates."""
+
+    def __init__(self, rng: np.random.Generator):
+        self._rng = rng
+
+    def __getattr__(self, name):
+        return getattr(self._rng, name)
+
+    def normal(self, *a, **k):
+        return dyadic(self._rng.normal(*a, **k))
+
+    def uniform(self, *a, **k):
+        return dyadic(self._rng.uniform(*a, **k))
+
+    def random(self, *a, **k):
+        return dyadic(self._rng.random(*a, **k))
+
+    def dirichlet(self, *a, **k):
+        return dyadic(self._rng.dirichlet(*a, **k))
+
+
+def dot3(a, b):
+    """Dot product over the last axis (length 3) in a fixed order of elementwise operations."""
+    a, b = np.asarray(a, F64), np.asarray(b, F64)
+    return a[..., 0] * b[..., 0] + a[..., 1] * b[..., 1] + a[..., 2] * b[..., 2]
+
+
+def normalised(v):
+    v = np.asarray(v, F64)
+    return v / np.sqrt(dot3(v, v))[..., None]
+
+
 def unit(rng, n):
-    v = rng.normal(size=(n, 3))
-    return v / np.linalg.norm(v, axis=1, keepdims=True)
+    return normalised(rng.normal(size=(n, 3)))
+
+
+def pow2(rng, lo, hi):
+    """A random power of two in [2**lo, 2**hi]: scales that keep every input exact."""
+    return 2.0 ** int(rng.integers(lo, hi + 1))
 
 
 def arr(x, dtype=F64):
@@ -127,7 +180,7 @@ def _pixel_samples(rng, public):
 
 
 def _camera(pos, fwd, right, up, thf, aspect=None):
-    f = arr(fwd) / np.linalg.norm(fwd)
+    f = normalised(fwd)
     return {"position": list(map(float, pos)), "forward": f.tolist(), "right": list(map(float, right)),
             "up": list(map(float, up)), "tan_half_fov": float(thf), "aspect": aspect}
 
@@ -137,14 +190,14 @@ def _primary_rays(rng, public):
     out = []
     cams = [("article camera, 4x3", _camera((0, 1, 1), (0, -0.1, -1), (1, 0, 0), (0, 1, 0), 1.0), 4, 3, "float64"),
             ("look-at camera, 5x2, aspect set", _camera((1, 2, 3), (-1, -2, -3),
-                                                        np.cross((-1, -2, -3), (0, 1, 0)) / np.linalg.norm(np.cross((-1, -2, -3), (0, 1, 0))),
+                                                        normalised(np.cross((-1, -2, -3), (0, 1, 0))),
                                                         (0, 1, 0), 0.5, 2.0), 5, 2, "float64"),
             ("article camera, float32", _camera((0, 1, 1), (0, -0.1, -1), (1, 0, 0), (0, 1, 0), 1.0), 3, 3, "float32")]
     if not public:
         cams = []
         for i in range(2):
             f = unit(rng, 1)[0]
-            r = np.cross(f, (0, 1, 0)); r /= np.linalg.norm(r)
+            r = normalised(np.cross(f, (0, 1, 0)))
             cams.append((f"random camera {i}", _camera(rng.normal(size=3), f, r, np.cross(r, f),
                                                        float(rng.uniform(0.3, 1.5))),
                          int(rng.integers(2, 7)), int(rng.integers(2, 6)), ["float64", "float32"][i]))
@@ -273,7 +326,7 @@ def _spheres_common(ex, rng, public, robust):
         out.append(_case(ex, "4 rays x 3 spheres (broadcast)", args,
                          [close("t", t, mistakes=_sphere_mistakes(*args, 1e-3, INF, robust))],
                          "Use broadcasting only ((N,1,3) against (1,M,3)); no Python loops."))
-    batches = [(1.0, F64), (1.0, F32)] if public else [(10 ** rng.uniform(-2, 3), [F64, F32][i % 2]) for i in range(LIMITS.hidden_cases)]
+    batches = [(1.0, F64), (1.0, F32)] if public else [(pow2(rng, -6, 10), [F64, F32][i % 2]) for i in range(LIMITS.hidden_cases)]
     for scale, dt in batches:
         args, t = _sphere_batch(rng, 24, scale, dt)
         rtol = 1e-4 if dt == F32 else 1e-5
@@ -365,7 +418,8 @@ def _tri_batch(rng, n, scale=1.0, dtype=F64, t_min=1e-3):
         v = (rng.normal(size=(3, 3)) * scale).astype(dtype)
         o = (rng.normal(size=3) * 3 * scale).astype(dtype)
         w = rng.dirichlet([1, 1, 1]) * 1.4 - 0.2  # ~half inside
-        aim = w @ v.astype(F64)
+        v64 = v.astype(F64)
+        aim = w[0] * v64[0] + w[1] * v64[1] + w[2] * v64[2]
         d = (aim - o).astype(dtype)
         if rng.random() < 0.15:
             d = -d
@@ -428,7 +482,7 @@ def _triangles_common(ex, rng, public, watertight):
         out.append(_case(ex, "5 rays x 4 triangles (broadcast)", [o[:, None], d[:, None], v0[None, :4], v1[None, :4], v2[None, :4]],
                          _tri_fields(tt[..., 0], tt[..., 1], tt[..., 2]), "Broadcast (N,1,3) rays against (1,M,3) vertices."))
         out.append(_shared_edge_case(ex, rng, watertight, F32))
-    batches = [(1.0, F64), (1.0, F32)] if public else [(10 ** rng.uniform(-2, 3), [F64, F32][i % 2]) for i in range(LIMITS.hidden_cases)]
+    batches = [(1.0, F64), (1.0, F32)] if public else [(pow2(rng, -6, 10), [F64, F32][i % 2]) for i in range(LIMITS.hidden_cases)]
     for scale, dt in batches:
         args, t, u, v = _tri_batch(rng, 24, scale, dt)
         out.append(_case(ex, f"random rays, scale {scale:.3g}, {np.dtype(dt).name}", args,
@@ -452,7 +506,7 @@ def _shared_edge_case(ex, rng, watertight, dtype, n=256):
         o = (A + rng.normal(size=3) * 4).astype(dtype)
         e = A + s * (B - A)
         m = np.cross(B - A, e - o.astype(F64))
-        if np.sign(np.dot(P - A, m)) * np.sign(np.dot(Q - A, m)) >= 0:
+        if np.sign(dot3(P - A, m)) * np.sign(dot3(Q - A, m)) >= 0:
             continue  # silhouette edge from here: a ray beside it may rightly miss both
         d = (e - o).astype(dtype)
         t = [truth.triangle_hit(o, d, v0[j], v1[j], v2[j], 1e-3, INF)[0] for j in range(2)]
@@ -485,7 +539,7 @@ def _triangle_normals(rng, public):
     hint = "normalize((v1 - v0) x (v2 - v0)): that order (counter-clockwise seen from the front), unit length."
     for k in range(2 if public else LIMITS.hidden_cases):
         dt = [F64, F32][k % 2]
-        v = (rng.normal(size=(3, 10, 3)) * 10 ** rng.uniform(-1, 2)).astype(dt)
+        v = (rng.normal(size=(3, 10, 3)) * pow2(rng, -3, 6)).astype(dt)
         exp = np.array([truth.triangle_normal(v[0, i], v[1, i], v[2, i]) for i in range(10)])
         out.append(_case(ex, f"10 triangles, {np.dtype(dt).name}", list(v), [close(
             "normals", exp, 1e-4, 1e-5, negated=_TRI_FLIPPED,
@@ -514,8 +568,7 @@ def _interpolate_normals(rng, public):
         dt = [F64, F32][k % 2]
         n0, n1, n2 = (unit(rng, 10).astype(dt) for _ in range(3))
         n1 = (n0 + 0.8 * n1); n2 = (n0 + 0.8 * n2)  # keep the blend away from zero
-        n1 = (n1 / np.linalg.norm(n1, axis=1, keepdims=True)).astype(dt)
-        n2 = (n2 / np.linalg.norm(n2, axis=1, keepdims=True)).astype(dt)
+        n1, n2 = normalised(n1).astype(dt), normalised(n2).astype(dt)
         w = rng.dirichlet([1, 1, 1], size=10)
         u, v = w[:, 1].astype(dt), w[:, 2].astype(dt)
         exp = np.array([truth.interpolate_normal(n0[i], n1[i], n2[i], u[i], v[i]) for i in range(10)])
@@ -558,10 +611,8 @@ def _phong_mistakes(n, v, l, light, albedo, kd, ks, sh):
     flipped = [_phong_row(n[i], -v[i], l[i], light[i], albedo[i], kd[i], ks[i], sh[i]) for i in rows]  # (-R).V = R.(-V)
     diff = np.array([_phong_row(n[i], v[i], l[i], light[i], albedo[i], kd[i], 0, sh[i]) for i in rows])
     spec = np.array([_phong_row(n[i], v[i], l[i], light[i], albedo[i], 0, ks[i], sh[i]) for i in rows])
-    nl = np.sum(n * l, axis=-1)[:, None]
-    hl = np.linalg.norm(v + l, axis=-1, keepdims=True)
-    h = (v + l) / np.where(hl == 0, 1, hl)
-    blinn = diff + (ks * np.maximum(np.sum(n * h, axis=-1), 0) ** sh)[:, None] * light
+    nl = dot3(n, l)[:, None]
+    blinn = np.array([truth.blinn_phong(n[i], v[i], l[i], light[i], albedo[i], kd[i], ks[i], sh[i]) for i in rows])
     return [(flipped, "the specular term is that of R = L - 2 (N.L) N: your reflection vector has its sign flipped "
                       "(it points into the surface, away from the mirror direction of L), so the highlight "
                       "lands in the wrong place; use R = 2 (N.L) N - L, the mirror image of L about N "
@@ -602,7 +653,7 @@ def _phong(rng, public):
                            "here R = 2 (N.L) N - L points away from V, so the specular max(R.V, 0)^shininess is 0 too."))
     for k in range(1 if public else LIMITS.hidden_cases):
         n = unit(rng, 12)
-        v = unit(rng, 12); v = np.where((np.sum(v * n, 1) < 0)[:, None], -v, v)
+        v = unit(rng, 12); v = np.where((dot3(v, n) < 0)[:, None], -v, v)
         l = unit(rng, 12)
         out.append(mk(f"random hits {k}", n, v, l, rng.uniform(0.2, 1, size=(12, 3)), rng.uniform(0, 1, size=(12, 3)),
                       rng.uniform(0.2, 0.9, 12), rng.uniform(0, 0.6, 12), rng.uniform(2, 60, 12)))
@@ -630,7 +681,7 @@ def _offset_robust(rng, public):
             "+n when the new ray leaves on the normal's side and -n when it goes through; the moved point "
             "must differ from p in its dtype.")
     scales = [(1.0, F64, None), (1e-4, F64, None), (1e6, F32, None), (1e-3, F64, 1e4)] if public else \
-        [(10 ** rng.uniform(-4, 6), [F64, F32][i % 2], None) for i in range(LIMITS.hidden_cases)]
+        [(pow2(rng, -13, 20), [F64, F32][i % 2], None) for i in range(LIMITS.hidden_cases)]
     for scale, dt, obj in scales:
         p = (rng.normal(size=(8, 3)) * scale).astype(dt)
         n = unit(rng, 8).astype(dt)
@@ -647,13 +698,13 @@ def _offset_robust(rng, public):
 def _optics_dirs(rng, n, dt=F64):
     nn = unit(rng, n)
     d = unit(rng, n)
-    d = np.where((np.sum(d * nn, 1) > 0)[:, None], -d, d)
-    keep = -np.sum(d * nn, 1) > 1e-3
+    d = np.where((dot3(d, nn) > 0)[:, None], -d, d)
+    keep = -dot3(d, nn) > 1e-3
     return d[keep].astype(dt), nn[keep].astype(dt)
 
 
 def _reflect_field(exp, d, n, rtol=1e-5, atol=1e-6):
-    dn = np.sum(d.astype(F64) * n, axis=-1, keepdims=True)
+    dn = dot3(d, n)[..., None]
     return close("directions", exp, rtol, atol,
                  mistakes=[(d + 2 * dn * n, "the component along n doubled instead of flipping: subtract it twice, "
                                             "r = d - 2 (d.n) n")],
@@ -691,8 +742,7 @@ def _refract_case(name, d, n, eta, hint, weight=1.0, either_margin=0.0):
 
 def _angle(a, b):
     """Degrees between a and b."""
-    c = np.sum(a * b) / (np.linalg.norm(a) * np.linalg.norm(b))
-    return float(np.degrees(np.arccos(np.clip(c, -1, 1))))
+    return truth.angle_deg(a, b)
 
 
 def _refract_mistakes(d, n, etas, dirs, tir):
@@ -724,13 +774,11 @@ def _refract(rng, public):
     hint = ("cos_i = -d.n, k = 1 - eta^2 (1 - cos_i^2); k < 0 is total internal reflection (return the mirror "
             "direction); else t = eta d + (eta cos_i - sqrt(k)) n, eta = n1 / n2.")
     if public:
-        s = np.sin(np.radians([0.0, 30.0, 60.0, 80.0])); c = np.cos(np.radians([0.0, 30.0, 60.0, 80.0]))
-        d = arr(np.stack([s, -c, 0 * s], 1)); n = arr([(0, 1, 0)] * 4)
+        d = arr([truth.incidence_dir(a) for a in (0, 30, 60, 80)]); n = arr([(0, 1, 0)] * 4)
         out.append(_refract_case("air to glass at 0, 30, 60, 80 degrees", d, n, 1 / 1.5, hint, weight=2))
         out.append(_refract_case("glass to air below the critical angle", d[:2], n[:2], 1.5, hint, weight=2))
-        crit = np.arcsin(1 / 1.5)
-        ang = np.array([crit, crit + 0.05, np.radians(60), np.radians(85)])
-        d = arr(np.stack([np.sin(ang), -np.cos(ang), 0 * ang], 1)); n = arr([(0, 1, 0)] * 4)
+        crit = truth.critical_angle_deg(1.5)
+        d = arr([truth.incidence_dir(a) for a in (crit, crit + math.degrees(0.05), 60, 85)]); n = arr([(0, 1, 0)] * 4)
         out.append(_refract_case("glass to air at and beyond the critical angle", d, n, 1.5,
                                  "Past the critical angle k < 0: tir is True and the direction is the mirror one "
                                  "(exactly at the critical angle either answer is accepted).", weight=3, either_margin=1e-9))
@@ -758,8 +806,7 @@ def _fresnel_like(ex, fn, rng, public):
         mis = [([fn(c, n2, n1)[0] for c in cos_i], "that is the reflectance with n1 and n2 swapped: n1 is the "
                                                   "medium the ray comes from, n2 the one it enters")]
         if ex == "schlick":
-            r0 = ((n1 - n2) / (n1 + n2)) ** 2
-            mis.insert(0, (r0 + (1 - r0) * (1 - arr(cos_i)) ** 5, "that is Schlick with the incident cosine; leaving "
+            mis.insert(0, ([truth.schlick_incident(c, n1, n2) for c in cos_i], "that is Schlick with the incident cosine; leaving "
                                                                    "glass (n1 > n2) use cos of the transmitted angle, "
                                                                    "and 1 under total internal reflection"))
         return _case(ex, name, [arr(cos_i), n1, n2], [close("reflectance", exp, 1e-5, 1e-6, mistakes=mis)], hint, weight=weight)
@@ -994,9 +1041,12 @@ def _closest_hit(rng, public):
         kw = {} if k == 0 else {"t_min": 0.4, "t_max": rng.uniform(0.5, 1.2, len(o))}
         t_min, t_max = kw.get("t_min", 0.0), kw.get("t_max", INF)
         tt = np.where((tt > t_min) & (tt < np.broadcast_to(t_max, (len(o),))[:, None]), tt, INF)
-        prim = np.argmin(tt, axis=1); t = tt[np.arange(len(o)), prim]
-        hit = np.isfinite(t); prim = np.where(hit, prim, -1)
-        u = np.where(hit, uu[np.arange(len(o)), np.maximum(prim, 0)], 0); v = np.where(hit, vv[np.arange(len(o)), np.maximum(prim, 0)], 0)
+        prim = np.argmin(tt, axis=1)
+        prim = np.where(np.isfinite(tt[np.arange(len(o)), prim]), prim, -1)
+        # the float64 pair test picks the triangle; its t, u, v come exact from mpmath
+        exact = [truth.triangle_hit(o[i], d[i], tris[0][p], tris[1][p], tris[2][p], 0, INF)[:3] if p >= 0 else (INF, 0.0, 0.0)
+                 for i, p in enumerate(prim)]
+        t, u, v = (arr([e[j] for e in exact]) for j in range(3))
         ref = _ref_counts(bvh, tris, o, d, False, t_min, None if k == 0 else t_max)
         name = f"{len(tris[0])} triangles in layers, {len(o)} rays" + ("" if k == 0 else ", t_min and per-ray t_max")
         out.append(_case(ex, name, [{"__bvh__": bvh}, o, d, {"__tri_intersector__": {"v0": tris[0], "v1": tris[1], "v2": tris[2]}}],
@@ -1034,7 +1084,7 @@ GENERATORS = {name: globals()["_" + name] for name in EXERCISES}
 # ---------------------------------------------------------------- public / hidden API
 
 def _seed_for(seed: int, name: str) -> np.random.Generator:
-    return np.random.default_rng([seed, *name.encode()])
+    return Draws(np.random.default_rng([seed, *name.encode()]))
 
 
 def generate(name: str, public: bool, seed: int) -> list[dict]:

@@ -163,7 +163,35 @@ def phong(n, v, l, light, albedo, kd, ks, shininess):
     return _f([diff * albedo[i] * light[i] + spec * light[i] for i in range(3)])
 
 
+def blinn_phong(n, v, l, light, albedo, kd, ks, shininess):
+    """Blinn-Phong (a typical mistake in a Phong exercise): N.H, H = normalize(L + V)."""
+    n, v, l, light, albedo = _v(n), _v(v), _v(l), _v(light), _v(albedo)
+    kd, ks, sh = _m(kd), _m(ks), _m(shininess)
+    h = _unit([l[i] + v[i] for i in range(3)])
+    nh = _dot(n, h)
+    spec = ks * nh ** sh if nh > 0 else mp.mpf(0)
+    diff = kd * max(_dot(n, l), 0)
+    return _f([diff * albedo[i] * light[i] + spec * light[i] for i in range(3)])
+
+
 # ---------------------------------------------------------------- optics
+
+def incidence_dir(angle_deg):
+    """Unit direction (sin a, -cos a, 0) hitting the plane y = 0 at ``angle_deg`` from its normal."""
+    a = mp.radians(_m(angle_deg))
+    return [float(mp.sin(a)), float(-mp.cos(a)), 0.0]
+
+
+def critical_angle_deg(eta):
+    """The critical angle (degrees) leaving a medium of relative index ``eta`` = n1 / n2 > 1."""
+    return float(mp.degrees(mp.asin(1 / _m(eta))))
+
+
+def angle_deg(a, b) -> float:
+    """Degrees between the 3-vectors a and b."""
+    a, b = _v(a), _v(b)
+    c = _dot(a, b) / mp.sqrt(_dot(a, a) * _dot(b, b))
+    return float(mp.degrees(mp.acos(max(-1, min(1, c)))))
 
 def reflect(d, n):
     d, n = _v(d), _v(n)
@@ -204,6 +232,13 @@ def schlick(cos_i, n1, n2):
         c = mp.sqrt(1 - s2)
         return float(r0 + (1 - r0) * (1 - c) ** 5), float(1 - s2)
     return float(r0 + (1 - r0) * (1 - c) ** 5), 1.0
+
+
+def schlick_incident(cos_i, n1, n2):
+    """Schlick with the incident cosine whatever the side (a typical mistake leaving glass)."""
+    ci, n1, n2 = _m(cos_i), _m(n1), _m(n2)
+    r0 = ((n1 - n2) / (n1 + n2)) ** 2
+    return float(r0 + (1 - r0) * (1 - ci) ** 5)
 
 
 # ---------------------------------------------------------------- boxes
