@@ -63,9 +63,11 @@ def _named(f, mistakes, says):
 
 
 def close(field, value, rtol=1e-5, atol=1e-6, either=None, where=None, any_of=None, dtype=None,
-          mistakes=None, **says):
+          mistakes=None, decisive=False, **says):
     f = {"field": field, "kind": "close", "value": np.asarray(value, F64), "rtol": rtol, "atol": atol}
     _named(f, mistakes, says)
+    if decisive:
+        f["decisive"] = True
     if either is not None and np.any(either):
         f["either"] = np.asarray(either, bool)
     if where:
@@ -77,16 +79,21 @@ def close(field, value, rtol=1e-5, atol=1e-6, either=None, where=None, any_of=No
     return f
 
 
-def equal(field, value, either=None, mistakes=None, **says):
+def equal(field, value, either=None, mistakes=None, decisive=False, **says):
     f = {"field": field, "kind": "equal", "value": np.asarray(value)}
     _named(f, mistakes, says)
+    if decisive:
+        f["decisive"] = True
     if either is not None and np.any(either):
         f["either"] = np.asarray(either, bool)
     return f
 
 
-def prop(field, check, **params):
-    return {"field": field, "kind": "prop", "check": check, "params": params}
+def prop(field, check, decisive=False, **params):
+    f = {"field": field, "kind": "prop", "check": check, "params": params}
+    if decisive:
+        f["decisive"] = True
+    return f
 
 
 def ignore(field):
@@ -214,7 +221,7 @@ def _primary_rays(rng, public):
                         "or W / H when it is None)")]
         out.append(_case(ex, name, [{"__camera__": cam}, w, h], [
             close("origins", org, 0, tol, dtype=dt),
-            close("directions", dirs, 0, tol, dtype=dt, mistakes=[m for m in mis if not np.allclose(m[0], dirs)],
+            close("directions", dirs, 0, tol, dtype=dt, decisive=True, mistakes=[m for m in mis if not np.allclose(m[0], dirs)],
                   unnormalised="return normalize(s_x right + s_y up + forward)")],
             "s_x = (2x/W - 1) tan(fov/2) aspect, s_y = (1 - 2y/H) tan(fov/2) at pixel centres "
             "(x + 0.5, y + 0.5); direction = normalize(s_x right + s_y up + forward); "
@@ -226,7 +233,7 @@ def _primary_rays(rng, public):
     dirs = np.array([truth.camera_direction(cam, w, h, x, y) for x, y in xy])
     out.append(_case(ex, "grid spp=4", [{"__camera__": cam}, w, h, spp, "grid"], [
         close("origins", np.broadcast_to(cam["position"], dirs.shape), 0, 1e-6),
-        prop("directions", "per_pixel_set", value=dirs, spp=spp)],
+        prop("directions", "per_pixel_set", value=dirs, spp=spp, decisive=True)],
         "Each pixel's spp rays go through its n x n sub-grid points, ordered pixel by pixel."))
     return out
 
@@ -246,8 +253,8 @@ def _sphere_batch(rng, n, scale=1.0, dtype=F64, t_min=1e-3):
         vals = [arr(v, dtype) for v in (oo, dd, cc)]
         rr = dtype(rr)
         tt, margin = truth.sphere_hit(*vals, rr, t_min, INF)
-        if margin < 1e-4:
-            continue
+        if margin < 1e-4 or np.isfinite(tt) != (len(t) % 2 == 0):
+            continue  # near-ties are rejected; rows alternate hit, miss
         for lst, v in zip((o, d, c, r, t), (*vals, rr, tt)):
             lst.append(v)
     return [arr(o, dtype), arr(d, dtype), arr(c, dtype), arr(r, dtype)], arr(t)
@@ -304,9 +311,14 @@ def _spheres_common(ex, rng, public, robust):
             if t is None:
                 t = truth.sphere_hit(o, d, c, r, 1e-3, INF)[0]
             hint = hint[robust] if isinstance(hint, tuple) else hint
-            args = [arr([o]), arr([d]), arr([c]), arr([r])]
+            # a control ray with the other answer: a constant hit or miss never passes a case
+            co, cd = (arr(c) + (0, 0, r + 2), (0, 0, -1)) if t == INF or either else (arr(c) + (0, r + 3, 2), (0, 0, -1))
+            ct = truth.sphere_hit(co, cd, c, r, kw.get("t_min", 1e-3), kw.get("t_max", INF))[0]
+            assert np.isfinite(ct) != (np.isfinite(t) and not either)
+            args = [arr([o, co]), arr([d, cd]), arr([c, c]), arr([r, r])]
             mis = _sphere_mistakes(*args, kw.get("t_min", 1e-3), kw.get("t_max", INF), robust)
-            out.append(_case(ex, name, args, [close("t", [t], either=[either], mistakes=mis)], hint, kwargs=kw, weight=2))
+            out.append(_case(ex, name, args, [close("t", [t, ct], either=[either, False], mistakes=mis)], hint,
+                             kwargs=kw, weight=2))
         args = [arr((0, 0, 0)), arr((0, 0, -1)), arr((0, 0, -5)), arr(1.0)]
         out.append(_case(ex, "one ray, shape (3,)", args, [close("t", 4.0, mistakes=_sphere_mistakes(*args, 1e-3, INF, robust))],
                          "Broadcast over leading axes: (3,) inputs give a scalar (shape ()) t."))
@@ -359,7 +371,7 @@ def _nearest_sphere(rng, public):
         t_first = tt[np.arange(len(o)), first] if len(c) else t
         says = ("that is the first sphere in index order that the ray hits, not the nearest one: take the "
                 "smallest t over all spheres (np.min / np.argmin along the sphere axis)")
-        return _case(ex, name, [o, d, c, r], [close("t", t, mistakes=[(t_first, says)]),
+        return _case(ex, name, [o, d, c, r], [close("t", t, mistakes=[(t_first, says)], decisive=True),
                                               equal("index", idx, mistakes=[(np.where(np.isfinite(t_first), first, -1), says)])],
                      hint, kwargs=kw, weight=weight)
 
@@ -370,7 +382,8 @@ def _nearest_sphere(rng, public):
         d = arr([(0, 0, -1), (0, 0, -1), (0, 0, -1), (0, 0, -1), (0, 0, -1), (0, 0, 1)])
         out.append(mk("overlapping spheres in a row", o, d, c, r, weight=3))
         out.append(mk("t_max per ray", o, d, c, r, {"t_max": arr([4.5, 2.0, 10, 10, 0.5, 10])}, weight=2))
-        out.append(mk("every ray misses", arr([(0, 0, 0)] * 2), arr([(0, 1, 0), (0, 0, 1)]), c, r, weight=2))
+        out.append(mk("every ray but one misses", arr([(0, 0, 0), (0, 0, 0), (0, -0.25, 0)]),
+                      arr([(0, 1, 0), (0, 0, 1), (0, 0, -1)]), c, r, weight=2))
         out.append(mk("a single sphere", o[:3], d[:3], c[:1], r[:1]))
     for k in range(1 if public else LIMITS.hidden_cases):
         dt = F64 if k % 2 == 0 else F32
@@ -424,8 +437,8 @@ def _tri_batch(rng, n, scale=1.0, dtype=F64, t_min=1e-3):
         if rng.random() < 0.15:
             d = -d
         t, u, vv, m = truth.triangle_hit(o, d, v[0], v[1], v[2], t_min, INF)
-        if m < 1e-5:
-            continue
+        if m < 1e-5 or np.isfinite(t) != (len(rows) % 2 == 0):
+            continue  # near-ties are rejected; rows alternate hit, miss
         rows.append((o, d, v[0], v[1], v[2], t, u, vv))
     cols = list(zip(*rows))
     args = [arr(cols[i], dtype) for i in range(5)]
@@ -433,7 +446,7 @@ def _tri_batch(rng, n, scale=1.0, dtype=F64, t_min=1e-3):
 
 
 def _tri_fields(t, u, v, either=None, rtol=1e-5, atol=1e-6, dtype=None):
-    return [close("t", t, rtol, atol, either=either, dtype=dtype),
+    return [close("t", t, rtol, atol, either=either, dtype=dtype, decisive=True),
             close("u", u, 1e-4, 1e-5, where="t",
                   swapped="u and v are swapped: u is the weight of v1 and v the weight of v2 "
                           "(hit = (1-u-v) v0 + u v1 + v v2)"),
@@ -469,11 +482,14 @@ def _triangles_common(ex, rng, public, watertight):
     out = []
     if public:
         for name, o, d, kw, (t, u, v), either, hint in TRI_EDGES:
-            out.append(_case(ex, name, [arr([o]), arr([d]), TRI[None, 0], TRI[None, 1], TRI[None, 2]],
-                             _tri_fields([t], [u], [v], [either]), hint, kwargs=kw, weight=2))
+            # a control ray with the other answer: a constant hit or miss never passes a case
+            (co, cd), ctuv = (((0.2, 0.3, -2), (0, 0, -1)), (3, 0.2, 0.3)) if t == INF or either else (((1, 1, 0), (0, 0, -1)), (INF, 0, 0))
+            out.append(_case(ex, name, [arr([o, co]), arr([d, cd]), TRI[None, 0], TRI[None, 1], TRI[None, 2]],
+                             _tri_fields([t, ctuv[0]], [u, ctuv[1]], [v, ctuv[2]], [either, False]), hint, kwargs=kw, weight=2))
         dv = arr([(0, 0, -5), (1, 1, -5), (2, 2, -5)])
-        out.append(_case(ex, "degenerate triangle", [arr([(0.5, 0.5, 0)]), arr([(0, 0, -1)]), dv[None, 0], dv[None, 1], dv[None, 2]],
-                         _tri_fields([INF], [0], [0]) + [], "A zero-area triangle never hits and must not give NaN.",
+        v0, v1, v2 = (arr([a, b]) for a, b in zip(dv, TRI))
+        out.append(_case(ex, "degenerate triangle", [arr([(0.5, 0.5, 0), (0.2, 0.3, 0)]), arr([(0, 0, -1)] * 2), v0, v1, v2],
+                         _tri_fields([INF, 5], [0, 0.2], [0, 0.3]), "A zero-area triangle never hits and must not give NaN.",
                          weight=2))
         out[-1]["expect"].append(prop("*", "no_nan"))
         args, t, u, v = _tri_batch(rng, 5)
@@ -508,7 +524,7 @@ def _shared_edge_case(ex, rng, watertight, dtype, n=256):
         m = np.cross(B - A, e - o.astype(F64))
         if np.sign(dot3(P - A, m)) * np.sign(dot3(Q - A, m)) >= 0:
             continue  # silhouette edge from here: a ray beside it may rightly miss both
-        d = (e - o).astype(dtype)
+        d = ((e - o) * rng.uniform(0.25, 4)).astype(dtype)  # t at the edge is not always 1
         t = [truth.triangle_hit(o, d, v0[j], v1[j], v2[j], 1e-3, INF)[0] for j in range(2)]
         if not np.isfinite(min(t)):
             continue
@@ -647,7 +663,8 @@ def _phong(rng, public):
         L = arr([(0, 0, 1), (-0.6, 0, 0.8), (0.8, 0, 0.6), (0.6, 0, -0.8)])
         out.append(mk("head-on, mirror direction, oblique, light behind", N, V, L, (1, 0.9, 0.8),
                       arr([(0.9, 0.2, 0.2)] * 4), 0.7, 0.4, 20, weight=3))
-        out.append(mk("light behind the surface", arr([(0, 1, 0)]), arr([(0, 0.6, 0.8)]), arr([(0, -0.6, 0.8)]),
+        out.append(mk("light behind the surface (and a lit control)", arr([(0, 1, 0)] * 2), arr([(0, 0.6, 0.8)] * 2),
+                      arr([(0, -0.6, 0.8), (0, 0.6, -0.8)]),
                       (1, 1, 1), (0.5, 0.5, 0.5), 0.8, 0.5, 10, weight=2,
                       hint="N.L < 0: the light is behind the surface, so the diffuse term kd max(N.L, 0) is 0; and "
                            "here R = 2 (N.L) N - L points away from V, so the specular max(R.V, 0)^shininess is 0 too."))
@@ -737,7 +754,8 @@ def _refract_case(name, d, n, eta, hint, weight=1.0, either_margin=0.0):
                        "surface, against n; n faces the incoming ray (d.n < 0), so cos_i = -d.n > 0")
     if np.any(either):
         fd["where_not"] = either
-    return _case("refract", name, [d, n, eta], [fd, equal("tir", tir, either)], hint, weight=weight)
+    fd["decisive"] = True
+    return _case("refract", name, [d, n, eta], [fd, equal("tir", tir, either, decisive=True)], hint, weight=weight)
 
 
 def _angle(a, b):
@@ -815,7 +833,7 @@ def _fresnel_like(ex, fn, rng, public):
         crit_cos = math.sqrt(1 - (1 / 1.5) ** 2)
         out.append(mk("air to glass", [1.0, 0.8, 0.5, 0.1, 0.0], 1.0, 1.5, weight=2))
         out.append(mk("inside glass, below the critical angle", [1.0, 0.95, 0.85, crit_cos + 0.01], 1.5, 1.0, weight=3))
-        out.append(mk("inside glass, beyond the critical angle", [crit_cos - 0.01, 0.5, 0.2, 0.0], 1.5, 1.0, weight=3))
+        out.append(mk("inside glass, beyond the critical angle", [crit_cos - 0.01, 0.5, 0.2, 0.0, 1.0], 1.5, 1.0, weight=3))
     for k in range(1 if public else LIMITS.hidden_cases):
         n1, n2 = [(1.0, 1.5), (1.33, 1.0), (1.0, 2.4), (1.5, 1.33)][int(rng.integers(4))]
         cos_i = rng.uniform(0, 1, 12)
@@ -866,7 +884,7 @@ def _aabb_case(name, o, d, lo, hi, hint, kw=None, weight=1.0, dtype=F64):
     hit = np.array([r[0] for r in rows]).reshape(shape)
     te = np.array([r[1] for r in rows]).reshape(shape); tx = np.array([r[2] for r in rows]).reshape(shape)
     te_c, tx_c = np.maximum(te, t_min), np.minimum(tx, t_max)
-    fields = [equal("hit", hit),
+    fields = [equal("hit", hit, decisive=True),
               close("t_enter", np.where(hit, te, INF), 1e-5, 1e-6, where="hit", any_of=[np.where(hit, te_c, INF)]),
               close("t_exit", np.where(hit, tx, INF), 1e-5, 1e-6, where="hit", any_of=[np.where(hit, tx_c, INF)])]
     return _case("intersect_aabb", name, [o, inv, lo, hi], fields, hint, kwargs=kw, weight=weight)
@@ -920,10 +938,16 @@ def _intersect_aabb(rng, public):
             ("t_min beyond the box", (0, 0, 0), (0, 0, -1), {"t_min": 7.0}, "exit < t_min: a miss."),
         ]
         for name, o, d, kw, h in edges:
-            out.append(_aabb_case(name, [o], [d], lo, hi, h, kw, weight=2))
+            # a control ray with the other answer: a constant hit or miss never passes a case
+            hit = truth.slab(o, d, lo[0], hi[0], kw.get("t_min", 0.0), kw.get("t_max", INF))[0]
+            ctrl = ((0, 3, 0), (0, 0, -1)) if hit else {3.0: ((0, 0, -3), (0, 0, -1)), 7.0: ((0, 0, 5), (0, 0, -1))}.get(
+                kw.get("t_max", kw.get("t_min")), ((0, 0, 0), (0, 0, -1)))
+            assert truth.slab(*ctrl, lo[0], hi[0], kw.get("t_min", 0.0), kw.get("t_max", INF))[0] != hit
+            out.append(_aabb_case(name, [o, ctrl[0]], [d, ctrl[1]], lo, hi, h, kw, weight=2))
         for dt in (F64, F32):
             found, glo, ghi = _graze_rays(rng, 8, dt)
             if found:
+                found.append((arr((5, 5, 5), dt), arr((1, 0, 0), dt)))  # and a miss
                 o, d = arr([f[0] for f in found], dt), arr([f[1] for f in found], dt)
                 out.append(_aabb_case(f"{len(found)} rays grazing an edge, {np.dtype(dt).name}", o, d, glo[None], ghi[None],
                                       "These rays touch the box edge exactly; rounding makes exit a hair smaller than "
@@ -943,8 +967,8 @@ def _intersect_aabb(rng, public):
             if rng.random() < 0.2:
                 dd[int(rng.integers(3))] = 0.0
             hit, te, tx = truth.slab(o, dd, c - ext, c + ext, 0.0, INF)
-            if hit and (tx - max(te, 0)) < 1e-6 * (1 + abs(tx)):
-                continue
+            if hit and (tx - max(te, 0)) < 1e-6 * (1 + abs(tx)) or hit != (len(rows) % 2 == 0):
+                continue  # near-grazes are rejected; rows alternate hit, miss
             rows.append((o, dd, c - ext, c + ext))
         cols = [arr([r[i] for r in rows]) for i in range(4)]
         out.append(_aabb_case(f"random rays and boxes {k}", *cols, hint))
@@ -1050,7 +1074,7 @@ def _closest_hit(rng, public):
         ref = _ref_counts(bvh, tris, o, d, False, t_min, None if k == 0 else t_max)
         name = f"{len(tris[0])} triangles in layers, {len(o)} rays" + ("" if k == 0 else ", t_min and per-ray t_max")
         out.append(_case(ex, name, [{"__bvh__": bvh}, o, d, {"__tri_intersector__": {"v0": tris[0], "v1": tris[1], "v2": tris[2]}}],
-                         [close("t", t, 1e-9, 1e-12), equal("prim", prim), close("u", u, 1e-9, 1e-12, where="t"),
+                         [close("t", t, 1e-9, 1e-12, decisive=True), equal("prim", prim), close("u", u, 1e-9, 1e-12, where="t"),
                           close("v", v, 1e-9, 1e-12, where="t"),
                           prop("stats", "traversal_counts", ref_nodes=float(ref[:, 0].mean()), ref_prims=float(ref[:, 1].mean()),
                                n_prims=len(tris[0]), n_nodes=len(bvh["left"]), n_rays=len(o))],
@@ -1071,7 +1095,7 @@ def _any_hit(rng, public):
         ref = _ref_counts(bvh, tris, o, d, True, t_min, None if k == 0 else t_max)
         name = f"{len(tris[0])} triangles in layers, {len(o)} rays" + ("" if k == 0 else ", t_min and per-ray t_max")
         out.append(_case(ex, name, [{"__bvh__": bvh}, o, d, {"__tri_intersector__": {"v0": tris[0], "v1": tris[1], "v2": tris[2]}}],
-                         [equal("hit", hit),
+                         [equal("hit", hit, decisive=True),
                           prop("stats", "traversal_counts", ref_nodes=float(ref[:, 0].mean()), ref_prims=float(ref[:, 1].mean()),
                                n_prims=len(tris[0]), n_nodes=len(bvh["left"]), n_rays=len(o))],
                          hint, kwargs=kw, weight=3))

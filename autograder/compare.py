@@ -125,14 +125,9 @@ def check_close(spec, got, fields, expected_all) -> tuple[bool, str]:
         return False, f"{name}: dtype {got.dtype}, expected {spec['dtype']} (compute in the input dtype)"
     g = got.astype(np.float64)
     mask = np.ones(exp.shape, bool)
-    if "where" in spec:
-        w = spec["where"]
-        ew = expected_all.get(w)
-        gw = fields.get(w)
-        if ew is not None and gw is not None and np.shape(gw) == ew.shape:
-            gw = np.asarray(gw)
-            mask &= (np.isfinite(ew) & np.isfinite(gw.astype(float))) if ew.dtype.kind == "f" else (ew.astype(bool) & gw.astype(bool))
-        elif ew is not None:
+    if "where" in spec:  # decided from the expected values alone, never from the learner's answer
+        ew = expected_all.get(spec["where"])
+        if ew is not None:
             mask &= np.isfinite(ew) if ew.dtype.kind == "f" else ew.astype(bool)
     if "where_not" in spec:
         wn = np.asarray(spec["where_not"], bool)
@@ -347,6 +342,8 @@ def prop_shared_edge(got, p, fields, case):
     leaks = int(np.sum(~fin.any(axis=1)))
     if p["watertight"] and leaks:
         return False, f"{leaks} of {len(te)} rays through the shared edge miss both triangles (a crack)"
+    if leaks > len(te) // 4:  # far beyond Moller-Trumbore's rounding leak
+        return False, f"{leaks} of {len(te)} rays through the shared edge miss both triangles"
     return True, (f"{leaks} of {len(te)} rays leak through the edge (expected of Moller-Trumbore)" if leaks else "")
 
 
@@ -529,12 +526,13 @@ def compare_case(case: dict, fields: dict[str, Any] | None, error: str | None = 
         return {"score": 0.0, "ok": False, "messages": [error], "info": []}
     partial = EXERCISES[case["exercise"]].partial
     expected_all = {s["field"]: np.asarray(s["value"]) for s in case["expect"] if "value" in s}
-    results, messages, info = [], [], list(notes or [])
+    results, checked, messages, info = [], [], [], list(notes or [])
     failed = set()
     for spec in case["expect"]:
         kind, name = spec["kind"], spec["field"]
         if kind == "ignore":
             continue
+        checked.append(spec)
         try:
             if name == "*":
                 ok, msg = prop_no_nan(fields, spec.get("params", {}), case)
@@ -568,13 +566,36 @@ def compare_case(case: dict, fields: dict[str, Any] | None, error: str | None = 
             k = next((i for i, m in enumerate(messages) if m.split(":")[0] in failed), None)
             if k is not None:
                 messages[k] += f" — {swap}"
+    # decisive fields (t, hit) and whole-output checks ("*": no NaN anywhere) gate the case: a
+    # wrong hit / miss answer earns nothing for it, whatever else is right; "*" checks earn nothing
+    gates = [ok for spec, ok in zip(checked, results) if spec.get("decisive") or spec["field"] == "*"]
+    credit = [ok for spec, ok in zip(checked, results) if spec["field"] != "*"]
     if not results:
         score = 1.0
+    elif not all(gates):
+        score = 0.0
     elif partial:
-        score = sum(results) / len(results)
+        score = sum(credit) / len(credit) if credit else 1.0
     else:
         score = float(all(results))
     return {"score": score, "ok": all(results), "messages": messages, "info": info}
+
+
+def weighted(results: list[dict], cases: list[dict], points: float) -> float:
+    """``points`` spread over ``cases`` by their weight, each earning its result's score."""
+    w = sum(c["weight"] for c in cases)
+    return points * sum(r["score"] * c["weight"] for r, c in zip(results, cases)) / w if w else 0.0
+
+
+def exercise_score(public_results: list[dict], public_cases: list[dict], hidden_results: list[dict],
+                   hidden_cases: list[dict], points: float, hidden_share: float) -> float:
+    """An exercise's score: ``points * (1 - hidden_share)`` on the public cases and
+    ``points * hidden_share`` on the hidden ones (all on the public ones without hidden cases)."""
+    share = hidden_share if hidden_cases else 0.0
+    score = weighted(public_results, public_cases, points * (1 - share))
+    if hidden_cases:
+        score += weighted(hidden_results, hidden_cases, points * share)
+    return score
 
 
 # ---------------------------------------------------------------- images

@@ -62,18 +62,20 @@ def test_ground_truth_closed_forms():
 
 def test_tolerances_accept_the_public_reference_values_and_reject_far_roots():
     case = C.public_cases("intersect_sphere")[0]
-    fields, _ = normalise("intersect_sphere", np.array([4.0]))
+    fields, _ = normalise("intersect_sphere", np.array([4.0, np.inf]))  # the edge ray and its control
     assert compare_case(case, fields)["ok"]
-    fields, _ = normalise("intersect_sphere", np.array([6.0]))
+    fields, _ = normalise("intersect_sphere", np.array([6.0, np.inf]))
     r = compare_case(case, fields)
     assert not r["ok"] and "expected 4" in r["messages"][0]
 
 
 def test_multi_output_compared_field_by_field():
     case = next(c for c in C.public_cases("intersect_triangle") if c["name"] == "barycentric order")
-    fields, _ = normalise("intersect_triangle", (np.array([5.0]), np.array([0.1]), np.array([0.6])))
+    fields, _ = normalise("intersect_triangle", (np.array([5.0, np.inf]), np.array([0.1, 0]), np.array([0.6, 0])))
     r = compare_case(case, fields)
     assert r["score"] == pytest.approx(1 / 3) and len(r["messages"]) == 2
+    fields, _ = normalise("intersect_triangle", (np.array([np.inf, np.inf]), np.array([0.6, 0]), np.array([0.1, 0])))
+    assert compare_case(case, fields)["score"] == 0  # a wrong t earns nothing, right u and v or not
     with pytest.raises(OutputError, match="tuple of 3"):
         normalise("intersect_triangle", np.array([5.0]))
 
@@ -135,3 +137,77 @@ def test_cli_says_when_it_finds_no_submission(tmp_path, capsys):
     (tmp_path / "empty").mkdir()
     assert main(["grade", str(tmp_path / "empty"), "--out", str(tmp_path / "out"), "--quiet"]) == 1
     assert "no submissions" in capsys.readouterr().err
+
+
+# ---------------------------------------------------------------- the grader trusts nothing it reads back
+
+def _trivial_value(spec, case, kind):
+    """What a learner who implemented nothing might return for one field."""
+    if spec["kind"] == "prop":
+        p = spec["params"]
+        if spec["check"] == "bvh_valid":
+            n = len(p["prim_min"])
+            return {"bounds_min": np.zeros((1, 3)), "bounds_max": np.zeros((1, 3)), "left": np.zeros(1, np.int32),
+                    "first": np.zeros(1, np.int32), "count": np.zeros(1, np.int32),
+                    "order": (np.arange(n) if kind == "echo" else np.zeros(n)).astype(np.int64)}
+        if spec["check"] == "traversal_counts":
+            n = int(p["n_rays"])
+            c = np.full(n, 0 if kind == "zeros" else 1, np.int64)
+            return {"nodes_visited": c, "prims_tested": c.copy()}
+        if spec["check"] == "offset_robust":
+            return case["args"][0].copy() if kind == "echo" else np.zeros_like(case["args"][0])
+        if spec["check"] == "shared_edge":
+            shape = (len(p["t_edge"]), 2)
+        elif "value" in p:
+            shape = np.shape(p["value"])
+        else:
+            shape = (int(p["width"]) * int(p["height"]) * int(p["spp"]), 2)
+        fill = {"zeros": 0.0, "miss": np.inf, "hit": 1.0, "echo": 0.5}[kind]
+        return np.full(shape, fill)
+    if spec["kind"] == "ignore":
+        return np.zeros(())
+    exp = np.asarray(spec["value"])
+    if kind == "echo":
+        a = next((x for x in case["args"] if isinstance(x, np.ndarray)), None)
+        if a is not None and a.shape == exp.shape:
+            return a.copy()
+    if exp.dtype.kind == "b":
+        return np.full(exp.shape, kind == "hit")
+    if exp.dtype.kind in "iu":
+        return np.full(exp.shape, -1 if kind == "miss" else 0)
+    return np.full(exp.shape, {"zeros": 0.0, "miss": np.inf, "hit": 1.0, "echo": 0.0}[kind])
+
+
+def _trivial_fields(case, kind):
+    fields = {}
+    for spec in case["expect"]:
+        if spec["field"] != "*":
+            fields[spec["field"]] = _trivial_value(spec, case, kind)
+    return fields
+
+
+@pytest.mark.parametrize("kind", ["zeros", "miss", "hit", "echo"])
+@pytest.mark.parametrize("ex", list(EXERCISES))
+def test_trivial_answers_score_nothing(ex, kind):
+    """Always miss, always hit, zeros, the input echoed back (with fake stats where there are stats):
+    no credit on any public or hidden case, under several seeds."""
+    from autograder.compare import exercise_score
+    public = C.public_cases(ex)
+    pres = [compare_case(c, _trivial_fields(c, kind)) for c in public]
+    assert [c["name"] for c, r in zip(public, pres) if r["score"] > 0] == []
+    share = CHAPTERS[EXERCISES[ex].chapter].hidden_share
+    for seed in (1, 2, 3):
+        hidden = C.hidden_cases(ex, seed)
+        hres = [compare_case(c, _trivial_fields(c, kind)) for c in hidden]
+        assert [c["name"] for c, r in zip(hidden, hres) if r["score"] > 0] == [], seed
+        assert exercise_score(pres, public, hres, hidden, EXERCISES[ex].points, share) == 0
+
+
+def test_where_masks_come_from_the_expected_values_only():
+    """u and v are compared wherever the expected t is a hit, whatever t the learner returned."""
+    case = next(c for c in C.public_cases("intersect_triangle_mt") if c["name"] == "barycentric order")
+    t, u, v = (np.asarray(s["value"]) for s in case["expect"])
+    r = compare_case(case, {"t": np.full_like(t, np.inf), "u": u.copy(), "v": v.copy()})
+    assert r["score"] == 0 and not r["ok"]
+    r = compare_case(case, {"t": t.copy(), "u": np.zeros_like(u), "v": v.copy()})
+    assert 0 < r["score"] < 1 and any(m.startswith("u:") for m in r["messages"])
