@@ -55,8 +55,16 @@ def _case(ex, name, args, expect, hint, kwargs=None, weight=1.0, repeat=False):
 
 
 def _named(f, mistakes, says):
-    """Attach typical mistakes (``[(value, says)]``) and the words for generic signatures."""
+    """Attach typical mistakes (``[(value, says)]``) and the words for generic signatures.
+
+    A mistake is named only where its answer tells it apart: not when it equals the expected
+    answer, a constant answer (all misses, all zeros) or another mistake's answer."""
     if mistakes:
+        exp = np.asarray(f["value"])
+        same = lambda a, b: np.shape(a) == np.shape(b) and np.array_equal(np.asarray(a, F64), np.asarray(b, F64), equal_nan=True)
+        consts = [exp, np.full(exp.shape, INF), np.zeros(exp.shape), np.full(exp.shape, -1.0)]
+        mistakes = [(v, t) for v, t in mistakes if not any(same(v, c) for c in consts)
+                    and not any(same(v, w) and t != u for w, u in mistakes)]
         f["mistakes"] = [{"value": np.asarray(v, F64 if f["kind"] == "close" else None), "says": t} for v, t in mistakes]
     f.update({k: v for k, v in says.items() if v})
     return f
@@ -269,7 +277,8 @@ SPHERE_EDGES = [
      "D < 0 means no intersection: return inf."),
     ("tangent ray", (0, 0, 0), (0, 0, -1), (0, 1, -5), 1, {}, 5.0, True,
      "D = 0 touches the sphere once (a miss is accepted too)."),
-    ("origin inside", (0, 0, -5), (0, 0, -1), (0, 0, -5), 1, {}, 1.0, False,
+    ("origin inside (at the centre, and off it)", ((0, 0, -5), (0.3, 0, -4.5)), ((0, 0, -1), (0, 0, -1)), (0, 0, -5), 1, {},
+     (1.0, None), False,
      "Inside the sphere the near root is negative: the hit is the far root (the exit)."),
     ("sphere behind the origin", (0, 0, 0), (0, 0, -1), (0, 0, 5), 1, {}, INF, False,
      "Both roots negative: the sphere is behind the ray, a miss."),
@@ -292,6 +301,10 @@ _NEAR_ONLY = ("you returned a miss where the near root is not > t_min: a ray tha
               "hits the far root, the exit; fall back to the far root when the near one is behind t_min")
 
 
+_SIGN_ZERO = ("you returned a miss where b' = oc.d is 0 (a ray from inside, through the point nearest the centre): "
+              "np.sign(0) = 0 makes q = 0 there; take the sign with np.copysign(sqrt(D), b'), which is never 0")
+
+
 def _sphere_mistakes(o, d, c, r, t_min, t_max, robust):
     """Wrong answers of two typical mistakes for broadcast rays and spheres: always the far
     root, and only the near root."""
@@ -301,24 +314,31 @@ def _sphere_mistakes(o, d, c, r, t_min, t_max, robust):
     tmax = np.broadcast_to(t_max, shape).reshape(-1)
     roots = np.array([truth.sphere_roots(ob[i], db[i], cb[i], rb[i]) for i in range(len(ob))]).reshape(-1, 2)
     inside = lambda t: np.where((t > t_min) & (t < tmax), t, INF).reshape(shape)
-    return [(inside(roots[:, 1]), _FAR_ROOT[0] + _FAR_ROOT[2 if robust else 1]), (inside(roots[:, 0]), _NEAR_ONLY)]
+    out = [(inside(roots[:, 1]), _FAR_ROOT[0] + _FAR_ROOT[2 if robust else 1]), (inside(roots[:, 0]), _NEAR_ONLY)]
+    flat = np.array([truth.sphere_hit(ob[i], db[i], cb[i], rb[i], t_min, tmax[i])[0] for i in range(len(ob))])
+    b_zero = np.array([truth.sphere_half_b(ob[i], db[i], cb[i]) == 0 for i in range(len(ob))])
+    if robust and b_zero.any():
+        out.append((np.where(b_zero, INF, flat).reshape(shape), _SIGN_ZERO))
+    return out
 
 
 def _spheres_common(ex, rng, public, robust):
     out = []
     if public:
         for name, o, d, c, r, kw, t, either, hint in SPHERE_EDGES:
-            if t is None:
-                t = truth.sphere_hit(o, d, c, r, 1e-3, INF)[0]
+            os_, ds, ts = (o, d, t) if isinstance(o[0], tuple) else ((o,), (d,), (t,))
+            ts = [truth.sphere_hit(oo, dd, c, r, 1e-3, INF)[0] if tt is None else tt for oo, dd, tt in zip(os_, ds, ts)]
             hint = hint[robust] if isinstance(hint, tuple) else hint
-            # a control ray with the other answer: a constant hit or miss never passes a case
-            co, cd = (arr(c) + (0, 0, r + 2), (0, 0, -1)) if t == INF or either else (arr(c) + (0, r + 3, 2), (0, 0, -1))
-            ct = truth.sphere_hit(co, cd, c, r, kw.get("t_min", 1e-3), kw.get("t_max", INF))[0]
-            assert np.isfinite(ct) != (np.isfinite(t) and not either)
-            args = [arr([o, co]), arr([d, cd]), arr([c, c]), arr([r, r])]
+            # control rays, one hit and one miss: a constant answer never passes a case, and a
+            # mistake's answer is not the same as "everything misses"
+            ctrl = [(arr(c) + (0, 0, r + 1.5), (0, 0, -1)), (arr(c) + (0, r + 3, 2), (0, 0, -1))]
+            ct = [truth.sphere_hit(co, cd, c, r, kw.get("t_min", 1e-3), kw.get("t_max", INF))[0] for co, cd in ctrl]
+            assert ct[0] == 1.5 and ct[1] == INF
+            k = len(ts) + 2
+            args = [arr([*os_, *(x[0] for x in ctrl)]), arr([*ds, *(x[1] for x in ctrl)]), arr([c] * k), arr([r] * k)]
             mis = _sphere_mistakes(*args, kw.get("t_min", 1e-3), kw.get("t_max", INF), robust)
-            out.append(_case(ex, name, args, [close("t", [t, ct], either=[either, False], mistakes=mis)], hint,
-                             kwargs=kw, weight=2))
+            out.append(_case(ex, name, args, [close("t", [*ts, *ct], either=[either] * (k - 2) + [False] * 2, mistakes=mis)],
+                             hint, kwargs=kw, weight=2))
         args = [arr((0, 0, 0)), arr((0, 0, -1)), arr((0, 0, -5)), arr(1.0)]
         out.append(_case(ex, "one ray, shape (3,)", args, [close("t", 4.0, mistakes=_sphere_mistakes(*args, 1e-3, INF, robust))],
                          "Broadcast over leading axes: (3,) inputs give a scalar (shape ()) t."))
@@ -378,10 +398,10 @@ def _nearest_sphere(rng, public):
     if public:
         c = arr([(0, 0, -5), (0, 0, -8), (0, 0.5, -3), (4, 0, -5)])
         r = arr([1, 2, 0.5, 1])
-        o = arr([(0, 0, 0), (0, 0.5, 0), (4, 0, 0), (0, 5, 0), (0, 0, -5), (0, 0, 0)])
-        d = arr([(0, 0, -1), (0, 0, -1), (0, 0, -1), (0, 0, -1), (0, 0, -1), (0, 0, 1)])
+        o = arr([(0, 0, 0), (0, 0.5, 0), (4, 0, 0), (0, 5, 0), (0, 0, -5), (0, 0, 0), (4, 0, -3.9995), (0, 0.3, 0)])
+        d = arr([(0, 0, -1), (0, 0, -1), (0, 0, -1), (0, 0, -1), (0, 0, -1), (0, 0, 1), (0, 0, -1), (0, 0, -1)])
         out.append(mk("overlapping spheres in a row", o, d, c, r, weight=3))
-        out.append(mk("t_max per ray", o, d, c, r, {"t_max": arr([4.5, 2.0, 10, 10, 0.5, 10])}, weight=2))
+        out.append(mk("t_max per ray", o, d, c, r, {"t_max": arr([4.5, 2.0, 10, 10, 0.5, 10, 10, 10])}, weight=2))
         out.append(mk("every ray but one misses", arr([(0, 0, 0), (0, 0, 0), (0, -0.25, 0)]),
                       arr([(0, 1, 0), (0, 0, 1), (0, 0, -1)]), c, r, weight=2))
         out.append(mk("a single sphere", o[:3], d[:3], c[:1], r[:1]))
@@ -482,14 +502,14 @@ def _triangles_common(ex, rng, public, watertight):
     out = []
     if public:
         for name, o, d, kw, (t, u, v), either, hint in TRI_EDGES:
-            # a control ray with the other answer: a constant hit or miss never passes a case
-            (co, cd), ctuv = (((0.2, 0.3, -2), (0, 0, -1)), (3, 0.2, 0.3)) if t == INF or either else (((1, 1, 0), (0, 0, -1)), (INF, 0, 0))
-            out.append(_case(ex, name, [arr([o, co]), arr([d, cd]), TRI[None, 0], TRI[None, 1], TRI[None, 2]],
-                             _tri_fields([t, ctuv[0]], [u, ctuv[1]], [v, ctuv[2]], [either, False]), hint, kwargs=kw, weight=2))
+            # control rays, one hit and one miss: a constant answer never passes a case
+            out.append(_case(ex, name, [arr([o, (0.2, 0.3, -2), (1, 1, 0)]), arr([d, (0, 0, -1), (0, 0, -1)]),
+                                        TRI[None, 0], TRI[None, 1], TRI[None, 2]],
+                             _tri_fields([t, 3, INF], [u, 0.2, 0], [v, 0.3, 0], [either, False, False]), hint, kwargs=kw, weight=2))
         dv = arr([(0, 0, -5), (1, 1, -5), (2, 2, -5)])
-        v0, v1, v2 = (arr([a, b]) for a, b in zip(dv, TRI))
-        out.append(_case(ex, "degenerate triangle", [arr([(0.5, 0.5, 0), (0.2, 0.3, 0)]), arr([(0, 0, -1)] * 2), v0, v1, v2],
-                         _tri_fields([INF, 5], [0, 0.2], [0, 0.3]), "A zero-area triangle never hits and must not give NaN.",
+        v0, v1, v2 = (arr([a, b, b]) for a, b in zip(dv, TRI))
+        out.append(_case(ex, "degenerate triangle", [arr([(0.5, 0.5, 0), (0.2, 0.3, 0), (1, 1, 0)]), arr([(0, 0, -1)] * 3), v0, v1, v2],
+                         _tri_fields([INF, 5, INF], [0, 0.2, 0], [0, 0.3, 0]), "A zero-area triangle never hits and must not give NaN.",
                          weight=2))
         out[-1]["expect"].append(prop("*", "no_nan"))
         args, t, u, v = _tri_batch(rng, 5)
@@ -938,12 +958,11 @@ def _intersect_aabb(rng, public):
             ("t_min beyond the box", (0, 0, 0), (0, 0, -1), {"t_min": 7.0}, "exit < t_min: a miss."),
         ]
         for name, o, d, kw, h in edges:
-            # a control ray with the other answer: a constant hit or miss never passes a case
-            hit = truth.slab(o, d, lo[0], hi[0], kw.get("t_min", 0.0), kw.get("t_max", INF))[0]
-            ctrl = ((0, 3, 0), (0, 0, -1)) if hit else {3.0: ((0, 0, -3), (0, 0, -1)), 7.0: ((0, 0, 5), (0, 0, -1))}.get(
-                kw.get("t_max", kw.get("t_min")), ((0, 0, 0), (0, 0, -1)))
-            assert truth.slab(*ctrl, lo[0], hi[0], kw.get("t_min", 0.0), kw.get("t_max", INF))[0] != hit
-            out.append(_aabb_case(name, [o, ctrl[0]], [d, ctrl[1]], lo, hi, h, kw, weight=2))
+            # control rays, one hit and one miss: a constant answer never passes a case
+            ctrl = {3.0: ((0, 0, -3), (0, 0, -1)), 7.0: ((0, 0, 5), (0, 0, -1))}.get(
+                kw.get("t_max", kw.get("t_min")), ((0, 0, 0), (0, 0, -1))), ((0, 3, 0), (0, 0, -1))
+            assert [truth.slab(*c, lo[0], hi[0], kw.get("t_min", 0.0), kw.get("t_max", INF))[0] for c in ctrl] == [True, False]
+            out.append(_aabb_case(name, [o, *(c[0] for c in ctrl)], [d, *(c[1] for c in ctrl)], lo, hi, h, kw, weight=2))
         for dt in (F64, F32):
             found, glo, ghi = _graze_rays(rng, 8, dt)
             if found:

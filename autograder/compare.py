@@ -8,6 +8,7 @@ scores them and says what is wrong.
 from __future__ import annotations
 
 import dataclasses
+import re
 from typing import Any
 
 import numpy as np
@@ -150,8 +151,27 @@ def check_close(spec, got, fields, expected_all) -> tuple[bool, str]:
     return False, f"{lead}{_where(idx)}: expected {fmt(exp[idx])}, got {fmt(g[idx])}" + _said(diagnose_close(spec, g, exp, bad))
 
 
+DIAGNOSIS_SEP = " — "
+
+
 def _said(diagnosis: str) -> str:
-    return f" — {diagnosis}" if diagnosis else ""
+    return f"{DIAGNOSIS_SEP}{diagnosis}" if diagnosis else ""
+
+
+def diagnoses(messages: list[str]) -> set[str]:
+    """The diagnoses (named causes) in a case's messages: the text after each separator."""
+    return {part.strip() for m in messages for part in m.split(DIAGNOSIS_SEP)[1:] if part.strip()}
+
+
+def hidden_feedback(hidden_cases: list[dict], hidden_results: list[dict]) -> str:
+    """What a learner may read about the hidden cases: how many fail and of which kinds (the
+    case names without their numbers). Neutral on purpose: no cause is guessed, no input shown."""
+    bad = [c for c, r in zip(hidden_cases, hidden_results) if not r["ok"]]
+    if not bad:
+        return f"hidden cases: all {len(hidden_cases)} pass" if hidden_cases else ""
+    kinds = sorted({re.sub(r"[-+]?\d[\d.e+-]*", "N", c["name"]) for c in bad})
+    return (f"hidden cases: {len(bad)} of {len(hidden_cases)} fail ({'; '.join(kinds)}); they are like the "
+            "public cases, with other inputs")
 
 
 def _close_to(g, e, spec) -> np.ndarray:
@@ -177,11 +197,12 @@ def _safe(fn):
 
 
 def _matches_mistake(spec, g, bad, close) -> str:
-    """The ``says`` of the first of the case's ``mistakes`` (wrong answers a typical mistake
-    gives) that every wrong value equals."""
+    """The ``says`` of the first of the case's ``mistakes`` (the whole answer a typical mistake
+    gives) that the answer equals everywhere: right and wrong values alike, so a wrong value
+    that happens to equal a mistake's is not taken for it."""
     for m in spec.get("mistakes", ()):
         v = np.asarray(m["value"])
-        if v.shape == g.shape and np.all(close(g, v)[bad]):
+        if v.shape == g.shape and np.all(close(g, v)):
             return m["says"]
     return ""
 
@@ -308,6 +329,24 @@ def prop_samples_jittered(got, p, fields, case):
     centres = (cells + 0.5) / n
     if np.allclose(off, centres):
         return False, "every sample sits at its cell centre: jitter it randomly inside the cell"
+    jitter = (off * n - cells).reshape(-1, spp, 2)  # where each sample sits inside its cell
+    if spp > 1:
+        same = np.flatnonzero(np.all(np.abs(jitter - jitter[:, :1]) < 1e-12, axis=(1, 2)))
+        if len(same):
+            return False, (f"pixel {same[0]}: all its samples sit at the same place in their cells: draw a new "
+                           "jitter for every sample")
+    return _independent_pixels(jitter)
+
+
+def _independent_pixels(offsets):
+    """Pixels must not repeat each other's sample offsets (a pattern drawn once and reused)."""
+    flat = np.round(offsets.reshape(len(offsets), -1), 12)
+    _, first, counts = np.unique(flat, axis=0, return_index=True, return_counts=True)
+    if len(offsets) > 1 and np.any(counts > 1):
+        k = int(first[np.argmax(counts)])
+        twin = int(next(j for j in range(len(flat)) if j != k and np.array_equal(flat[j], flat[k])))
+        return False, (f"pixels {k} and {twin} have exactly the same sample offsets: draw new random numbers "
+                       "for every pixel, not one pattern for all")
     return True, ""
 
 
@@ -317,7 +356,7 @@ def prop_samples_random(got, p, fields, case):
         return False, msg
     if len(np.unique(np.round(off, 9), axis=0)) < max(2, len(off) // 2):
         return False, "samples repeat the same offsets in every pixel: draw each one at random"
-    return True, ""
+    return _independent_pixels(off.reshape(-1, int(p["spp"]), 2))
 
 
 def prop_no_nan(fields, p, case):
@@ -565,7 +604,7 @@ def compare_case(case: dict, fields: dict[str, Any] | None, error: str | None = 
         if swap:  # said once, after the first of the two fields' messages
             k = next((i for i, m in enumerate(messages) if m.split(":")[0] in failed), None)
             if k is not None:
-                messages[k] += f" — {swap}"
+                messages[k] += f"{DIAGNOSIS_SEP}{swap}"
     # decisive fields (t, hit) and whole-output checks ("*": no NaN anywhere) gate the case: a
     # wrong hit / miss answer earns nothing for it, whatever else is right; "*" checks earn nothing
     gates = [ok for spec, ok in zip(checked, results) if spec.get("decisive") or spec["field"] == "*"]

@@ -81,6 +81,11 @@ def _sphere_quadratic(o, d, c, r):
     return a, b, b * b - a * cc, a * r * r
 
 
+def sphere_half_b(o, d, c) -> float:
+    """b' = (o - c).d, exactly (its sign decides which stable root is the near one)."""
+    return float(_dot(_sub(_v(o), _v(c)), _v(d)))
+
+
 def sphere_roots(o, d, c, r) -> tuple[float, float]:
     """Both roots (near, far) of |o + t d - c|^2 = r^2, whatever their sign; (inf, inf) if none."""
     a, b, disc, _ = _sphere_quadratic(o, d, c, r)
