@@ -161,6 +161,26 @@ def unit(rng, n):
     return normalised(rng.normal(size=(n, 3)))
 
 
+IDENTITY = (np.arange(3), np.ones(3), 1.0, np.zeros(3))
+
+
+def exact_transform(rng):
+    """A random axis permutation, sign flips, power-of-two scale and dyadic offset: applied to
+    an edge case every input stays exact, so the case keeps its edge property (a ray through a
+    vertex still goes through it) while its inputs differ from the public case's."""
+    return rng.permutation(3), rng.choice([-1.0, 1.0], 3), 2.0 ** int(rng.integers(-1, 3)), rng.integers(-16, 17, 3) / 8
+
+
+def t_point(p, T):
+    perm, sign, scale, off = T
+    return scale * (np.asarray(p, F64)[..., perm] * sign) + off
+
+
+def t_dir(d, T):
+    perm, sign, _, _ = T
+    return np.asarray(d, F64)[..., perm] * sign
+
+
 def pow2(rng, lo, hi):
     """A random power of two in [2**lo, 2**hi]: scales that keep every input exact."""
     return 2.0 ** int(rng.integers(lo, hi + 1))
@@ -176,7 +196,7 @@ def _pixel_samples(rng, public):
     ex = "pixel_samples"
     out = []
     sizes = [(4, 3, 1), (3, 2, 4), (2, 1, 9)] if public else [
-        (int(rng.integers(2, 7)), int(rng.integers(2, 6)), int(rng.choice([1, 4, 9]))) for _ in range(2)]
+        (int(rng.integers(5, 8)), int(rng.integers(2, 6)), spp) for spp in (1, int(rng.choice([4, 9])))]  # wider than public
     for w, h, spp in sizes:
         exp = truth.pixel_centre_grid(w, h, spp)
         f = close("samples", exp, 0, 1e-9) if spp == 1 else prop("samples", "per_pixel_set", value=exp, spp=spp)
@@ -185,7 +205,7 @@ def _pixel_samples(rng, public):
                          "x varies fastest, and a pixel's spp samples sit on an n x n sub-grid."))
     for w, h, spp, pattern in ([(3, 2, 4, "jittered"), (2, 2, 3, "random")] if public else
                                [(int(rng.integers(2, 6)), 3, 4, "jittered"), (3, int(rng.integers(2, 5)), 5, "random")]):
-        seed = int(rng.integers(0, 1000))
+        seed = int(rng.integers(0, 1000)) + (0 if public else 1000)  # hidden seeds differ from public ones
         out.append(_case(ex, f"{pattern} {w}x{h}, spp={spp}, seed={seed}", [w, h, spp, pattern, seed],
                          [prop("samples", "samples_" + pattern, width=w, height=h, spp=spp)],
                          "jittered: one sample in each cell of the n x n sub-grid of its pixel; random: "
@@ -324,21 +344,24 @@ def _sphere_mistakes(o, d, c, r, t_min, t_max, robust):
 
 def _spheres_common(ex, rng, public, robust):
     out = []
+    for name, o, d, c, r, kw, t, either, hint in SPHERE_EDGES:
+        # public as written; hidden moved by an exact transform (same edge, other inputs)
+        T = IDENTITY if public else exact_transform(rng)
+        os_, ds = (o, d) if isinstance(o[0], tuple) else ((o,), (d,))
+        hint = hint[robust] if isinstance(hint, tuple) else hint
+        # control rays, one hit and one miss: a constant answer never passes a case, and a
+        # mistake's answer is not the same as "everything misses"
+        rays = [*zip(os_, ds), (arr(c) + (0, 0, r + 1.5), (0, 0, -1)), (arr(c) + (0, r + 3, 2), (0, 0, -1))]
+        k = len(rays)
+        args = [t_point([x[0] for x in rays], T), t_dir([x[1] for x in rays], T), t_point([c] * k, T), arr([r * T[2]] * k)]
+        kw = {key: v * T[2] if key == "t_max" else v for key, v in kw.items()}
+        t_min, t_max = kw.get("t_min", 1e-3), kw.get("t_max", INF)
+        ts = [truth.sphere_hit(*(a[i] for a in args), t_min, t_max)[0] for i in range(k)]
+        assert np.isfinite(ts[-2]) and ts[-1] == INF
+        mis = _sphere_mistakes(*args, t_min, t_max, robust)
+        out.append(_case(ex, name, args, [close("t", ts, either=[either] * (k - 2) + [False] * 2, mistakes=mis)],
+                         hint, kwargs=kw, weight=2 if public else 1))
     if public:
-        for name, o, d, c, r, kw, t, either, hint in SPHERE_EDGES:
-            os_, ds, ts = (o, d, t) if isinstance(o[0], tuple) else ((o,), (d,), (t,))
-            ts = [truth.sphere_hit(oo, dd, c, r, 1e-3, INF)[0] if tt is None else tt for oo, dd, tt in zip(os_, ds, ts)]
-            hint = hint[robust] if isinstance(hint, tuple) else hint
-            # control rays, one hit and one miss: a constant answer never passes a case, and a
-            # mistake's answer is not the same as "everything misses"
-            ctrl = [(arr(c) + (0, 0, r + 1.5), (0, 0, -1)), (arr(c) + (0, r + 3, 2), (0, 0, -1))]
-            ct = [truth.sphere_hit(co, cd, c, r, kw.get("t_min", 1e-3), kw.get("t_max", INF))[0] for co, cd in ctrl]
-            assert ct[0] == 1.5 and ct[1] == INF
-            k = len(ts) + 2
-            args = [arr([*os_, *(x[0] for x in ctrl)]), arr([*ds, *(x[1] for x in ctrl)]), arr([c] * k), arr([r] * k)]
-            mis = _sphere_mistakes(*args, kw.get("t_min", 1e-3), kw.get("t_max", INF), robust)
-            out.append(_case(ex, name, args, [close("t", [*ts, *ct], either=[either] * (k - 2) + [False] * 2, mistakes=mis)],
-                             hint, kwargs=kw, weight=2))
         args = [arr((0, 0, 0)), arr((0, 0, -1)), arr((0, 0, -5)), arr(1.0)]
         out.append(_case(ex, "one ray, shape (3,)", args, [close("t", 4.0, mistakes=_sphere_mistakes(*args, 1e-3, INF, robust))],
                          "Broadcast over leading axes: (3,) inputs give a scalar (shape ()) t."))
@@ -491,6 +514,8 @@ TRI_EDGES = [
      "Rays through a vertex or an edge may hit (a miss is accepted)."),
     ("origin on the triangle", (0.25, 0.25, -5), (0, 0, -1), {"t_min": 1e-4}, (INF, 0, 0), False,
      "A hit at t = 0 is the surface the ray starts on: only t > t_min counts."),
+    ("starts just off the triangle (t < t_min)", (0.25, 0.25, -4.9995), (0, 0, -1), {"t_min": 1e-3}, (INF, 0, 0), False,
+     "A hit closer than t_min is the surface the ray left (self-intersection): only t > t_min counts."),
     ("t_max before the triangle", (0.25, 0.25, 0), (0, 0, -1), {"t_max": 4.0}, (INF, 0, 0), False,
      "Hits beyond t_max are misses."),
     ("unnormalised direction", (0.25, 0.25, 0), (0, 0, -0.5), {}, (10, 0.25, 0.25), False,
@@ -500,18 +525,42 @@ TRI_EDGES = [
 
 def _triangles_common(ex, rng, public, watertight):
     out = []
+    default_t_min = 0.0 if watertight else 1e-3
+
+    def tri_case(name, rays, tris, kw, either, hint, T, weight):
+        """Rays paired with triangles, moved by the exact transform ``T``; truth from mpmath."""
+        o, d = t_point([r[0] for r in rays], T), t_dir([r[1] for r in rays], T)
+        v0, v1, v2 = (t_point(arr(tris)[:, j] if len(tris) > 1 else arr(tris)[:1, j], T) for j in range(3))
+        kw = {key: v * T[2] for key, v in kw.items()}
+        t_min, t_max = kw.get("t_min", default_t_min), kw.get("t_max", INF)
+        tri = lambda i: [x[i if len(x) > 1 else 0] for x in (v0, v1, v2)]
+        tuv = np.array([truth.triangle_hit(o[i], d[i], *tri(i), t_min, t_max)[:3] for i in range(len(o))])
+        tuv[np.isinf(tuv[:, 0]), 1:] = 0  # u = v = 0 on a miss (not compared there)
+        return _case(ex, name, [o, d, v0, v1, v2], _tri_fields(tuv[:, 0], tuv[:, 1], tuv[:, 2], either), hint,
+                     kwargs=kw, weight=weight)
+
+    for name, o, d, kw, _, either, hint in TRI_EDGES:
+        T = IDENTITY if public else exact_transform(rng)
+        # control rays, one hit and one miss: a constant answer never passes a case
+        out.append(tri_case(name, [(o, d), ((0.2, 0.3, -2), (0, 0, -1)), ((1, 1, 0), (0, 0, -1))], [TRI], kw,
+                            [either, False, False], hint, T, 2 if public else 1))
+    T = IDENTITY if public else exact_transform(rng)
+    dv = [(0, 0, -5), (1, 1, -5), (2, 2, -5)]
+    out.append(tri_case("degenerate triangle", [((0.5, 0.5, 0), (0, 0, -1)), ((0.2, 0.3, 0), (0, 0, -1)), ((1, 1, 0), (0, 0, -1))],
+                        [dv, TRI, TRI], {}, None, "A zero-area triangle never hits and must not give NaN.", T, 2 if public else 1))
+    out[-1]["expect"].append(prop("*", "no_nan"))
+    # small and thin triangles (|det| a few times 1e-7 for unit directions): an epsilon on the
+    # determinant much larger than the default deletes them
+    T = IDENTITY if public else exact_transform(rng)
+    T = (T[0], T[1], max(T[2], 1.0), T[3])
+    small = [(0, 0, -2), (1e-3, 0, -2), (0, 5e-4, -2)]
+    sliver = [(0, 0, -3), (1, 0, -3), (0.5, 5e-7, -3)]
+    out.append(tri_case("small and thin triangles", [((2.5e-4, 1e-4, 0), (0, 0, -1)), ((0.5, 2e-7, 0), (0, 0, -1)),
+                                                      ((0.2, 0.3, 0), (0, 0, -1)), ((1, 1, 0), (0, 0, -1))],
+                        [small, sliver, TRI, TRI], {}, None,
+                        "Tiny and sliver triangles have a tiny det: treat only det = 0 (or |det| below eps = 1e-7, "
+                        "the default) as parallel.", T, 2 if public else 1))
     if public:
-        for name, o, d, kw, (t, u, v), either, hint in TRI_EDGES:
-            # control rays, one hit and one miss: a constant answer never passes a case
-            out.append(_case(ex, name, [arr([o, (0.2, 0.3, -2), (1, 1, 0)]), arr([d, (0, 0, -1), (0, 0, -1)]),
-                                        TRI[None, 0], TRI[None, 1], TRI[None, 2]],
-                             _tri_fields([t, 3, INF], [u, 0.2, 0], [v, 0.3, 0], [either, False, False]), hint, kwargs=kw, weight=2))
-        dv = arr([(0, 0, -5), (1, 1, -5), (2, 2, -5)])
-        v0, v1, v2 = (arr([a, b, b]) for a, b in zip(dv, TRI))
-        out.append(_case(ex, "degenerate triangle", [arr([(0.5, 0.5, 0), (0.2, 0.3, 0), (1, 1, 0)]), arr([(0, 0, -1)] * 3), v0, v1, v2],
-                         _tri_fields([INF, 5, INF], [0, 0.2, 0], [0, 0.3, 0]), "A zero-area triangle never hits and must not give NaN.",
-                         weight=2))
-        out[-1]["expect"].append(prop("*", "no_nan"))
         args, t, u, v = _tri_batch(rng, 5)
         o, d, v0, v1, v2 = args
         tt = np.array([[truth.triangle_hit(o[i], d[i], v0[j], v1[j], v2[j], 1e-3, INF)[:3] for j in range(4)] for i in range(5)])
@@ -583,7 +632,9 @@ def _triangle_normals(rng, public):
     if public:
         v0 = arr([(0, 0, 0), (0, 0, 0), (1, 1, 1)]); v1 = arr([(1, 0, 0), (2, 0, 0), (1, 1, 1)]); v2 = arr([(0, 1, 0), (4, 0, 0), (1, 1, 1)])
         out.append(_case(ex, "xy triangle and two degenerate ones", [v0, v1, v2],
-                         [close("normals", [(0, 0, 1), (0, 0, 0), (0, 0, 0)], negated=_TRI_FLIPPED), prop("*", "no_nan")],
+                         [close("normals", [(0, 0, 1), (0, 0, 0), (0, 0, 0)], negated=_TRI_FLIPPED,
+                                unnormalised="normalize the cross product (its length is twice the triangle's area)"),
+                          prop("*", "no_nan")],
                          "Degenerate triangles (collinear or repeated vertices) get a zero normal, not NaN.", weight=2))
     return out
 

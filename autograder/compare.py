@@ -113,6 +113,17 @@ def _check_shape(name, got, exp):
     return None
 
 
+def _compared(spec, expected_all) -> np.ndarray:
+    """Where a close field is compared: everywhere, or where its ``where`` field's expected
+    value is a hit (finite t, hit True): decided from the expected values alone, never from
+    the learner's answer."""
+    mask = np.ones(np.shape(spec["value"]), bool)
+    ew = expected_all.get(spec.get("where"))
+    if ew is not None:
+        mask &= np.isfinite(ew) if ew.dtype.kind == "f" else ew.astype(bool)
+    return mask
+
+
 def check_close(spec, got, fields, expected_all) -> tuple[bool, str]:
     name, exp = spec["field"], np.asarray(spec["value"], np.float64)
     if exp.shape == () and got.shape == (1,):
@@ -125,11 +136,7 @@ def check_close(spec, got, fields, expected_all) -> tuple[bool, str]:
     if spec.get("dtype") and got.dtype != np.dtype(spec["dtype"]):
         return False, f"{name}: dtype {got.dtype}, expected {spec['dtype']} (compute in the input dtype)"
     g = got.astype(np.float64)
-    mask = np.ones(exp.shape, bool)
-    if "where" in spec:  # decided from the expected values alone, never from the learner's answer
-        ew = expected_all.get(spec["where"])
-        if ew is not None:
-            mask &= np.isfinite(ew) if ew.dtype.kind == "f" else ew.astype(bool)
+    mask = _compared(spec, expected_all)
     if "where_not" in spec:
         wn = np.asarray(spec["where_not"], bool)
         mask &= ~wn.reshape(wn.shape + (1,) * (exp.ndim - wn.ndim))
@@ -244,6 +251,7 @@ def diagnose_swap(case, fields, failed) -> str:
     """Two failing fields of the same shape whose values are each other's expected ones (u and
     v swapped ...); the words are the field's ``swapped``."""
     specs = {s["field"]: s for s in case["expect"] if s["kind"] == "close" and s["field"] in failed}
+    expected = {s["field"]: np.asarray(s["value"]) for s in case["expect"] if "value" in s}
     names = list(specs)
     for i, a in enumerate(names):
         for b in names[i + 1:]:
@@ -251,7 +259,7 @@ def diagnose_swap(case, fields, failed) -> str:
             ga, gb = (np.asarray(fields.get(k), np.float64) for k in (a, b))
             if not (ea.shape == eb.shape == ga.shape == gb.shape) or np.allclose(ea, eb):
                 continue
-            fin = np.isfinite(ea) & np.isfinite(eb)
+            fin = np.isfinite(ea) & np.isfinite(eb) & _compared(specs[a], expected) & _compared(specs[b], expected)
             if not fin.any():
                 continue
             if np.all((_close_to(ga, eb, specs[a]) & _close_to(gb, ea, specs[b]))[fin]):

@@ -61,20 +61,25 @@ def test_ground_truth_closed_forms():
 
 
 def test_tolerances_accept_the_public_reference_values_and_reject_far_roots():
-    case = C.public_cases("intersect_sphere")[0]
-    fields, _ = normalise("intersect_sphere", np.array([4.0, np.inf]))  # the edge ray and its control
+    case = C.public_cases("intersect_sphere")[0]   # head-on hit, with a hit and a miss control ray
+    t = np.asarray(case["expect"][0]["value"])
+    assert t[0] == 4.0 and np.isfinite(t[1]) and t[2] == np.inf
+    fields, _ = normalise("intersect_sphere", t.copy())
     assert compare_case(case, fields)["ok"]
-    fields, _ = normalise("intersect_sphere", np.array([6.0, np.inf]))
+    far = t.copy(); far[0] = 6.0
+    fields, _ = normalise("intersect_sphere", far)
     r = compare_case(case, fields)
     assert not r["ok"] and "expected 4" in r["messages"][0]
 
 
 def test_multi_output_compared_field_by_field():
     case = next(c for c in C.public_cases("intersect_triangle") if c["name"] == "barycentric order")
-    fields, _ = normalise("intersect_triangle", (np.array([5.0, np.inf]), np.array([0.1, 0]), np.array([0.6, 0])))
+    t, u, v = (np.asarray(s["value"]) for s in case["expect"])
+    assert (t[0], u[0], v[0]) == (5, pytest.approx(0.6), pytest.approx(0.1))
+    fields, _ = normalise("intersect_triangle", (t.copy(), v.copy(), u.copy()))
     r = compare_case(case, fields)
-    assert r["score"] == pytest.approx(1 / 3) and len(r["messages"]) == 2
-    fields, _ = normalise("intersect_triangle", (np.array([np.inf, np.inf]), np.array([0.6, 0]), np.array([0.1, 0])))
+    assert r["score"] == pytest.approx(1 / 3) and len(r["messages"]) == 2 and "swapped" in r["messages"][0]
+    fields, _ = normalise("intersect_triangle", (np.full_like(t, np.inf), u.copy(), v.copy()))
     assert compare_case(case, fields)["score"] == 0  # a wrong t earns nothing, right u and v or not
     with pytest.raises(OutputError, match="tuple of 3"):
         normalise("intersect_triangle", np.array([5.0]))
