@@ -700,6 +700,8 @@ def _phong_mistakes(n, v, l, light, albedo, kd, ks, sh):
     spec = np.array([_phong_row(n[i], v[i], l[i], light[i], albedo[i], 0, ks[i], sh[i]) for i in rows])
     nl = dot3(n, l)[:, None]
     blinn = np.array([truth.blinn_phong(n[i], v[i], l[i], light[i], albedo[i], kd[i], ks[i], sh[i]) for i in rows])
+    pow_first, back_zeroed = (np.array([truth.phong(n[i], v[i], l[i], light[i], albedo[i], kd[i], ks[i], sh[i], variant)
+                                        for i in rows]) for variant in ("pow_first", "back_zeroed"))
     return [(flipped, "the specular term is that of R = L - 2 (N.L) N: your reflection vector has its sign flipped "
                       "(it points into the surface, away from the mirror direction of L), so the highlight "
                       "lands in the wrong place; use R = 2 (N.L) N - L, the mirror image of L about N "
@@ -709,7 +711,12 @@ def _phong_mistakes(n, v, l, light, albedo, kd, ks, sh):
             (blinn, "that is Blinn-Phong (N.H with the half vector H = normalize(L + V)); this exercise is Phong: "
                     "max(R.V, 0)^shininess with R = 2 (N.L) N - L"),
             (kd[:, None] * nl * albedo * light + spec, "the diffuse term goes negative where the light is behind "
-                                                          "the surface: clamp it, kd max(N.L, 0)")]
+                                                          "the surface: clamp it, kd max(N.L, 0)"),
+            (pow_first, "the power is taken before the clamp: a negative R.V raised to an even power turns positive "
+                        "(and to a fractional one gives NaN); clamp first, max(R.V, 0)^shininess"),
+            (back_zeroed, "the specular term is missing where N.L < 0: the formula keeps ks max(R.V, 0)^shininess "
+                          "light whatever the side of the light (skipping lights behind the surface is the renderer's "
+                          "job, not this function's)")]
 
 
 def _phong(rng, public):
@@ -739,6 +746,13 @@ def _phong(rng, public):
                       (1, 1, 1), (0.5, 0.5, 0.5), 0.8, 0.5, 10, weight=2,
                       hint="N.L < 0: the light is behind the surface, so the diffuse term kd max(N.L, 0) is 0; and "
                            "here R = 2 (N.L) N - L points away from V, so the specular max(R.V, 0)^shininess is 0 too."))
+        out.append(mk("the specular term: clamp R.V, then the power", arr([(0, 0, 1)] * 4),
+                      arr([(-0.96, 0, 0.28), (0.96, 0, 0.28), (0.96, 0, 0.28), (0.6, 0, 0.8)]),
+                      arr([(0.6, 0, -0.8), (0.6, 0, 0.8), (0.6, 0, 0.8), (-0.6, 0, 0.8)]), (1, 1, 1), (0.5, 0.4, 0.3),
+                      0.6, 0.5, arr([2, 2, 2.5, 3]), weight=2,
+                      hint="max(R.V, 0)^shininess: clamp first (a negative R.V to an even power is positive, to a "
+                           "fractional one NaN). The formula keeps the specular term where N.L < 0 (row 0: the light "
+                           "is behind, R.V > 0)."))
     for k in range(1 if public else LIMITS.hidden_cases):
         n = unit(rng, 12)
         v = unit(rng, 12); v = np.where((dot3(v, n) < 0)[:, None], -v, v)
@@ -778,6 +792,13 @@ def _offset_robust(rng, public):
         name = f"scene scale {scale:.3g}, {np.dtype(dt).name}" + (f", object scale {obj:g}" if obj else "")
         out.append(_case(ex, name, [p, n, d], [prop("points", "offset_robust", scale=obj or 0.0)], hint,
                          kwargs=kw, weight=2 if public else 1))
+    # grazing rays (|d.n| = 0.01, both sides): the move must be along the normal, not the ray
+    p = rng.normal(size=(8, 3)) * 4
+    n = unit(rng, 8)
+    tangent = normalised(np.cross(n, rng.normal(size=(8, 3))))
+    d = normalised(tangent + (0.01 * np.where(np.arange(8) % 2, -1.0, 1.0))[:, None] * n)
+    out.append(_case(ex, "grazing rays, float64", [p, n, d], [prop("points", "offset_robust", scale=0.0)],
+                     hint + " Move along the normal: a ray that grazes the surface barely leaves it.", weight=2 if public else 1))
     return out
 
 

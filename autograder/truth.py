@@ -157,7 +157,12 @@ def interpolate_normal(n0, n1, n2, u, v):
 
 # ---------------------------------------------------------------- shading
 
-def phong(n, v, l, light, albedo, kd, ks, shininess):
+def phong(n, v, l, light, albedo, kd, ks, shininess, variant=None):
+    """kd max(N.L, 0) albedo light + ks max(R.V, 0)^shininess light, R = 2 (N.L) N - L.
+
+    ``variant`` gives what a typical mistake computes instead: ``"pow_first"`` clamps after
+    the power (max((R.V)^s, 0): NaN for a negative base and a fractional power),
+    ``"back_zeroed"`` drops the specular term where N.L < 0."""
     n, v, l, light, albedo = _v(n), _v(v), _v(l), _v(light), _v(albedo)
     kd, ks, sh = _m(kd), _m(ks), _m(shininess)
     nl = _dot(n, l)
@@ -165,6 +170,10 @@ def phong(n, v, l, light, albedo, kd, ks, shininess):
     rv = _dot(rr, v)
     diff = kd * max(nl, 0)
     spec = ks * (max(rv, 0) ** sh) if rv > 0 else mp.mpf(0)
+    if variant == "pow_first" and rv < 0:
+        spec = ks * max(rv ** int(sh), 0) if sh == int(sh) else mp.nan
+    if variant == "back_zeroed" and nl < 0:
+        spec = mp.mpf(0)
     return _f([diff * albedo[i] * light[i] + spec * light[i] for i in range(3)])
 
 
