@@ -63,6 +63,8 @@ def _named(f, mistakes, says):
         exp = np.asarray(f["value"])
         same = lambda a, b: np.shape(a) == np.shape(b) and np.array_equal(np.asarray(a, F64), np.asarray(b, F64), equal_nan=True)
         consts = [exp, np.full(exp.shape, INF), np.zeros(exp.shape), np.full(exp.shape, -1.0)]
+        if exp.dtype.kind == "b":
+            consts += [~exp, np.ones(exp.shape)]  # what an inverted test or a constant answer gives
         mistakes = [(v, t) for v, t in mistakes if not any(same(v, c) for c in consts)
                     and not any(same(v, w) and t != u for w, u in mistakes)]
         f["mistakes"] = [{"value": np.asarray(v, F64 if f["kind"] == "close" else None), "says": t} for v, t in mistakes]
@@ -841,13 +843,16 @@ def _refract_case(name, d, n, eta, hint, weight=1.0, either_margin=0.0):
     rows = [truth.refract(d[i], n[i], etas[i]) for i in range(len(d))]
     dirs = np.array([r[0] for r in rows]); tir = np.array([r[1] for r in rows])
     either = np.array([r[2] <= either_margin for r in rows])
-    fd = close("directions", dirs, 1e-4, 1e-5, mistakes=_refract_mistakes(d, n, etas, dirs, tir),
+    mis = _refract_mistakes(d, n, etas, dirs, tir)
+    inv_tir = np.array([truth.refract(d[i], n[i], 1 / F64(etas[i]))[1] for i in range(len(d))])
+    fd = close("directions", dirs, 1e-4, 1e-5, mistakes=mis,
                negated="the wrong components have the opposite sign: the refracted ray must go on through the "
                        "surface, against n; n faces the incoming ray (d.n < 0), so cos_i = -d.n > 0")
     if np.any(either):
         fd["where_not"] = either
     fd["decisive"] = True
-    return _case("refract", name, [d, n, eta], [fd, equal("tir", tir, either, decisive=True)], hint, weight=weight)
+    return _case("refract", name, [d, n, eta], [fd, equal("tir", tir, either, decisive=True, mistakes=[(inv_tir, mis[0][1])])],
+                 hint, weight=weight)
 
 
 def _angle(a, b):
@@ -915,7 +920,12 @@ def _fresnel_like(ex, fn, rng, public):
         exp = [fn(c, n1, n2)[0] for c in cos_i]
         mis = [([fn(c, n2, n1)[0] for c in cos_i], "that is the reflectance with n1 and n2 swapped: n1 is the "
                                                   "medium the ray comes from, n2 the one it enters")]
-        if ex == "schlick":
+        if ex == "schlick" and n1 > n2:  # here swapping n1 and n2 gives the incident-cosine formula
+            mis = [([truth.schlick_incident(c, n1, n2) for c in cos_i],
+                    "that is Schlick with the incident cosine (which is also what n1 and n2 swapped gives): leaving "
+                    "glass (n1 > n2) use cos of the transmitted angle, with n1 the medium the ray comes from, and 1 "
+                    "under total internal reflection")]
+        elif ex == "schlick":
             mis.insert(0, ([truth.schlick_incident(c, n1, n2) for c in cos_i], "that is Schlick with the incident cosine; leaving "
                                                                    "glass (n1 > n2) use cos of the transmitted angle, "
                                                                    "and 1 under total internal reflection"))

@@ -223,7 +223,7 @@ def diagnose_close(spec, g, exp, bad) -> str:
     if said:
         return said
     with np.errstate(invalid="ignore", over="ignore"):
-        if np.all(exp[bad] != 0) and np.all(_close_to(g, -exp, spec)[bad]):
+        if np.all(exp[bad] != 0) and np.all(_close_to(g, -exp, spec)):  # the whole answer, not just the wrong values
             return spec.get("negated", "every wrong value is the expected one with its sign flipped")
         if exp.ndim >= 1 and exp.shape[-1] == 3:
             rows = bad.any(axis=-1)
@@ -241,7 +241,7 @@ def diagnose_equal(spec, g, exp, bad) -> str:
     said = _matches_mistake(spec, g, bad, lambda a, b: a == b)
     if said:
         return said
-    if exp.dtype.kind == "b" and np.all(bad) and exp.any() and not exp.all():
+    if exp.dtype.kind == "b" and exp.size >= 4 and np.all(bad) and exp.any() and not exp.all():
         return "every answer is the opposite of the expected one (the test is inverted)"
     return ""
 
