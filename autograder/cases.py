@@ -966,13 +966,16 @@ def _safe_inverse(rng, public):
             dd = d.astype(dt)
             exp = np.array([[truth.inverse(x, dt) for x in row] for row in dd])
             out.append(_case(ex, f"zeros of both signs, {np.dtype(dt).name}", [dd],
-                             [close("inverse", exp, 1e-6, 0, dtype=np.dtype(dt).name, negated=signed)], hint, weight=2))
+                             [close("inverse", exp, 1e-6, 0, dtype=np.dtype(dt).name, mistakes=[(np.where(exp == -INF, INF, exp), signed)],
+                                    negated="every value has the wrong sign: the inverse is 1 / d")], hint, weight=2))
     for k in range(1 if public else LIMITS.hidden_cases):
         dd = unit(rng, 8)
         dd[rng.random((8, 3)) < 0.3] = 0.0
         dd[rng.random((8, 3)) < 0.15] = -0.0
         exp = np.array([[truth.inverse(x, F64) for x in row] for row in dd])
-        out.append(_case(ex, f"random directions with zeros {k}", [dd], [close("inverse", exp, 1e-6, 0, negated=signed)], hint))
+        unsigned = np.where(exp == -INF, INF, exp)
+        out.append(_case(ex, f"random directions with zeros {k}", [dd], [close("inverse", exp, 1e-6, 0, mistakes=[(unsigned, signed)],
+                                                                               negated="every value has the wrong sign: the inverse is 1 / d")], hint))
     return out
 
 

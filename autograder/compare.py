@@ -607,7 +607,8 @@ def compare_case(case: dict, fields: dict[str, Any] | None, error: str | None = 
             failed.add(name)
         if msg:
             messages.append(msg)
-    if len(failed) > 1:
+    decisive_ok = all(ok for spec, ok in zip(checked, results) if spec.get("decisive"))
+    if len(failed) > 1 and decisive_ok:  # a swap is named only when the hits and misses are right
         swap = diagnose_swap(case, fields, failed)
         if swap:  # said once, after the first of the two fields' messages
             k = next((i for i, m in enumerate(messages) if m.split(":")[0] in failed), None)
