@@ -1117,29 +1117,53 @@ def _build_bvh(rng, public):
             out.append(_case(ex, name, [a, b], [prop("bvh", "bvh_valid", prim_min=a, prim_max=b, leaf_size=4, method="sah")],
                              "Zero or one primitive, all-equal centroids and duplicates must all build (no endless recursion).",
                              weight=2))
+    # the leaf rule at its boundary, by design: leaf_size boxes make one leaf, leaf_size + 1 must
+    # split, and identical boxes are split by count
+    leaf = 3 if public else int(rng.integers(1, 6))
+    for n, what in ((leaf, "exactly leaf_size boxes: one leaf"), (leaf + 1, "leaf_size + 1 boxes: split"),
+                    (2 * leaf + 3, "identical boxes, leaf_size given: split by count")):
+        a, b = _boxes(rng, n)
+        if "identical" in what:
+            a, b = np.repeat(a[:1], n, axis=0), np.repeat(b[:1], n, axis=0)
+        out.append(_case(ex, f"{what} ({n} boxes, leaf_size {leaf})", [a, b],
+                         [prop("bvh", "bvh_valid", prim_min=a, prim_max=b, leaf_size=leaf, method="median")],
+                         "A node with at most leaf_size primitives is a leaf; a node with more is split, by count when "
+                         "its centroids are all equal.", kwargs={"method": "median", "leaf_size": leaf}, weight=2))
     return out
 
 
-def _layers(rng, per_layer=40, layers=4):
-    """Triangles in layers along -z with holes: nearer layers hide farther ones."""
+def _layers(rng, per_layer=30, layers=10):
+    """Ten nearly opaque layers of triangles along -z, deeper than wide: the tree splits them
+    by depth, so a walk that prunes by the closest hit so far skips the layers behind the first
+    one and a walk that does not visits all of them (several times the work)."""
     tris = []
     for k in range(layers):
-        z = -3.0 - 1.5 * k
+        z = -3.0 - 2.0 * k
         for _ in range(per_layer):
-            c = np.r_[rng.uniform(-4, 4, 2), z + rng.uniform(-0.2, 0.2)]
-            tris.append(c + rng.normal(size=(3, 3)) * [0.6, 0.6, 0.1])
+            c = np.r_[rng.uniform(-3, 3, 2), z + rng.uniform(-0.1, 0.1)]
+            tris.append(c + rng.normal(size=(3, 3)) * [1.2, 1.2, 0.05])
     t = np.array(tris)
     return t[:, 0], t[:, 1], t[:, 2]
 
 
-def _traversal_setup(rng, n_rays=96):
+def _traversal_setup(rng, n_rays=36):
     v0, v1, v2 = _layers(rng)
     pmin = np.minimum(np.minimum(v0, v1), v2); pmax = np.maximum(np.maximum(v0, v1), v2)
     bvh = truth.median_bvh(pmin, pmax, 4)
-    o = np.c_[rng.uniform(-3, 3, (n_rays, 2)), np.full(n_rays, 1.0)]
-    d = np.c_[rng.uniform(-3, 3, (n_rays, 2)), np.full(n_rays, -6.0)] - o
+    o = np.c_[rng.uniform(-2.5, 2.5, (n_rays, 2)), np.full(n_rays, 1.0)]
+    aim = rng.uniform(-2.5, 2.5, (n_rays, 2))
+    aim[::6] = np.sign(aim[::6]) * 40  # every sixth ray passes beside the mesh: some misses in every case
+    d = np.c_[aim, np.full(n_rays, -6.0)] - o
     tt, uu, vv = truth.triangles_hit_np(o[:, None], d[:, None], v0[None], v1[None], v2[None])
     return bvh, (v0, v1, v2), o, d, tt, uu, vv
+
+
+def _short_t_max(rng, n):
+    """Per-ray t_max for shadow-like queries: t_min = 0.65 skips the first layer (t about 0.57)
+    and every fourth ray stops at 0.75, before the second layer (t about 0.86)."""
+    t = rng.uniform(0.7, 1.4, n)
+    t[::4] = 0.75
+    return t
 
 
 def _ref_counts(bvh, tris, o, d, any_hit=False, t_min=0.0, t_max=None):
@@ -1154,19 +1178,19 @@ def _ref_counts(bvh, tris, o, d, any_hit=False, t_min=0.0, t_max=None):
         def one(p, ti=ti, tm=tm):
             t = ti[p]
             return float(t) if t_min < t < tm else INF
-        res.append(truth.traverse(bvh, o[i], d[i], one, any_hit)[2:])
+        res.append(truth.traverse(bvh, o[i], d[i], one, any_hit, tm)[2:])
     return np.array(res, float)
 
 
 def _closest_hit(rng, public):
     ex = "closest_hit"
     out = []
-    hint = ("Walk the tree with a per-ray stack: skip nodes whose box the ray misses or enters beyond the current "
-            "closest t, test the primitives order[first:first + count] of leaves, keep the nearest t in (t_min, t_max); "
+    hint = ("Walk the tree with a per-ray stack, nearer child first: skip nodes whose box the ray misses or enters "
+            "beyond the current closest t, test the primitives order[first:first + count] of leaves, keep the nearest t in (t_min, t_max); "
             "report prim = order[...] (the primitive index), and count the work.")
-    for k in range(2 if public else LIMITS.hidden_cases):
+    for k in ((0, 1) if public else (1,)):  # hidden: one mesh per seed (loop traversals are slow)
         bvh, tris, o, d, tt, uu, vv = _traversal_setup(rng)
-        kw = {} if k == 0 else {"t_min": 0.4, "t_max": rng.uniform(0.5, 1.2, len(o))}
+        kw = {} if k == 0 else {"t_min": 0.65, "t_max": _short_t_max(rng, len(o))}
         t_min, t_max = kw.get("t_min", 0.0), kw.get("t_max", INF)
         tt = np.where((tt > t_min) & (tt < np.broadcast_to(t_max, (len(o),))[:, None]), tt, INF)
         prim = np.argmin(tt, axis=1)
@@ -1191,16 +1215,16 @@ def _any_hit(rng, public):
     out = []
     hint = ("Like closest_hit, but a ray is done at its first hit in (t_min, t_max): shadow rays need a yes or no, "
             "not the nearest surface.")
-    for k in range(2 if public else LIMITS.hidden_cases):
+    for k in ((0, 1) if public else (1,)):
         bvh, tris, o, d, tt, _, _ = _traversal_setup(rng)
-        kw = {} if k == 0 else {"t_min": 0.4, "t_max": rng.uniform(0.5, 1.2, len(o))}
+        kw = {} if k == 0 else {"t_min": 0.65, "t_max": _short_t_max(rng, len(o))}
         t_min, t_max = kw.get("t_min", 0.0), kw.get("t_max", INF)
         hit = np.any((tt > t_min) & (tt < np.broadcast_to(t_max, (len(o),))[:, None]), axis=1)
         ref = _ref_counts(bvh, tris, o, d, True, t_min, None if k == 0 else t_max)
         name = f"{len(tris[0])} triangles in layers, {len(o)} rays" + ("" if k == 0 else ", t_min and per-ray t_max")
         out.append(_case(ex, name, [{"__bvh__": bvh}, o, d, {"__tri_intersector__": {"v0": tris[0], "v1": tris[1], "v2": tris[2]}}],
-                         [equal("hit", hit, decisive=True),
-                          prop("stats", "traversal_counts", ref_nodes=float(ref[:, 0].mean()), ref_prims=float(ref[:, 1].mean()),
+                         [equal("hit", hit, decisive=True),  # any hit may be found first: a looser limit
+                          prop("stats", "traversal_counts", factor=3.0, ref_nodes=float(ref[:, 0].mean()), ref_prims=float(ref[:, 1].mean()),
                                n_prims=len(tris[0]), n_nodes=len(bvh["left"]), n_rays=len(o))],
                          hint, kwargs=kw, weight=3))
     return out

@@ -446,9 +446,10 @@ def validate_bvh(b, pmin, pmax, leaf_size, method):
                 (f" (missing {lost[:5]})" if lost else f" (length {len(order)}, with repeats)"))
     seen = np.zeros(K, int)
     slots = np.zeros(len(order), int)
-    stack = [0]
+    stack, visited = [0], []
     while stack:
         k = stack.pop()
+        visited.append(k)
         seen[k] += 1
         if seen[k] > 1:
             return f"node {k} is reached twice: not a tree"
@@ -457,10 +458,9 @@ def validate_bvh(b, pmin, pmax, leaf_size, method):
                 return f"leaf {k}: slots {first[k]}..{first[k] + count[k]} outside order (length {len(order)})"
             prims = order[first[k]:first[k] + count[k]]
             slots[first[k]:first[k] + count[k]] += 1
-            if count[k] > leaf_size and method == "median":
-                c = (pmin[prims] + pmax[prims]) / 2
-                if np.ptp(c, axis=0).max() > 0:
-                    return f"leaf {k} holds {count[k]} primitives, more than leaf_size = {leaf_size}"
+            if count[k] > leaf_size:
+                return (f"leaf {k} holds {count[k]} primitives, more than leaf_size = {leaf_size} (when their "
+                        "centroids are all equal, split them by count)")
             if len(prims) and (np.any(lo[k] > pmin[prims].min(0)) or np.any(hi[k] < pmax[prims].max(0))):
                 return f"leaf {k}: its box does not contain its primitives"
             continue
@@ -473,12 +473,13 @@ def validate_bvh(b, pmin, pmax, leaf_size, method):
         stack.extend([c, c + 1])
     if P and np.any(slots != 1):
         return f"{int(np.sum(slots == 0))} primitive slots are in no leaf, {int(np.sum(slots > 1))} in several"
-    big = [k for k in range(K) if seen[k] and count[k] > max(2 * leaf_size, 8)]
-    for k in big:
-        prims = order[first[k]:first[k] + count[k]]
-        cc = (pmin[prims] + pmax[prims]) / 2
-        if np.ptp(cc, axis=0).max() > 0:
-            return f"leaf {k} holds {count[k]} primitives (leaf_size = {leaf_size}): split further"
+    size = np.where(count > 0, count, 0).astype(np.int64)  # primitives under each node, leaves up
+    for k in reversed(visited):
+        if not (count[k] > 0 or left[k] < 0):
+            size[k] = size[left[k]] + size[left[k] + 1]
+            if size[k] <= leaf_size:
+                return (f"node {k} holds {size[k]} primitives, at most leaf_size = {leaf_size}, yet it is split: "
+                        "a node with at most leaf_size primitives is a leaf")
     return ""
 
 
@@ -546,9 +547,12 @@ def prop_traversal_counts(got, p, fields, case):
             f"reference walk {p['ref_nodes']:.1f} nodes, {p['ref_prims']:.1f} primitives)")
     if mn < 1:
         return False, f"stats.nodes_visited: count every node whose box is tested ({info})"
-    if mp > 0.5 * p["n_prims"] or mp > 3 * p["ref_prims"] + 4:
-        return False, f"too many primitives tested: {info}; skip subtrees the ray misses or that start beyond the closest t"
-    if mn > 0.75 * p["n_nodes"] or mn > 3 * p["ref_nodes"] + 8:
+    # limits from the reference walk's counts on the same mesh and rays (ordered, pruned): 1.5
+    # times its primitives (twice its nodes: ways of counting them differ) leave room for ties
+    # and other counting, none for a walk that does not prune or does not go nearer child first
+    if mp > 0.5 * p["n_prims"] or mp > p.get("factor", 1.5) * p["ref_prims"] + 2:
+        return False, f"too many primitives tested: {info}; visit the nearer child first and skip subtrees the ray misses or that start beyond the closest t"
+    if mn > 0.75 * p["n_nodes"] or mn > 2 * p["ref_nodes"] + 4:
         return False, f"too many nodes visited: {info}; prune subtrees beyond the closest hit"
     return True, info
 

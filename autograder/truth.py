@@ -340,14 +340,14 @@ def _as_lists(bvh):
     return np.asarray(bvh["bounds_min"], float).tolist(), np.asarray(bvh["bounds_max"], float).tolist()
 
 
-def traverse(bvh: dict, o, d, intersect_one, any_hit=False):
-    """Ordered traversal of one ray (near child first, prune by the current t).
-    Returns (t, prim, nodes_visited, prims_tested)."""
+def traverse(bvh: dict, o, d, intersect_one, any_hit=False, t_max=math.inf):
+    """Ordered traversal of one ray (near child first, prune by the current t, which starts
+    at ``t_max``). Returns (t, prim, nodes_visited, prims_tested)."""
     o = [float(x) for x in o]
     inv = [math.copysign(math.inf, x) if x == 0 else 1.0 / x for x in map(float, d)]
     lo, hi = _as_lists(bvh)
     left, first, count, order = (bvh[k].tolist() for k in ("left", "first", "count", "order"))
-    t_best, prim, nodes, tested = np.inf, -1, 0, 0
+    t_best, prim, nodes, tested = float(t_max), -1, 0, 0
     stack = [0] if len(order) else []
     while stack:
         k = stack.pop()
