@@ -554,7 +554,7 @@ def _triangles_common(ex, rng, public, watertight):
     # small and thin triangles (|det| a few times 1e-7 for unit directions): an epsilon on the
     # determinant much larger than the default deletes them
     T = IDENTITY if public else exact_transform(rng)
-    T = (T[0], T[1], max(T[2], 1.0), T[3])
+    T = (T[0], T[1], max(T[2], 1.0), np.zeros(3))  # no offset: the slivers stay representable in float32
     small = [(0, 0, -2), (1e-3, 0, -2), (0, 5e-4, -2)]
     sliver = [(0, 0, -3), (1, 0, -3), (0.5, 5e-7, -3)]
     out.append(tri_case("small and thin triangles", [((2.5e-4, 1e-4, 0), (0, 0, -1)), ((0.5, 2e-7, 0), (0, 0, -1)),

@@ -155,7 +155,7 @@ def check_close(spec, got, fields, expected_all) -> tuple[bool, str]:
     idx = tuple(np.argwhere(bad)[0])
     n, m = int(bad.sum()), int(mask.sum())
     lead = f"{name}: {n} of {m} values wrong" if m > 1 else f"{name}: wrong"
-    return False, f"{lead}{_where(idx)}: expected {fmt(exp[idx])}, got {fmt(g[idx])}" + _said(diagnose_close(spec, g, exp, bad))
+    return False, f"{lead}{_where(idx)}: expected {fmt(exp[idx])}, got {fmt(g[idx])}" + _said(diagnose_close(spec, g, exp, bad, mask))
 
 
 DIAGNOSIS_SEP = " — "
@@ -203,27 +203,31 @@ def _safe(fn):
     return wrapped
 
 
-def _matches_mistake(spec, g, bad, close) -> str:
+def _matches_mistake(spec, g, compared, close) -> str:
     """The ``says`` of the first of the case's ``mistakes`` (the whole answer a typical mistake
-    gives) that the answer equals everywhere: right and wrong values alike, so a wrong value
-    that happens to equal a mistake's is not taken for it."""
+    gives) that the answer equals wherever it is compared: right and wrong values alike, so a
+    wrong value that happens to equal a mistake's is not taken for it (NaN matches NaN)."""
     for m in spec.get("mistakes", ()):
         v = np.asarray(m["value"])
-        if v.shape == g.shape and np.all(close(g, v)):
-            return m["says"]
+        if v.shape == g.shape:
+            with np.errstate(invalid="ignore"):
+                same = close(g, v) | (np.isnan(g.astype(float)) & np.isnan(v.astype(float)))
+            if np.all(same[compared]):
+                return m["says"]
     return ""
 
 
 @_safe
-def diagnose_close(spec, g, exp, bad) -> str:
+def diagnose_close(spec, g, exp, bad, compared=None) -> str:
     """Name the mistake behind the wrong values ``g[bad]`` from how they differ from ``exp``:
     a known wrong answer of the case, the expected value negated, or a unit vector that points
     the right way with the wrong length. '' when nothing fits."""
-    said = _matches_mistake(spec, g, bad, lambda a, b: _close_to(a, b, spec))
+    compared = np.ones(exp.shape, bool) if compared is None else compared
+    said = _matches_mistake(spec, g, compared, lambda a, b: _close_to(a, b, spec))
     if said:
         return said
     with np.errstate(invalid="ignore", over="ignore"):
-        if np.all(exp[bad] != 0) and np.all(_close_to(g, -exp, spec)):  # the whole answer, not just the wrong values
+        if np.all(exp[bad] != 0) and np.all(_close_to(g, -exp, spec)[compared]):  # the whole answer, not just the wrong values
             return spec.get("negated", "every wrong value is the expected one with its sign flipped")
         if exp.ndim >= 1 and exp.shape[-1] == 3:
             rows = bad.any(axis=-1)
@@ -238,7 +242,8 @@ def diagnose_close(spec, g, exp, bad) -> str:
 
 @_safe
 def diagnose_equal(spec, g, exp, bad) -> str:
-    said = _matches_mistake(spec, g, bad, lambda a, b: a == b)
+    said = _matches_mistake(spec, g, np.ones(exp.shape, bool) if "either" not in spec else ~np.asarray(spec["either"], bool),
+                            lambda a, b: a == b)
     if said:
         return said
     if exp.dtype.kind == "b" and exp.size >= 4 and np.all(bad) and exp.any() and not exp.all():

@@ -77,7 +77,7 @@ def _first_difference(a, b, path=""):
             d = _first_difference(x, y, f"{path}/{i}")
             if d:
                 return d
-    elif a != b:
+    elif a != b and not (isinstance(a, float) and isinstance(b, float) and a != a and b != b):  # NaN is NaN
         return f"{path}: {str(a)[:80]} != {str(b)[:80]}"
     return ""
 
