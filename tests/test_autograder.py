@@ -216,3 +216,75 @@ def test_where_masks_come_from_the_expected_values_only():
     assert r["score"] == 0 and not r["ok"]
     r = compare_case(case, {"t": t.copy(), "u": np.zeros_like(u), "v": v.copy()})
     assert 0 < r["score"] < 1 and any(m.startswith("u:") for m in r["messages"])
+
+
+# ---------------------------------------------------------------- hidden cases a lookup table cannot pass
+
+def _fingerprint(x, h):
+    """Feed what a function receives into a hash, as a learner looking up answers would."""
+    import dataclasses
+    if isinstance(x, np.ndarray):
+        h.update(str((x.dtype, x.shape)).encode()); h.update(np.ascontiguousarray(x).tobytes())
+    elif dataclasses.is_dataclass(x):
+        for f in dataclasses.fields(x):
+            _fingerprint(getattr(x, f.name), h)
+    elif callable(x) and not isinstance(x, type):
+        _fingerprint(np.asarray(x(np.array([0]), np.array([0]))), h)  # probe the intersector
+    elif isinstance(x, type):
+        h.update(x.__name__.encode())
+    else:
+        h.update(repr(x).encode())
+
+
+def _key(args, kwargs):
+    import hashlib
+    h = hashlib.sha256()
+    for a in args:
+        _fingerprint(a, h)
+    for k in sorted(kwargs):
+        h.update(k.encode()); _fingerprint(kwargs[k], h)
+    return h.hexdigest()
+
+
+def _lookup_learner(ex):
+    """A 'solution' that answers from a table of the public cases' reference answers, keyed by a
+    hash of its inputs, and gives up on anything else."""
+    from autograder.runcase import build_args
+    from autograder.selfcheck import _classes, reference
+    table = {}
+    for case in C.public_cases(ex):
+        args, kwargs = build_args(case, _classes(ex))
+        key = _key(args, kwargs)
+        args, kwargs = build_args(case, _classes(ex))
+        table[key] = reference(ex)(*args, **kwargs)
+
+    def fn(*args, **kwargs):
+        key = _key(args, kwargs)
+        if key not in table:
+            raise ValueError("not in my table")
+        return table[key]
+    return fn
+
+
+@pytest.mark.parametrize("ex", list(EXERCISES))
+def test_a_lookup_table_of_public_answers_passes_no_hidden_case(ex):
+    from autograder.runcase import call_case
+    from autograder.selfcheck import _classes
+    fn = _lookup_learner(ex)
+
+    def score(case):
+        fields, notes, error, _ = call_case(fn, case, _classes(ex))
+        return compare_case(case, fields, error, notes)["score"]
+    with np.errstate(all="ignore"):
+        assert all(score(c) == 1 for c in C.public_cases(ex)), "the table reproduces the public answers"
+        for seed in (1, 2, 3, 4, 5):
+            assert [c["name"] for c in C.hidden_cases(ex, seed) if score(c) > 0] == [], seed
+
+
+def test_no_hidden_case_has_a_public_cases_arguments():
+    for ex in EXERCISES:
+        public = {json.dumps(C.encode([c["args"], c["kwargs"]]), sort_keys=True) for c in C.public_cases(ex)}
+        for seed in (1, 2, 3, 4, 5, 6, 7, 8):
+            same = [c["name"] for c in C.hidden_cases(ex, seed)
+                    if json.dumps(C.encode([c["args"], c["kwargs"]]), sort_keys=True) in public]
+            assert not same, (ex, seed, same)
