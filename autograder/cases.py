@@ -166,11 +166,15 @@ def unit(rng, n):
 IDENTITY = (np.arange(3), np.ones(3), 1.0, np.zeros(3))
 
 
-def exact_transform(rng):
+def exact_transform(rng, min_scale=0.5, offset=True):
     """A random axis permutation, sign flips, power-of-two scale and dyadic offset: applied to
     an edge case every input stays exact, so the case keeps its edge property (a ray through a
     vertex still goes through it) while its inputs differ from the public case's."""
-    return rng.permutation(3), rng.choice([-1.0, 1.0], 3), 2.0 ** int(rng.integers(-1, 3)), rng.integers(-16, 17, 3) / 8
+    perm, sign = rng.permutation(3), rng.choice([-1.0, 1.0], 3)
+    scale = max(2.0 ** int(rng.integers(-1, 3)), min_scale)
+    if np.all(perm == np.arange(3)) and np.all(sign > 0) and scale == 1:
+        sign[0] = -1.0  # never the identity, whatever the offset
+    return perm, sign, scale, rng.integers(-16, 17, 3) / 8 * offset
 
 
 def t_point(p, T):
@@ -553,8 +557,8 @@ def _triangles_common(ex, rng, public, watertight):
     out[-1]["expect"].append(prop("*", "no_nan"))
     # small and thin triangles (|det| a few times 1e-7 for unit directions): an epsilon on the
     # determinant much larger than the default deletes them
-    T = IDENTITY if public else exact_transform(rng)
-    T = (T[0], T[1], max(T[2], 1.0), np.zeros(3))  # no offset: the slivers stay representable in float32
+    # (no offset: the slivers stay representable in float32; no shrinking: their det stays above 1e-7)
+    T = IDENTITY if public else exact_transform(rng, min_scale=1.0, offset=False)
     small = [(0, 0, -2), (1e-3, 0, -2), (0, 5e-4, -2)]
     sliver = [(0, 0, -3), (1, 0, -3), (0.5, 5e-7, -3)]
     out.append(tri_case("small and thin triangles", [((2.5e-4, 1e-4, 0), (0, 0, -1)), ((0.5, 2e-7, 0), (0, 0, -1)),
@@ -1027,27 +1031,32 @@ def _intersect_aabb(rng, public):
     hint = ("Slab test: t0 = (min - o) * inv_d, t1 = (max - o) * inv_d per axis; enter = max(min(t0, t1)), "
             "exit = min(max(t0, t1)); hit if max(enter, t_min) <= min(exit, t_max). Avoid NaN from 0 * inf.")
     lo, hi = arr([(-1, -1, -6)]), arr([(1, 1, -4)])
+    edges = [
+        ("hit from outside", (0, 0, 0), (0, 0, -1), {}, hint),
+        ("miss", (0, 3, 0), (0, 0, -1), {}, hint),
+        ("origin inside the box", (0, 0, -5), (0.3, 0.1, -1), {}, "Inside the box enter < 0 <= exit: still a hit."),
+        ("box behind the origin", (0, 0, 0), (0, 0, 1), {}, "exit < t_min: a miss."),
+        ("zero direction component inside the slab", (0.5, 0, 0), (0, 0, -1), {}, "inv_d = inf: the slab covers all t when o is inside it."),
+        ("zero direction component outside the slab", (3, 0, 0), (0, 0, -1), {}, "inv_d = inf and o outside the slab: no t works, a miss."),
+        ("origin on a slab plane, zero component (NaN trap)", (1, 0, 0), (0, 0, -1), {},
+         "(max - o) * inv_d = 0 * inf = NaN; treat it so the box is still hit (e.g. replace NaN, or compare so NaN is ignored)."),
+        ("origin on a slab plane, -0.0 component", (0, -1, 0), (0, -0.0, -1), {},
+         "-0.0 gives inv_d = -inf; 0 * -inf = NaN again; the box is still hit."),
+        ("t_max before the box", (0, 0, 0), (0, 0, -1), {"t_max": 3.0}, "enter > t_max: a miss."),
+        ("t_min beyond the box", (0, 0, 0), (0, 0, -1), {"t_min": 7.0}, "exit < t_min: a miss."),
+    ]
+    for name, o, d, kw, h in edges:
+        # control rays, one hit and one miss: a constant answer never passes a case
+        ctrl = {3.0: ((0, 0, -3), (0, 0, -1)), 7.0: ((0, 0, 5), (0, 0, -1))}.get(
+            kw.get("t_max", kw.get("t_min")), ((0, 0, 0), (0, 0, -1))), ((0, 3, 0), (0, 0, -1))
+        assert [truth.slab(*c, lo[0], hi[0], kw.get("t_min", 0.0), kw.get("t_max", INF))[0] for c in ctrl] == [True, False]
+        # hidden: the same edge moved by an exact transform (axes permuted and flipped, scaled, shifted)
+        T = IDENTITY if public else exact_transform(rng)
+        a, b = t_point(lo, T), t_point(hi, T)
+        rays_o, rays_d = t_point([o, *(c[0] for c in ctrl)], T), t_dir([d, *(c[1] for c in ctrl)], T)
+        kw = {key: v * T[2] for key, v in kw.items()}
+        out.append(_aabb_case(name, rays_o, rays_d, np.minimum(a, b), np.maximum(a, b), h, kw, weight=2 if public else 1))
     if public:
-        edges = [
-            ("hit from outside", (0, 0, 0), (0, 0, -1), {}, hint),
-            ("miss", (0, 3, 0), (0, 0, -1), {}, hint),
-            ("origin inside the box", (0, 0, -5), (0.3, 0.1, -1), {}, "Inside the box enter < 0 <= exit: still a hit."),
-            ("box behind the origin", (0, 0, 0), (0, 0, 1), {}, "exit < t_min: a miss."),
-            ("zero direction component inside the slab", (0.5, 0, 0), (0, 0, -1), {}, "inv_d = inf: the slab covers all t when o is inside it."),
-            ("zero direction component outside the slab", (3, 0, 0), (0, 0, -1), {}, "inv_d = inf and o outside the slab: no t works, a miss."),
-            ("origin on a slab plane, zero component (NaN trap)", (1, 0, 0), (0, 0, -1), {},
-             "(max - o) * inv_d = 0 * inf = NaN; treat it so the box is still hit (e.g. replace NaN, or compare so NaN is ignored)."),
-            ("origin on a slab plane, -0.0 component", (0, -1, 0), (0, -0.0, -1), {},
-             "-0.0 gives inv_d = -inf; 0 * -inf = NaN again; the box is still hit."),
-            ("t_max before the box", (0, 0, 0), (0, 0, -1), {"t_max": 3.0}, "enter > t_max: a miss."),
-            ("t_min beyond the box", (0, 0, 0), (0, 0, -1), {"t_min": 7.0}, "exit < t_min: a miss."),
-        ]
-        for name, o, d, kw, h in edges:
-            # control rays, one hit and one miss: a constant answer never passes a case
-            ctrl = {3.0: ((0, 0, -3), (0, 0, -1)), 7.0: ((0, 0, 5), (0, 0, -1))}.get(
-                kw.get("t_max", kw.get("t_min")), ((0, 0, 0), (0, 0, -1))), ((0, 3, 0), (0, 0, -1))
-            assert [truth.slab(*c, lo[0], hi[0], kw.get("t_min", 0.0), kw.get("t_max", INF))[0] for c in ctrl] == [True, False]
-            out.append(_aabb_case(name, [o, *(c[0] for c in ctrl)], [d, *(c[1] for c in ctrl)], lo, hi, h, kw, weight=2))
         for dt in (F64, F32):
             found, glo, ghi = _graze_rays(rng, 8, dt)
             if found:
