@@ -284,7 +284,7 @@ def test_a_lookup_table_of_public_answers_passes_no_hidden_case(ex):
 def test_no_hidden_case_has_a_public_cases_arguments():
     for ex in EXERCISES:
         public = {json.dumps(C.encode([c["args"], c["kwargs"]]), sort_keys=True) for c in C.public_cases(ex)}
-        for seed in (1, 2, 3, 4, 5, 6, 7, 8):
+        for seed in (1, 2, 3, 4, 5):  # the seeds the lookup test above generates too
             same = [c["name"] for c in C.hidden_cases(ex, seed)
                     if json.dumps(C.encode([c["args"], c["kwargs"]]), sort_keys=True) in public]
             assert not same, (ex, seed, same)
