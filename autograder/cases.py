@@ -166,12 +166,12 @@ def unit(rng, n):
 IDENTITY = (np.arange(3), np.ones(3), 1.0, np.zeros(3))
 
 
-def exact_transform(rng, min_scale=0.5, offset=True):
+def exact_transform(rng, scales=(0.5, 1.0, 2.0, 4.0), offset=True):
     """A random axis permutation, sign flips, power-of-two scale and dyadic offset: applied to
     an edge case every input stays exact, so the case keeps its edge property (a ray through a
     vertex still goes through it) while its inputs differ from the public case's."""
     perm, sign = rng.permutation(3), rng.choice([-1.0, 1.0], 3)
-    scale = max(2.0 ** int(rng.integers(-1, 3)), min_scale)
+    scale = float(rng.choice(scales))
     if np.all(perm == np.arange(3)) and np.all(sign > 0) and scale == 1:
         sign[0] = -1.0  # never the identity, whatever the offset
     return perm, sign, scale, rng.integers(-16, 17, 3) / 8 * offset
@@ -424,16 +424,21 @@ def _nearest_sphere(rng, public):
                                               equal("index", idx, mistakes=[(np.where(np.isfinite(t_first), first, -1), says)])],
                      hint, kwargs=kw, weight=weight)
 
-    if public:
+    # the deterministic scenes, public as written and hidden moved by an exact transform
+    T = IDENTITY if public else exact_transform(rng)
+    place = lambda o, d, c, r, kw=None: (t_point(o, T), t_dir(d, T), t_point(c, T), arr(r) * T[2],
+                                         {k: v * T[2] for k, v in (kw or {}).items()} or None)
+    if True:
         c = arr([(0, 0, -5), (0, 0, -8), (0, 0.5, -3), (4, 0, -5)])
         r = arr([1, 2, 0.5, 1])
         o = arr([(0, 0, 0), (0, 0.5, 0), (4, 0, 0), (0, 5, 0), (0, 0, -5), (0, 0, 0), (4, 0, -3.9995), (0, 0.3, 0)])
         d = arr([(0, 0, -1), (0, 0, -1), (0, 0, -1), (0, 0, -1), (0, 0, -1), (0, 0, 1), (0, 0, -1), (0, 0, -1)])
-        out.append(mk("overlapping spheres in a row", o, d, c, r, weight=3))
-        out.append(mk("t_max per ray", o, d, c, r, {"t_max": arr([4.5, 2.0, 10, 10, 0.5, 10, 10, 10])}, weight=2))
-        out.append(mk("every ray but one misses", arr([(0, 0, 0), (0, 0, 0), (0, -0.25, 0)]),
-                      arr([(0, 1, 0), (0, 0, 1), (0, 0, -1)]), c, r, weight=2))
-        out.append(mk("a single sphere", o[:3], d[:3], c[:1], r[:1]))
+        w = 1 if public else 0.5
+        out.append(mk("overlapping spheres in a row", *place(o, d, c, r), weight=3 * w))
+        out.append(mk("t_max per ray", *place(o, d, c, r, {"t_max": arr([4.5, 2.0, 10, 10, 0.5, 10, 10, 10])}), weight=2 * w))
+        out.append(mk("every ray but one misses", *place(arr([(0, 0, 0), (0, 0, 0), (0, -0.25, 0)]),
+                                                         arr([(0, 1, 0), (0, 0, 1), (0, 0, -1)]), c, r), weight=2 * w))
+        out.append(mk("a single sphere", *place(o[:3], d[:3], c[:1], r[:1]), weight=w))
     for k in range(1 if public else LIMITS.hidden_cases):
         dt = F64 if k % 2 == 0 else F32
         args, _ = _sphere_batch(rng, 10, 1.0, dt)
@@ -557,8 +562,8 @@ def _triangles_common(ex, rng, public, watertight):
     out[-1]["expect"].append(prop("*", "no_nan"))
     # small and thin triangles (|det| a few times 1e-7 for unit directions): an epsilon on the
     # determinant much larger than the default deletes them
-    # (no offset: the slivers stay representable in float32; no shrinking: their det stays above 1e-7)
-    T = IDENTITY if public else exact_transform(rng, min_scale=1.0, offset=False)
+    # (no offset: the slivers stay representable in float32; no scaling: their det stays as small)
+    T = IDENTITY if public else exact_transform(rng, scales=(1.0,), offset=False)
     small = [(0, 0, -2), (1e-3, 0, -2), (0, 5e-4, -2)]
     sliver = [(0, 0, -3), (1, 0, -3), (0.5, 5e-7, -3)]
     out.append(tri_case("small and thin triangles", [((2.5e-4, 1e-4, 0), (0, 0, -1)), ((0.5, 2e-7, 0), (0, 0, -1)),
