@@ -19,7 +19,16 @@ mistake it looks like (see :func:`autograder.compare.diagnose_close`)::
     "mistakes": [{"value": arr, "says": "you returned the farther of the two roots; ..."}],
     "negated": "...", "unnormalised": "...", "swapped": "..."   # words for the generic signatures
 
-``value`` is what the mistaken code returns for this case; only public messages are shown.
+``value`` is what the mistaken code returns for this case (the whole answer: it is named only
+when the learner's answer equals it wherever the field is compared, and only where it is told
+apart from the expected answer, constant answers and the other mistakes); only public messages
+are shown.
+
+A field with ``"decisive": True`` (t, hit) gates its case: when it is wrong the case scores 0
+whatever else is right. Which values are compared (``where``) follows from the expected values
+alone. Every edge case carries control rays, one hit and one miss, so no constant answer
+passes a case; hidden cases repeat the edge cases moved by an :func:`exact_transform`, so they
+keep their edge property but never a public case's arguments.
 
 Special arguments are built where the function runs: ``{"__camera__": {...}}`` (a
 ``Camera``), ``{"__bvh__": {...}}`` (a ``BVH``), ``{"__tri_intersector__": {"v0", "v1",

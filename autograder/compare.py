@@ -176,7 +176,7 @@ def hidden_feedback(hidden_cases: list[dict], hidden_results: list[dict]) -> str
     bad = [c for c, r in zip(hidden_cases, hidden_results) if not r["ok"]]
     if not bad:
         return f"hidden cases: all {len(hidden_cases)} pass" if hidden_cases else ""
-    kinds = sorted({re.sub(r"[-+]?\d[\d.e+-]*", "N", c["name"]) for c in bad})
+    kinds = sorted({re.sub(r"(?<!float)(?<![\d.])\d[\d.e+-]*", "N", c["name"]) for c in bad})
     return (f"hidden cases: {len(bad)} of {len(hidden_cases)} fail ({'; '.join(kinds)}); they are like the "
             "public cases, with other inputs")
 

@@ -288,3 +288,13 @@ def test_no_hidden_case_has_a_public_cases_arguments():
             same = [c["name"] for c in C.hidden_cases(ex, seed)
                     if json.dumps(C.encode([c["args"], c["kwargs"]]), sort_keys=True) in public]
             assert not same, (ex, seed, same)
+
+
+def test_hidden_feedback_is_neutral_and_shows_no_numbers():
+    from autograder.compare import DIAGNOSIS_SEP, hidden_feedback
+    for ex in EXERCISES:
+        hidden = C.hidden_cases(ex, 1)
+        text = hidden_feedback(hidden, [{"ok": False}] * len(hidden))
+        assert DIAGNOSIS_SEP not in text and "dtype" not in text
+        assert not any(ch.isdigit() for ch in text.replace("float32", "").replace("float64", "").split("(", 1)[1]), text
+    assert hidden_feedback(hidden, [{"ok": True}] * len(hidden)).endswith("pass")
