@@ -115,8 +115,12 @@ def prop(field, check, decisive=False, **params):
     return f
 
 
-def ignore(field):
-    return {"field": field, "kind": "ignore"}
+def ignore(field, shape=None):
+    """A field not compared; with ``shape`` it must still be an array of that shape (no credit)."""
+    f = {"field": field, "kind": "ignore"}
+    if shape is not None:
+        f["shape"] = list(shape)
+    return f
 
 
 # Case inputs must be bit-identical on every CPU: numpy's reductions (sum, norm, einsum, @) and
@@ -619,7 +623,7 @@ def _shared_edge_case(ex, rng, watertight, dtype, n=256):
             continue
         o_list.append(o); d_list.append(d); t_list.append(min(t))
     o, d = arr(o_list, dtype), arr(d_list, dtype)
-    fields = [prop("t", "shared_edge", t_edge=arr(t_list), watertight=watertight), ignore("u"), ignore("v")]
+    fields = [prop("t", "shared_edge", t_edge=arr(t_list), watertight=watertight), ignore("u", (n, 2)), ignore("v", (n, 2))]
     hint = ("Rays through an edge shared by two triangles must hit at least one of them (watertight test: "
             "shear into ray space, inclusive edge tests, float64 fallback on exact zeros)." if watertight else
             "Rays through a shared edge hit one of the triangles at the edge's t (a miss of both is the known leak of Moller-Trumbore).")

@@ -582,11 +582,14 @@ def compare_case(case: dict, fields: dict[str, Any] | None, error: str | None = 
         return {"score": 0.0, "ok": False, "messages": [error], "info": []}
     partial = EXERCISES[case["exercise"]].partial
     expected_all = {s["field"]: np.asarray(s["value"]) for s in case["expect"] if "value" in s}
-    results, checked, messages, info = [], [], [], list(notes or [])
+    results, checked, messages, info, gate_failed = [], [], [], list(notes or []), []
     failed = set()
     for spec in case["expect"]:
         kind, name = spec["kind"], spec["field"]
         if kind == "ignore":
+            got = fields.get(name) if fields else None
+            if "shape" in spec and (isinstance(got, dict) or np.shape(got) != tuple(spec["shape"])):
+                gate_failed.append(f"{name}: shape {np.shape(got) if got is not None else None}, expected {tuple(spec['shape'])}")
             continue
         checked.append(spec)
         try:
@@ -627,7 +630,10 @@ def compare_case(case: dict, fields: dict[str, Any] | None, error: str | None = 
     # wrong hit / miss answer earns nothing for it, whatever else is right; "*" checks earn nothing
     gates = [ok for spec, ok in zip(checked, results) if spec.get("decisive") or spec["field"] == "*"]
     credit = [ok for spec, ok in zip(checked, results) if spec["field"] != "*"]
-    if not results:
+    messages += gate_failed
+    if gate_failed:
+        score = 0.0
+    elif not results:
         score = 1.0
     elif not all(gates):
         score = 0.0
@@ -635,7 +641,7 @@ def compare_case(case: dict, fields: dict[str, Any] | None, error: str | None = 
         score = sum(credit) / len(credit) if credit else 1.0
     else:
         score = float(all(results))
-    return {"score": score, "ok": all(results), "messages": messages, "info": info}
+    return {"score": score, "ok": all(results) and not gate_failed, "messages": messages, "info": info}
 
 
 def weighted(results: list[dict], cases: list[dict], points: float) -> float:
