@@ -598,7 +598,7 @@ def _triangles_common(ex, rng, public, watertight):
                          _tri_fields(t, u, v, rtol=1e-4 if dt == F32 else 1e-5, atol=1e-6 * scale),
                          "Random rays and triangles; t = inf on a miss."))
     if not public:
-        out.append(_shared_edge_case(ex, rng, watertight, F64))
+        out.append(_shared_edge_case(ex, rng, watertight, F64, n=128))
     return out
 
 
@@ -1173,7 +1173,7 @@ def _layers(rng, per_layer=30, layers=10):
     return t[:, 0], t[:, 1], t[:, 2]
 
 
-def _traversal_setup(rng, n_rays=36):
+def _traversal_setup(rng, n_rays=30):
     v0, v1, v2 = _layers(rng)
     pmin = np.minimum(np.minimum(v0, v1), v2); pmax = np.maximum(np.maximum(v0, v1), v2)
     bvh = truth.median_bvh(pmin, pmax, 4)

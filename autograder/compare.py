@@ -518,6 +518,20 @@ def _reference_bvh(pmin, pmax, method, leaf_size):
     return truth.median_bvh(pmin, pmax, leaf_size), "a median-split BVH"
 
 
+_REFERENCE_COSTS: dict[str, tuple[float, str]] = {}
+
+
+def _reference_cost(pmin, pmax, method, leaf_size, o, d) -> tuple[float, str]:
+    """The yardstick tree's traversal cost on these rays, computed once per case."""
+    import hashlib
+    key = hashlib.sha256(b"".join(np.ascontiguousarray(a).tobytes() for a in (pmin, pmax, o, d))
+                         + f"{method}/{leaf_size}".encode()).hexdigest()
+    if key not in _REFERENCE_COSTS:
+        ref, what = _reference_bvh(pmin, pmax, method, leaf_size)
+        _REFERENCE_COSTS[key] = (bvh_cost(ref, pmin, pmax, o, d), what)
+    return _REFERENCE_COSTS[key]
+
+
 def prop_bvh_valid(got, p, fields, case):
     b, msg = _bvh_arrays(got)
     if b is None:
@@ -529,8 +543,8 @@ def prop_bvh_valid(got, p, fields, case):
     if "rays_o" not in p:
         return True, ""
     o, d = np.asarray(p["rays_o"], float), np.asarray(p["rays_d"], float)
-    ref, what = _reference_bvh(pmin, pmax, p["method"], int(p["leaf_size"]))
-    mine, theirs = bvh_cost(b, pmin, pmax, o, d), bvh_cost(ref, pmin, pmax, o, d)
+    theirs, what = _reference_cost(pmin, pmax, p["method"], int(p["leaf_size"]), o, d)
+    mine = bvh_cost(b, pmin, pmax, o, d)
     info = f"{mine:.1f} boxes + primitives tested per ray (brute force {len(pmin)}, {what} {theirs:.1f})"
     if mine > 1.5 * theirs + 2:
         return False, f"the tree is slow to traverse: {info}; split along the widest axis and keep boxes tight"
