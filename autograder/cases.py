@@ -19,7 +19,16 @@ mistake it looks like (see :func:`autograder.compare.diagnose_close`)::
     "mistakes": [{"value": arr, "says": "you returned the farther of the two roots; ..."}],
     "negated": "...", "unnormalised": "...", "swapped": "..."   # words for the generic signatures
 
-``value`` is what the mistaken code returns for this case; only public messages are shown.
+``value`` is what the mistaken code returns for this case (the whole answer: it is named only
+when the learner's answer equals it wherever the field is compared, and only where it is told
+apart from the expected answer, constant answers and the other mistakes); only public messages
+are shown.
+
+A field with ``"decisive": True`` (t, hit) gates its case: when it is wrong the case scores 0
+whatever else is right. Which values are compared (``where``) follows from the expected values
+alone. Every edge case carries control rays, one hit and one miss, so no constant answer
+passes a case; hidden cases repeat the edge cases moved by an :func:`exact_transform`, so they
+keep their edge property but never a public case's arguments.
 
 Special arguments are built where the function runs: ``{"__camera__": {...}}`` (a
 ``Camera``), ``{"__bvh__": {...}}`` (a ``BVH``), ``{"__tri_intersector__": {"v0", "v1",
@@ -55,17 +64,29 @@ def _case(ex, name, args, expect, hint, kwargs=None, weight=1.0, repeat=False):
 
 
 def _named(f, mistakes, says):
-    """Attach typical mistakes (``[(value, says)]``) and the words for generic signatures."""
+    """Attach typical mistakes (``[(value, says)]``) and the words for generic signatures.
+
+    A mistake is named only where its answer tells it apart: not when it equals the expected
+    answer, a constant answer (all misses, all zeros) or another mistake's answer."""
     if mistakes:
+        exp = np.asarray(f["value"])
+        same = lambda a, b: np.shape(a) == np.shape(b) and np.array_equal(np.asarray(a, F64), np.asarray(b, F64), equal_nan=True)
+        consts = [exp, np.full(exp.shape, INF), np.zeros(exp.shape), np.full(exp.shape, -1.0)]
+        if exp.dtype.kind == "b":
+            consts += [~exp, np.ones(exp.shape)]  # what an inverted test or a constant answer gives
+        mistakes = [(v, t) for v, t in mistakes if not any(same(v, c) for c in consts)
+                    and not any(same(v, w) and t != u for w, u in mistakes)]
         f["mistakes"] = [{"value": np.asarray(v, F64 if f["kind"] == "close" else None), "says": t} for v, t in mistakes]
     f.update({k: v for k, v in says.items() if v})
     return f
 
 
 def close(field, value, rtol=1e-5, atol=1e-6, either=None, where=None, any_of=None, dtype=None,
-          mistakes=None, **says):
+          mistakes=None, decisive=False, **says):
     f = {"field": field, "kind": "close", "value": np.asarray(value, F64), "rtol": rtol, "atol": atol}
     _named(f, mistakes, says)
+    if decisive:
+        f["decisive"] = True
     if either is not None and np.any(either):
         f["either"] = np.asarray(either, bool)
     if where:
@@ -77,25 +98,111 @@ def close(field, value, rtol=1e-5, atol=1e-6, either=None, where=None, any_of=No
     return f
 
 
-def equal(field, value, either=None, mistakes=None, **says):
+def equal(field, value, either=None, mistakes=None, decisive=False, **says):
     f = {"field": field, "kind": "equal", "value": np.asarray(value)}
     _named(f, mistakes, says)
+    if decisive:
+        f["decisive"] = True
     if either is not None and np.any(either):
         f["either"] = np.asarray(either, bool)
     return f
 
 
-def prop(field, check, **params):
-    return {"field": field, "kind": "prop", "check": check, "params": params}
+def prop(field, check, decisive=False, **params):
+    f = {"field": field, "kind": "prop", "check": check, "params": params}
+    if decisive:
+        f["decisive"] = True
+    return f
 
 
-def ignore(field):
-    return {"field": field, "kind": "ignore"}
+def ignore(field, shape=None):
+    """A field not compared; with ``shape`` it must still be an array of that shape (no credit)."""
+    f = {"field": field, "kind": "ignore"}
+    if shape is not None:
+        f["shape"] = list(shape)
+    return f
+
+
+# Case inputs must be bit-identical on every CPU: numpy's reductions (sum, norm, einsum, @) and
+# transcendental functions take SIMD- and BLAS-dependent paths, so they are never used on case
+# data. Draws are rounded to dyadic numbers (exact, machine-independent), derived values use
+# correctly rounded elementwise operations only (+ - * / sqrt on columns), and anything
+# transcendental comes from mpmath (:mod:`autograder.truth`).
+DYADIC_BITS = 40
+
+
+def dyadic(x, bits=DYADIC_BITS):
+    """``x`` rounded to ``bits`` significant bits (frexp, round, ldexp: all exact)."""
+    m, e = np.frexp(np.asarray(x, F64))
+    out = np.ldexp(np.round(np.ldexp(m, bits)), e - bits)
+    return out if np.ndim(x) else float(out)
+
+
+class Draws:
+    """A seeded generator whose float draws are :func:`dyadic`: the same numbers whatever libm
+    or SIMD path produced the underlying variates."""
+
+    def __init__(self, rng: np.random.Generator):
+        self._rng = rng
+
+    def __getattr__(self, name):
+        return getattr(self._rng, name)
+
+    def normal(self, *a, **k):
+        return dyadic(self._rng.normal(*a, **k))
+
+    def uniform(self, *a, **k):
+        return dyadic(self._rng.uniform(*a, **k))
+
+    def random(self, *a, **k):
+        return dyadic(self._rng.random(*a, **k))
+
+    def dirichlet(self, *a, **k):
+        return dyadic(self._rng.dirichlet(*a, **k))
+
+
+def dot3(a, b):
+    """Dot product over the last axis (length 3) in a fixed order of elementwise operations."""
+    a, b = np.asarray(a, F64), np.asarray(b, F64)
+    return a[..., 0] * b[..., 0] + a[..., 1] * b[..., 1] + a[..., 2] * b[..., 2]
+
+
+def normalised(v):
+    v = np.asarray(v, F64)
+    return v / np.sqrt(dot3(v, v))[..., None]
 
 
 def unit(rng, n):
-    v = rng.normal(size=(n, 3))
-    return v / np.linalg.norm(v, axis=1, keepdims=True)
+    return normalised(rng.normal(size=(n, 3)))
+
+
+IDENTITY = (np.arange(3), np.ones(3), 1.0, np.zeros(3))
+
+
+def exact_transform(rng, scales=(0.5, 1.0, 2.0, 4.0), offset=True):
+    """A random axis permutation, sign flips, power-of-two scale and dyadic offset: applied to
+    an edge case every input stays exact, so the case keeps its edge property (a ray through a
+    vertex still goes through it) while its inputs differ from the public case's."""
+    perm, sign = rng.permutation(3), rng.choice([-1.0, 1.0], 3)
+    scale = float(rng.choice(scales))
+    if np.all(perm == np.arange(3)) and np.all(sign > 0) and scale == 1:
+        sign[0] = -1.0  # never the identity, whatever the offset
+    return perm, sign, scale, rng.integers(-16, 17, 3) / 8 * offset
+
+
+def t_point(p, T):
+    perm, sign, scale, off = T
+    return scale * (np.asarray(p, F64)[..., perm] * sign) + off
+
+
+def t_dir(d, T):
+    perm, sign, _, _ = T
+    return np.asarray(d, F64)[..., perm] * sign
+
+
+def pow2(rng, lo, hi):
+    """A random power of two in [2**lo, 2**hi]: scales that keep every input exact."""
+    return 2.0 ** int(rng.integers(lo, hi + 1))
 
 
 def arr(x, dtype=F64):
@@ -108,7 +215,7 @@ def _pixel_samples(rng, public):
     ex = "pixel_samples"
     out = []
     sizes = [(4, 3, 1), (3, 2, 4), (2, 1, 9)] if public else [
-        (int(rng.integers(2, 7)), int(rng.integers(2, 6)), int(rng.choice([1, 4, 9]))) for _ in range(2)]
+        (int(rng.integers(5, 8)), int(rng.integers(2, 6)), spp) for spp in (1, int(rng.choice([4, 9])))]  # wider than public
     for w, h, spp in sizes:
         exp = truth.pixel_centre_grid(w, h, spp)
         f = close("samples", exp, 0, 1e-9) if spp == 1 else prop("samples", "per_pixel_set", value=exp, spp=spp)
@@ -117,7 +224,7 @@ def _pixel_samples(rng, public):
                          "x varies fastest, and a pixel's spp samples sit on an n x n sub-grid."))
     for w, h, spp, pattern in ([(3, 2, 4, "jittered"), (2, 2, 3, "random")] if public else
                                [(int(rng.integers(2, 6)), 3, 4, "jittered"), (3, int(rng.integers(2, 5)), 5, "random")]):
-        seed = int(rng.integers(0, 1000))
+        seed = int(rng.integers(0, 1000)) + (0 if public else 1000)  # hidden seeds differ from public ones
         out.append(_case(ex, f"{pattern} {w}x{h}, spp={spp}, seed={seed}", [w, h, spp, pattern, seed],
                          [prop("samples", "samples_" + pattern, width=w, height=h, spp=spp)],
                          "jittered: one sample in each cell of the n x n sub-grid of its pixel; random: "
@@ -127,7 +234,7 @@ def _pixel_samples(rng, public):
 
 
 def _camera(pos, fwd, right, up, thf, aspect=None):
-    f = arr(fwd) / np.linalg.norm(fwd)
+    f = normalised(fwd)
     return {"position": list(map(float, pos)), "forward": f.tolist(), "right": list(map(float, right)),
             "up": list(map(float, up)), "tan_half_fov": float(thf), "aspect": aspect}
 
@@ -137,14 +244,14 @@ def _primary_rays(rng, public):
     out = []
     cams = [("article camera, 4x3", _camera((0, 1, 1), (0, -0.1, -1), (1, 0, 0), (0, 1, 0), 1.0), 4, 3, "float64"),
             ("look-at camera, 5x2, aspect set", _camera((1, 2, 3), (-1, -2, -3),
-                                                        np.cross((-1, -2, -3), (0, 1, 0)) / np.linalg.norm(np.cross((-1, -2, -3), (0, 1, 0))),
+                                                        normalised(np.cross((-1, -2, -3), (0, 1, 0))),
                                                         (0, 1, 0), 0.5, 2.0), 5, 2, "float64"),
             ("article camera, float32", _camera((0, 1, 1), (0, -0.1, -1), (1, 0, 0), (0, 1, 0), 1.0), 3, 3, "float32")]
     if not public:
         cams = []
         for i in range(2):
             f = unit(rng, 1)[0]
-            r = np.cross(f, (0, 1, 0)); r /= np.linalg.norm(r)
+            r = normalised(np.cross(f, (0, 1, 0)))
             cams.append((f"random camera {i}", _camera(rng.normal(size=3), f, r, np.cross(r, f),
                                                        float(rng.uniform(0.3, 1.5))),
                          int(rng.integers(2, 7)), int(rng.integers(2, 6)), ["float64", "float32"][i]))
@@ -161,7 +268,7 @@ def _primary_rays(rng, public):
                         "or W / H when it is None)")]
         out.append(_case(ex, name, [{"__camera__": cam}, w, h], [
             close("origins", org, 0, tol, dtype=dt),
-            close("directions", dirs, 0, tol, dtype=dt, mistakes=[m for m in mis if not np.allclose(m[0], dirs)],
+            close("directions", dirs, 0, tol, dtype=dt, decisive=True, mistakes=[m for m in mis if not np.allclose(m[0], dirs)],
                   unnormalised="return normalize(s_x right + s_y up + forward)")],
             "s_x = (2x/W - 1) tan(fov/2) aspect, s_y = (1 - 2y/H) tan(fov/2) at pixel centres "
             "(x + 0.5, y + 0.5); direction = normalize(s_x right + s_y up + forward); "
@@ -173,7 +280,7 @@ def _primary_rays(rng, public):
     dirs = np.array([truth.camera_direction(cam, w, h, x, y) for x, y in xy])
     out.append(_case(ex, "grid spp=4", [{"__camera__": cam}, w, h, spp, "grid"], [
         close("origins", np.broadcast_to(cam["position"], dirs.shape), 0, 1e-6),
-        prop("directions", "per_pixel_set", value=dirs, spp=spp)],
+        prop("directions", "per_pixel_set", value=dirs, spp=spp, decisive=True)],
         "Each pixel's spp rays go through its n x n sub-grid points, ordered pixel by pixel."))
     return out
 
@@ -193,8 +300,8 @@ def _sphere_batch(rng, n, scale=1.0, dtype=F64, t_min=1e-3):
         vals = [arr(v, dtype) for v in (oo, dd, cc)]
         rr = dtype(rr)
         tt, margin = truth.sphere_hit(*vals, rr, t_min, INF)
-        if margin < 1e-4:
-            continue
+        if margin < 1e-4 or np.isfinite(tt) != (len(t) % 2 == 0):
+            continue  # near-ties are rejected; rows alternate hit, miss
         for lst, v in zip((o, d, c, r, t), (*vals, rr, tt)):
             lst.append(v)
     return [arr(o, dtype), arr(d, dtype), arr(c, dtype), arr(r, dtype)], arr(t)
@@ -209,7 +316,8 @@ SPHERE_EDGES = [
      "D < 0 means no intersection: return inf."),
     ("tangent ray", (0, 0, 0), (0, 0, -1), (0, 1, -5), 1, {}, 5.0, True,
      "D = 0 touches the sphere once (a miss is accepted too)."),
-    ("origin inside", (0, 0, -5), (0, 0, -1), (0, 0, -5), 1, {}, 1.0, False,
+    ("origin inside (at the centre, and off it)", ((0, 0, -5), (0.3, 0, -4.5)), ((0, 0, -1), (0, 0, -1)), (0, 0, -5), 1, {},
+     (1.0, None), False,
      "Inside the sphere the near root is negative: the hit is the far root (the exit)."),
     ("sphere behind the origin", (0, 0, 0), (0, 0, -1), (0, 0, 5), 1, {}, INF, False,
      "Both roots negative: the sphere is behind the ray, a miss."),
@@ -232,6 +340,10 @@ _NEAR_ONLY = ("you returned a miss where the near root is not > t_min: a ray tha
               "hits the far root, the exit; fall back to the far root when the near one is behind t_min")
 
 
+_SIGN_ZERO = ("you returned a miss where b' = oc.d is 0 (a ray from inside, through the point nearest the centre): "
+              "np.sign(0) = 0 makes q = 0 there; take the sign with np.copysign(sqrt(D), b'), which is never 0")
+
+
 def _sphere_mistakes(o, d, c, r, t_min, t_max, robust):
     """Wrong answers of two typical mistakes for broadcast rays and spheres: always the far
     root, and only the near root."""
@@ -241,19 +353,34 @@ def _sphere_mistakes(o, d, c, r, t_min, t_max, robust):
     tmax = np.broadcast_to(t_max, shape).reshape(-1)
     roots = np.array([truth.sphere_roots(ob[i], db[i], cb[i], rb[i]) for i in range(len(ob))]).reshape(-1, 2)
     inside = lambda t: np.where((t > t_min) & (t < tmax), t, INF).reshape(shape)
-    return [(inside(roots[:, 1]), _FAR_ROOT[0] + _FAR_ROOT[2 if robust else 1]), (inside(roots[:, 0]), _NEAR_ONLY)]
+    out = [(inside(roots[:, 1]), _FAR_ROOT[0] + _FAR_ROOT[2 if robust else 1]), (inside(roots[:, 0]), _NEAR_ONLY)]
+    flat = np.array([truth.sphere_hit(ob[i], db[i], cb[i], rb[i], t_min, tmax[i])[0] for i in range(len(ob))])
+    b_zero = np.array([truth.sphere_half_b(ob[i], db[i], cb[i]) == 0 for i in range(len(ob))])
+    if robust and b_zero.any():
+        out.append((np.where(b_zero, INF, flat).reshape(shape), _SIGN_ZERO))
+    return out
 
 
 def _spheres_common(ex, rng, public, robust):
     out = []
+    for name, o, d, c, r, kw, t, either, hint in SPHERE_EDGES:
+        # public as written; hidden moved by an exact transform (same edge, other inputs)
+        T = IDENTITY if public else exact_transform(rng)
+        os_, ds = (o, d) if isinstance(o[0], tuple) else ((o,), (d,))
+        hint = hint[robust] if isinstance(hint, tuple) else hint
+        # control rays, one hit and one miss: a constant answer never passes a case, and a
+        # mistake's answer is not the same as "everything misses"
+        rays = [*zip(os_, ds), (arr(c) + (0, 0, r + 1.5), (0, 0, -1)), (arr(c) + (0, r + 3, 2), (0, 0, -1))]
+        k = len(rays)
+        args = [t_point([x[0] for x in rays], T), t_dir([x[1] for x in rays], T), t_point([c] * k, T), arr([r * T[2]] * k)]
+        kw = {key: v * T[2] if key == "t_max" else v for key, v in kw.items()}
+        t_min, t_max = kw.get("t_min", 1e-3), kw.get("t_max", INF)
+        ts = [truth.sphere_hit(*(a[i] for a in args), t_min, t_max)[0] for i in range(k)]
+        assert np.isfinite(ts[-2]) and ts[-1] == INF
+        mis = _sphere_mistakes(*args, t_min, t_max, robust)
+        out.append(_case(ex, name, args, [close("t", ts, either=[either] * (k - 2) + [False] * 2, mistakes=mis)],
+                         hint, kwargs=kw, weight=2 if public else 1))
     if public:
-        for name, o, d, c, r, kw, t, either, hint in SPHERE_EDGES:
-            if t is None:
-                t = truth.sphere_hit(o, d, c, r, 1e-3, INF)[0]
-            hint = hint[robust] if isinstance(hint, tuple) else hint
-            args = [arr([o]), arr([d]), arr([c]), arr([r])]
-            mis = _sphere_mistakes(*args, kw.get("t_min", 1e-3), kw.get("t_max", INF), robust)
-            out.append(_case(ex, name, args, [close("t", [t], either=[either], mistakes=mis)], hint, kwargs=kw, weight=2))
         args = [arr((0, 0, 0)), arr((0, 0, -1)), arr((0, 0, -5)), arr(1.0)]
         out.append(_case(ex, "one ray, shape (3,)", args, [close("t", 4.0, mistakes=_sphere_mistakes(*args, 1e-3, INF, robust))],
                          "Broadcast over leading axes: (3,) inputs give a scalar (shape ()) t."))
@@ -273,7 +400,7 @@ def _spheres_common(ex, rng, public, robust):
         out.append(_case(ex, "4 rays x 3 spheres (broadcast)", args,
                          [close("t", t, mistakes=_sphere_mistakes(*args, 1e-3, INF, robust))],
                          "Use broadcasting only ((N,1,3) against (1,M,3)); no Python loops."))
-    batches = [(1.0, F64), (1.0, F32)] if public else [(10 ** rng.uniform(-2, 3), [F64, F32][i % 2]) for i in range(LIMITS.hidden_cases)]
+    batches = [(1.0, F64), (1.0, F32)] if public else [(pow2(rng, -6, 10), [F64, F32][i % 2]) for i in range(LIMITS.hidden_cases)]
     for scale, dt in batches:
         args, t = _sphere_batch(rng, 24, scale, dt)
         rtol = 1e-4 if dt == F32 else 1e-5
@@ -306,19 +433,25 @@ def _nearest_sphere(rng, public):
         t_first = tt[np.arange(len(o)), first] if len(c) else t
         says = ("that is the first sphere in index order that the ray hits, not the nearest one: take the "
                 "smallest t over all spheres (np.min / np.argmin along the sphere axis)")
-        return _case(ex, name, [o, d, c, r], [close("t", t, mistakes=[(t_first, says)]),
+        return _case(ex, name, [o, d, c, r], [close("t", t, mistakes=[(t_first, says)], decisive=True),
                                               equal("index", idx, mistakes=[(np.where(np.isfinite(t_first), first, -1), says)])],
                      hint, kwargs=kw, weight=weight)
 
-    if public:
+    # the deterministic scenes, public as written and hidden moved by an exact transform
+    T = IDENTITY if public else exact_transform(rng)
+    place = lambda o, d, c, r, kw=None: (t_point(o, T), t_dir(d, T), t_point(c, T), arr(r) * T[2],
+                                         {k: v * T[2] for k, v in (kw or {}).items()} or None)
+    if True:
         c = arr([(0, 0, -5), (0, 0, -8), (0, 0.5, -3), (4, 0, -5)])
         r = arr([1, 2, 0.5, 1])
-        o = arr([(0, 0, 0), (0, 0.5, 0), (4, 0, 0), (0, 5, 0), (0, 0, -5), (0, 0, 0)])
-        d = arr([(0, 0, -1), (0, 0, -1), (0, 0, -1), (0, 0, -1), (0, 0, -1), (0, 0, 1)])
-        out.append(mk("overlapping spheres in a row", o, d, c, r, weight=3))
-        out.append(mk("t_max per ray", o, d, c, r, {"t_max": arr([4.5, 2.0, 10, 10, 0.5, 10])}, weight=2))
-        out.append(mk("every ray misses", arr([(0, 0, 0)] * 2), arr([(0, 1, 0), (0, 0, 1)]), c, r, weight=2))
-        out.append(mk("a single sphere", o[:3], d[:3], c[:1], r[:1]))
+        o = arr([(0, 0, 0), (0, 0.5, 0), (4, 0, 0), (0, 5, 0), (0, 0, -5), (0, 0, 0), (4, 0, -3.9995), (0, 0.3, 0)])
+        d = arr([(0, 0, -1), (0, 0, -1), (0, 0, -1), (0, 0, -1), (0, 0, -1), (0, 0, 1), (0, 0, -1), (0, 0, -1)])
+        w = 1 if public else 0.5
+        out.append(mk("overlapping spheres in a row", *place(o, d, c, r), weight=3 * w))
+        out.append(mk("t_max per ray", *place(o, d, c, r, {"t_max": arr([4.5, 2.0, 10, 10, 0.5, 10, 10, 10])}), weight=2 * w))
+        out.append(mk("every ray but one misses", *place(arr([(0, 0, 0), (0, 0, 0), (0, -0.25, 0)]),
+                                                         arr([(0, 1, 0), (0, 0, 1), (0, 0, -1)]), c, r), weight=2 * w))
+        out.append(mk("a single sphere", *place(o[:3], d[:3], c[:1], r[:1]), weight=w))
     for k in range(1 if public else LIMITS.hidden_cases):
         dt = F64 if k % 2 == 0 else F32
         args, _ = _sphere_batch(rng, 10, 1.0, dt)
@@ -365,13 +498,14 @@ def _tri_batch(rng, n, scale=1.0, dtype=F64, t_min=1e-3):
         v = (rng.normal(size=(3, 3)) * scale).astype(dtype)
         o = (rng.normal(size=3) * 3 * scale).astype(dtype)
         w = rng.dirichlet([1, 1, 1]) * 1.4 - 0.2  # ~half inside
-        aim = w @ v.astype(F64)
+        v64 = v.astype(F64)
+        aim = w[0] * v64[0] + w[1] * v64[1] + w[2] * v64[2]
         d = (aim - o).astype(dtype)
         if rng.random() < 0.15:
             d = -d
         t, u, vv, m = truth.triangle_hit(o, d, v[0], v[1], v[2], t_min, INF)
-        if m < 1e-5:
-            continue
+        if m < 1e-5 or np.isfinite(t) != (len(rows) % 2 == 0):
+            continue  # near-ties are rejected; rows alternate hit, miss
         rows.append((o, d, v[0], v[1], v[2], t, u, vv))
     cols = list(zip(*rows))
     args = [arr(cols[i], dtype) for i in range(5)]
@@ -379,7 +513,7 @@ def _tri_batch(rng, n, scale=1.0, dtype=F64, t_min=1e-3):
 
 
 def _tri_fields(t, u, v, either=None, rtol=1e-5, atol=1e-6, dtype=None):
-    return [close("t", t, rtol, atol, either=either, dtype=dtype),
+    return [close("t", t, rtol, atol, either=either, dtype=dtype, decisive=True),
             close("u", u, 1e-4, 1e-5, where="t",
                   swapped="u and v are swapped: u is the weight of v1 and v the weight of v2 "
                           "(hit = (1-u-v) v0 + u v1 + v v2)"),
@@ -404,6 +538,8 @@ TRI_EDGES = [
      "Rays through a vertex or an edge may hit (a miss is accepted)."),
     ("origin on the triangle", (0.25, 0.25, -5), (0, 0, -1), {"t_min": 1e-4}, (INF, 0, 0), False,
      "A hit at t = 0 is the surface the ray starts on: only t > t_min counts."),
+    ("starts just off the triangle (t < t_min)", (0.25, 0.25, -4.9995), (0, 0, -1), {"t_min": 1e-3}, (INF, 0, 0), False,
+     "A hit closer than t_min is the surface the ray left (self-intersection): only t > t_min counts."),
     ("t_max before the triangle", (0.25, 0.25, 0), (0, 0, -1), {"t_max": 4.0}, (INF, 0, 0), False,
      "Hits beyond t_max are misses."),
     ("unnormalised direction", (0.25, 0.25, 0), (0, 0, -0.5), {}, (10, 0.25, 0.25), False,
@@ -413,29 +549,56 @@ TRI_EDGES = [
 
 def _triangles_common(ex, rng, public, watertight):
     out = []
+    default_t_min = 0.0 if watertight else 1e-3
+
+    def tri_case(name, rays, tris, kw, either, hint, T, weight):
+        """Rays paired with triangles, moved by the exact transform ``T``; truth from mpmath."""
+        o, d = t_point([r[0] for r in rays], T), t_dir([r[1] for r in rays], T)
+        v0, v1, v2 = (t_point(arr(tris)[:, j] if len(tris) > 1 else arr(tris)[:1, j], T) for j in range(3))
+        kw = {key: v * T[2] for key, v in kw.items()}
+        t_min, t_max = kw.get("t_min", default_t_min), kw.get("t_max", INF)
+        tri = lambda i: [x[i if len(x) > 1 else 0] for x in (v0, v1, v2)]
+        tuv = np.array([truth.triangle_hit(o[i], d[i], *tri(i), t_min, t_max)[:3] for i in range(len(o))])
+        tuv[np.isinf(tuv[:, 0]), 1:] = 0  # u = v = 0 on a miss (not compared there)
+        return _case(ex, name, [o, d, v0, v1, v2], _tri_fields(tuv[:, 0], tuv[:, 1], tuv[:, 2], either), hint,
+                     kwargs=kw, weight=weight)
+
+    for name, o, d, kw, _, either, hint in TRI_EDGES:
+        T = IDENTITY if public else exact_transform(rng)
+        # control rays, one hit and one miss: a constant answer never passes a case
+        out.append(tri_case(name, [(o, d), ((0.2, 0.3, -2), (0, 0, -1)), ((1, 1, 0), (0, 0, -1))], [TRI], kw,
+                            [either, False, False], hint, T, 2 if public else 1))
+    T = IDENTITY if public else exact_transform(rng)
+    dv = [(0, 0, -5), (1, 1, -5), (2, 2, -5)]
+    out.append(tri_case("degenerate triangle", [((0.5, 0.5, 0), (0, 0, -1)), ((0.2, 0.3, 0), (0, 0, -1)), ((1, 1, 0), (0, 0, -1))],
+                        [dv, TRI, TRI], {}, None, "A zero-area triangle never hits and must not give NaN.", T, 2 if public else 1))
+    out[-1]["expect"].append(prop("*", "no_nan"))
+    # small and thin triangles (|det| a few times 1e-7 for unit directions): an epsilon on the
+    # determinant much larger than the default deletes them
+    # (no offset: the slivers stay representable in float32; no scaling: their det stays as small)
+    T = IDENTITY if public else exact_transform(rng, scales=(1.0,), offset=False)
+    small = [(0, 0, -2), (1e-3, 0, -2), (0, 5e-4, -2)]
+    sliver = [(0, 0, -3), (1, 0, -3), (0.5, 5e-7, -3)]
+    out.append(tri_case("small and thin triangles", [((2.5e-4, 1e-4, 0), (0, 0, -1)), ((0.5, 2e-7, 0), (0, 0, -1)),
+                                                      ((0.2, 0.3, 0), (0, 0, -1)), ((1, 1, 0), (0, 0, -1))],
+                        [small, sliver, TRI, TRI], {}, None,
+                        "Tiny and sliver triangles have a tiny det: treat only det = 0 (or |det| below eps = 1e-7, "
+                        "the default) as parallel.", T, 2 if public else 1))
     if public:
-        for name, o, d, kw, (t, u, v), either, hint in TRI_EDGES:
-            out.append(_case(ex, name, [arr([o]), arr([d]), TRI[None, 0], TRI[None, 1], TRI[None, 2]],
-                             _tri_fields([t], [u], [v], [either]), hint, kwargs=kw, weight=2))
-        dv = arr([(0, 0, -5), (1, 1, -5), (2, 2, -5)])
-        out.append(_case(ex, "degenerate triangle", [arr([(0.5, 0.5, 0)]), arr([(0, 0, -1)]), dv[None, 0], dv[None, 1], dv[None, 2]],
-                         _tri_fields([INF], [0], [0]) + [], "A zero-area triangle never hits and must not give NaN.",
-                         weight=2))
-        out[-1]["expect"].append(prop("*", "no_nan"))
         args, t, u, v = _tri_batch(rng, 5)
         o, d, v0, v1, v2 = args
         tt = np.array([[truth.triangle_hit(o[i], d[i], v0[j], v1[j], v2[j], 1e-3, INF)[:3] for j in range(4)] for i in range(5)])
         out.append(_case(ex, "5 rays x 4 triangles (broadcast)", [o[:, None], d[:, None], v0[None, :4], v1[None, :4], v2[None, :4]],
                          _tri_fields(tt[..., 0], tt[..., 1], tt[..., 2]), "Broadcast (N,1,3) rays against (1,M,3) vertices."))
         out.append(_shared_edge_case(ex, rng, watertight, F32))
-    batches = [(1.0, F64), (1.0, F32)] if public else [(10 ** rng.uniform(-2, 3), [F64, F32][i % 2]) for i in range(LIMITS.hidden_cases)]
+    batches = [(1.0, F64), (1.0, F32)] if public else [(pow2(rng, -6, 10), [F64, F32][i % 2]) for i in range(LIMITS.hidden_cases)]
     for scale, dt in batches:
         args, t, u, v = _tri_batch(rng, 24, scale, dt)
         out.append(_case(ex, f"random rays, scale {scale:.3g}, {np.dtype(dt).name}", args,
                          _tri_fields(t, u, v, rtol=1e-4 if dt == F32 else 1e-5, atol=1e-6 * scale),
                          "Random rays and triangles; t = inf on a miss."))
     if not public:
-        out.append(_shared_edge_case(ex, rng, watertight, F64))
+        out.append(_shared_edge_case(ex, rng, watertight, F64, n=128))
     return out
 
 
@@ -452,15 +615,15 @@ def _shared_edge_case(ex, rng, watertight, dtype, n=256):
         o = (A + rng.normal(size=3) * 4).astype(dtype)
         e = A + s * (B - A)
         m = np.cross(B - A, e - o.astype(F64))
-        if np.sign(np.dot(P - A, m)) * np.sign(np.dot(Q - A, m)) >= 0:
+        if np.sign(dot3(P - A, m)) * np.sign(dot3(Q - A, m)) >= 0:
             continue  # silhouette edge from here: a ray beside it may rightly miss both
-        d = (e - o).astype(dtype)
+        d = ((e - o) * rng.uniform(0.25, 4)).astype(dtype)  # t at the edge is not always 1
         t = [truth.triangle_hit(o, d, v0[j], v1[j], v2[j], 1e-3, INF)[0] for j in range(2)]
         if not np.isfinite(min(t)):
             continue
         o_list.append(o); d_list.append(d); t_list.append(min(t))
     o, d = arr(o_list, dtype), arr(d_list, dtype)
-    fields = [prop("t", "shared_edge", t_edge=arr(t_list), watertight=watertight), ignore("u"), ignore("v")]
+    fields = [prop("t", "shared_edge", t_edge=arr(t_list), watertight=watertight), ignore("u", (n, 2)), ignore("v", (n, 2))]
     hint = ("Rays through an edge shared by two triangles must hit at least one of them (watertight test: "
             "shear into ray space, inclusive edge tests, float64 fallback on exact zeros)." if watertight else
             "Rays through a shared edge hit one of the triangles at the edge's t (a miss of both is the known leak of Moller-Trumbore).")
@@ -485,7 +648,7 @@ def _triangle_normals(rng, public):
     hint = "normalize((v1 - v0) x (v2 - v0)): that order (counter-clockwise seen from the front), unit length."
     for k in range(2 if public else LIMITS.hidden_cases):
         dt = [F64, F32][k % 2]
-        v = (rng.normal(size=(3, 10, 3)) * 10 ** rng.uniform(-1, 2)).astype(dt)
+        v = (rng.normal(size=(3, 10, 3)) * pow2(rng, -3, 6)).astype(dt)
         exp = np.array([truth.triangle_normal(v[0, i], v[1, i], v[2, i]) for i in range(10)])
         out.append(_case(ex, f"10 triangles, {np.dtype(dt).name}", list(v), [close(
             "normals", exp, 1e-4, 1e-5, negated=_TRI_FLIPPED,
@@ -493,7 +656,9 @@ def _triangle_normals(rng, public):
     if public:
         v0 = arr([(0, 0, 0), (0, 0, 0), (1, 1, 1)]); v1 = arr([(1, 0, 0), (2, 0, 0), (1, 1, 1)]); v2 = arr([(0, 1, 0), (4, 0, 0), (1, 1, 1)])
         out.append(_case(ex, "xy triangle and two degenerate ones", [v0, v1, v2],
-                         [close("normals", [(0, 0, 1), (0, 0, 0), (0, 0, 0)], negated=_TRI_FLIPPED), prop("*", "no_nan")],
+                         [close("normals", [(0, 0, 1), (0, 0, 0), (0, 0, 0)], negated=_TRI_FLIPPED,
+                                unnormalised="normalize the cross product (its length is twice the triangle's area)"),
+                          prop("*", "no_nan")],
                          "Degenerate triangles (collinear or repeated vertices) get a zero normal, not NaN.", weight=2))
     return out
 
@@ -514,8 +679,7 @@ def _interpolate_normals(rng, public):
         dt = [F64, F32][k % 2]
         n0, n1, n2 = (unit(rng, 10).astype(dt) for _ in range(3))
         n1 = (n0 + 0.8 * n1); n2 = (n0 + 0.8 * n2)  # keep the blend away from zero
-        n1 = (n1 / np.linalg.norm(n1, axis=1, keepdims=True)).astype(dt)
-        n2 = (n2 / np.linalg.norm(n2, axis=1, keepdims=True)).astype(dt)
+        n1, n2 = normalised(n1).astype(dt), normalised(n2).astype(dt)
         w = rng.dirichlet([1, 1, 1], size=10)
         u, v = w[:, 1].astype(dt), w[:, 2].astype(dt)
         exp = np.array([truth.interpolate_normal(n0[i], n1[i], n2[i], u[i], v[i]) for i in range(10)])
@@ -558,10 +722,10 @@ def _phong_mistakes(n, v, l, light, albedo, kd, ks, sh):
     flipped = [_phong_row(n[i], -v[i], l[i], light[i], albedo[i], kd[i], ks[i], sh[i]) for i in rows]  # (-R).V = R.(-V)
     diff = np.array([_phong_row(n[i], v[i], l[i], light[i], albedo[i], kd[i], 0, sh[i]) for i in rows])
     spec = np.array([_phong_row(n[i], v[i], l[i], light[i], albedo[i], 0, ks[i], sh[i]) for i in rows])
-    nl = np.sum(n * l, axis=-1)[:, None]
-    hl = np.linalg.norm(v + l, axis=-1, keepdims=True)
-    h = (v + l) / np.where(hl == 0, 1, hl)
-    blinn = diff + (ks * np.maximum(np.sum(n * h, axis=-1), 0) ** sh)[:, None] * light
+    nl = dot3(n, l)[:, None]
+    blinn = np.array([truth.blinn_phong(n[i], v[i], l[i], light[i], albedo[i], kd[i], ks[i], sh[i]) for i in rows])
+    pow_first, back_zeroed = (np.array([truth.phong(n[i], v[i], l[i], light[i], albedo[i], kd[i], ks[i], sh[i], variant)
+                                        for i in rows]) for variant in ("pow_first", "back_zeroed"))
     return [(flipped, "the specular term is that of R = L - 2 (N.L) N: your reflection vector has its sign flipped "
                       "(it points into the surface, away from the mirror direction of L), so the highlight "
                       "lands in the wrong place; use R = 2 (N.L) N - L, the mirror image of L about N "
@@ -571,7 +735,12 @@ def _phong_mistakes(n, v, l, light, albedo, kd, ks, sh):
             (blinn, "that is Blinn-Phong (N.H with the half vector H = normalize(L + V)); this exercise is Phong: "
                     "max(R.V, 0)^shininess with R = 2 (N.L) N - L"),
             (kd[:, None] * nl * albedo * light + spec, "the diffuse term goes negative where the light is behind "
-                                                          "the surface: clamp it, kd max(N.L, 0)")]
+                                                          "the surface: clamp it, kd max(N.L, 0)"),
+            (pow_first, "the power is taken before the clamp: a negative R.V raised to an even power turns positive "
+                        "(and to a fractional one gives NaN); clamp first, max(R.V, 0)^shininess"),
+            (back_zeroed, "the specular term is missing where N.L < 0: the formula keeps ks max(R.V, 0)^shininess "
+                          "light whatever the side of the light (skipping lights behind the surface is the renderer's "
+                          "job, not this function's)")]
 
 
 def _phong(rng, public):
@@ -596,13 +765,21 @@ def _phong(rng, public):
         L = arr([(0, 0, 1), (-0.6, 0, 0.8), (0.8, 0, 0.6), (0.6, 0, -0.8)])
         out.append(mk("head-on, mirror direction, oblique, light behind", N, V, L, (1, 0.9, 0.8),
                       arr([(0.9, 0.2, 0.2)] * 4), 0.7, 0.4, 20, weight=3))
-        out.append(mk("light behind the surface", arr([(0, 1, 0)]), arr([(0, 0.6, 0.8)]), arr([(0, -0.6, 0.8)]),
+        out.append(mk("light behind the surface (and a lit control)", arr([(0, 1, 0)] * 2), arr([(0, 0.6, 0.8)] * 2),
+                      arr([(0, -0.6, 0.8), (0, 0.6, -0.8)]),
                       (1, 1, 1), (0.5, 0.5, 0.5), 0.8, 0.5, 10, weight=2,
                       hint="N.L < 0: the light is behind the surface, so the diffuse term kd max(N.L, 0) is 0; and "
                            "here R = 2 (N.L) N - L points away from V, so the specular max(R.V, 0)^shininess is 0 too."))
+        out.append(mk("the specular term: clamp R.V, then the power", arr([(0, 0, 1)] * 4),
+                      arr([(-0.96, 0, 0.28), (0.96, 0, 0.28), (0.96, 0, 0.28), (0.6, 0, 0.8)]),
+                      arr([(0.6, 0, -0.8), (0.6, 0, 0.8), (0.6, 0, 0.8), (-0.6, 0, 0.8)]), (1, 1, 1), (0.5, 0.4, 0.3),
+                      0.6, 0.5, arr([2, 2, 2.5, 3]), weight=2,
+                      hint="max(R.V, 0)^shininess: clamp first (a negative R.V to an even power is positive, to a "
+                           "fractional one NaN). The formula keeps the specular term where N.L < 0 (row 0: the light "
+                           "is behind, R.V > 0)."))
     for k in range(1 if public else LIMITS.hidden_cases):
         n = unit(rng, 12)
-        v = unit(rng, 12); v = np.where((np.sum(v * n, 1) < 0)[:, None], -v, v)
+        v = unit(rng, 12); v = np.where((dot3(v, n) < 0)[:, None], -v, v)
         l = unit(rng, 12)
         out.append(mk(f"random hits {k}", n, v, l, rng.uniform(0.2, 1, size=(12, 3)), rng.uniform(0, 1, size=(12, 3)),
                       rng.uniform(0.2, 0.9, 12), rng.uniform(0, 0.6, 12), rng.uniform(2, 60, 12)))
@@ -630,7 +807,7 @@ def _offset_robust(rng, public):
             "+n when the new ray leaves on the normal's side and -n when it goes through; the moved point "
             "must differ from p in its dtype.")
     scales = [(1.0, F64, None), (1e-4, F64, None), (1e6, F32, None), (1e-3, F64, 1e4)] if public else \
-        [(10 ** rng.uniform(-4, 6), [F64, F32][i % 2], None) for i in range(LIMITS.hidden_cases)]
+        [(pow2(rng, -13, 20), [F64, F32][i % 2], None) for i in range(LIMITS.hidden_cases)]
     for scale, dt, obj in scales:
         p = (rng.normal(size=(8, 3)) * scale).astype(dt)
         n = unit(rng, 8).astype(dt)
@@ -639,6 +816,13 @@ def _offset_robust(rng, public):
         name = f"scene scale {scale:.3g}, {np.dtype(dt).name}" + (f", object scale {obj:g}" if obj else "")
         out.append(_case(ex, name, [p, n, d], [prop("points", "offset_robust", scale=obj or 0.0)], hint,
                          kwargs=kw, weight=2 if public else 1))
+    # grazing rays (|d.n| = 0.01, both sides): the move must be along the normal, not the ray
+    p = rng.normal(size=(8, 3)) * 4
+    n = unit(rng, 8)
+    tangent = normalised(np.cross(n, rng.normal(size=(8, 3))))
+    d = normalised(tangent + (0.01 * np.where(np.arange(8) % 2, -1.0, 1.0))[:, None] * n)
+    out.append(_case(ex, "grazing rays, float64", [p, n, d], [prop("points", "offset_robust", scale=0.0)],
+                     hint + " Move along the normal: a ray that grazes the surface barely leaves it.", weight=2 if public else 1))
     return out
 
 
@@ -647,13 +831,13 @@ def _offset_robust(rng, public):
 def _optics_dirs(rng, n, dt=F64):
     nn = unit(rng, n)
     d = unit(rng, n)
-    d = np.where((np.sum(d * nn, 1) > 0)[:, None], -d, d)
-    keep = -np.sum(d * nn, 1) > 1e-3
+    d = np.where((dot3(d, nn) > 0)[:, None], -d, d)
+    keep = -dot3(d, nn) > 1e-3
     return d[keep].astype(dt), nn[keep].astype(dt)
 
 
 def _reflect_field(exp, d, n, rtol=1e-5, atol=1e-6):
-    dn = np.sum(d.astype(F64) * n, axis=-1, keepdims=True)
+    dn = dot3(d, n)[..., None]
     return close("directions", exp, rtol, atol,
                  mistakes=[(d + 2 * dn * n, "the component along n doubled instead of flipping: subtract it twice, "
                                             "r = d - 2 (d.n) n")],
@@ -681,18 +865,21 @@ def _refract_case(name, d, n, eta, hint, weight=1.0, either_margin=0.0):
     rows = [truth.refract(d[i], n[i], etas[i]) for i in range(len(d))]
     dirs = np.array([r[0] for r in rows]); tir = np.array([r[1] for r in rows])
     either = np.array([r[2] <= either_margin for r in rows])
-    fd = close("directions", dirs, 1e-4, 1e-5, mistakes=_refract_mistakes(d, n, etas, dirs, tir),
+    mis = _refract_mistakes(d, n, etas, dirs, tir)
+    inv_tir = np.array([truth.refract(d[i], n[i], 1 / F64(etas[i]))[1] for i in range(len(d))])
+    fd = close("directions", dirs, 1e-4, 1e-5, mistakes=mis,
                negated="the wrong components have the opposite sign: the refracted ray must go on through the "
                        "surface, against n; n faces the incoming ray (d.n < 0), so cos_i = -d.n > 0")
     if np.any(either):
         fd["where_not"] = either
-    return _case("refract", name, [d, n, eta], [fd, equal("tir", tir, either)], hint, weight=weight)
+    fd["decisive"] = True
+    return _case("refract", name, [d, n, eta], [fd, equal("tir", tir, either, decisive=True, mistakes=[(inv_tir, mis[0][1])])],
+                 hint, weight=weight)
 
 
 def _angle(a, b):
     """Degrees between a and b."""
-    c = np.sum(a * b) / (np.linalg.norm(a) * np.linalg.norm(b))
-    return float(np.degrees(np.arccos(np.clip(c, -1, 1))))
+    return truth.angle_deg(a, b)
 
 
 def _refract_mistakes(d, n, etas, dirs, tir):
@@ -724,13 +911,11 @@ def _refract(rng, public):
     hint = ("cos_i = -d.n, k = 1 - eta^2 (1 - cos_i^2); k < 0 is total internal reflection (return the mirror "
             "direction); else t = eta d + (eta cos_i - sqrt(k)) n, eta = n1 / n2.")
     if public:
-        s = np.sin(np.radians([0.0, 30.0, 60.0, 80.0])); c = np.cos(np.radians([0.0, 30.0, 60.0, 80.0]))
-        d = arr(np.stack([s, -c, 0 * s], 1)); n = arr([(0, 1, 0)] * 4)
+        d = arr([truth.incidence_dir(a) for a in (0, 30, 60, 80)]); n = arr([(0, 1, 0)] * 4)
         out.append(_refract_case("air to glass at 0, 30, 60, 80 degrees", d, n, 1 / 1.5, hint, weight=2))
         out.append(_refract_case("glass to air below the critical angle", d[:2], n[:2], 1.5, hint, weight=2))
-        crit = np.arcsin(1 / 1.5)
-        ang = np.array([crit, crit + 0.05, np.radians(60), np.radians(85)])
-        d = arr(np.stack([np.sin(ang), -np.cos(ang), 0 * ang], 1)); n = arr([(0, 1, 0)] * 4)
+        crit = truth.critical_angle_deg(1.5)
+        d = arr([truth.incidence_dir(a) for a in (crit, crit + math.degrees(0.05), 60, 85)]); n = arr([(0, 1, 0)] * 4)
         out.append(_refract_case("glass to air at and beyond the critical angle", d, n, 1.5,
                                  "Past the critical angle k < 0: tir is True and the direction is the mirror one "
                                  "(exactly at the critical angle either answer is accepted).", weight=3, either_margin=1e-9))
@@ -757,9 +942,13 @@ def _fresnel_like(ex, fn, rng, public):
         exp = [fn(c, n1, n2)[0] for c in cos_i]
         mis = [([fn(c, n2, n1)[0] for c in cos_i], "that is the reflectance with n1 and n2 swapped: n1 is the "
                                                   "medium the ray comes from, n2 the one it enters")]
-        if ex == "schlick":
-            r0 = ((n1 - n2) / (n1 + n2)) ** 2
-            mis.insert(0, (r0 + (1 - r0) * (1 - arr(cos_i)) ** 5, "that is Schlick with the incident cosine; leaving "
+        if ex == "schlick" and n1 > n2:  # here swapping n1 and n2 gives the incident-cosine formula
+            mis = [([truth.schlick_incident(c, n1, n2) for c in cos_i],
+                    "that is Schlick with the incident cosine (which is also what n1 and n2 swapped gives): leaving "
+                    "glass (n1 > n2) use cos of the transmitted angle, with n1 the medium the ray comes from, and 1 "
+                    "under total internal reflection")]
+        elif ex == "schlick":
+            mis.insert(0, ([truth.schlick_incident(c, n1, n2) for c in cos_i], "that is Schlick with the incident cosine; leaving "
                                                                    "glass (n1 > n2) use cos of the transmitted angle, "
                                                                    "and 1 under total internal reflection"))
         return _case(ex, name, [arr(cos_i), n1, n2], [close("reflectance", exp, 1e-5, 1e-6, mistakes=mis)], hint, weight=weight)
@@ -768,7 +957,7 @@ def _fresnel_like(ex, fn, rng, public):
         crit_cos = math.sqrt(1 - (1 / 1.5) ** 2)
         out.append(mk("air to glass", [1.0, 0.8, 0.5, 0.1, 0.0], 1.0, 1.5, weight=2))
         out.append(mk("inside glass, below the critical angle", [1.0, 0.95, 0.85, crit_cos + 0.01], 1.5, 1.0, weight=3))
-        out.append(mk("inside glass, beyond the critical angle", [crit_cos - 0.01, 0.5, 0.2, 0.0], 1.5, 1.0, weight=3))
+        out.append(mk("inside glass, beyond the critical angle", [crit_cos - 0.01, 0.5, 0.2, 0.0, 1.0], 1.5, 1.0, weight=3))
     for k in range(1 if public else LIMITS.hidden_cases):
         n1, n2 = [(1.0, 1.5), (1.33, 1.0), (1.0, 2.4), (1.5, 1.33)][int(rng.integers(4))]
         cos_i = rng.uniform(0, 1, 12)
@@ -799,13 +988,16 @@ def _safe_inverse(rng, public):
             dd = d.astype(dt)
             exp = np.array([[truth.inverse(x, dt) for x in row] for row in dd])
             out.append(_case(ex, f"zeros of both signs, {np.dtype(dt).name}", [dd],
-                             [close("inverse", exp, 1e-6, 0, dtype=np.dtype(dt).name, negated=signed)], hint, weight=2))
+                             [close("inverse", exp, 1e-6, 0, dtype=np.dtype(dt).name, mistakes=[(np.where(exp == -INF, INF, exp), signed)],
+                                    negated="every value has the wrong sign: the inverse is 1 / d")], hint, weight=2))
     for k in range(1 if public else LIMITS.hidden_cases):
         dd = unit(rng, 8)
         dd[rng.random((8, 3)) < 0.3] = 0.0
         dd[rng.random((8, 3)) < 0.15] = -0.0
         exp = np.array([[truth.inverse(x, F64) for x in row] for row in dd])
-        out.append(_case(ex, f"random directions with zeros {k}", [dd], [close("inverse", exp, 1e-6, 0, negated=signed)], hint))
+        unsigned = np.where(exp == -INF, INF, exp)
+        out.append(_case(ex, f"random directions with zeros {k}", [dd], [close("inverse", exp, 1e-6, 0, mistakes=[(unsigned, signed)],
+                                                                               negated="every value has the wrong sign: the inverse is 1 / d")], hint))
     return out
 
 
@@ -819,7 +1011,7 @@ def _aabb_case(name, o, d, lo, hi, hint, kw=None, weight=1.0, dtype=F64):
     hit = np.array([r[0] for r in rows]).reshape(shape)
     te = np.array([r[1] for r in rows]).reshape(shape); tx = np.array([r[2] for r in rows]).reshape(shape)
     te_c, tx_c = np.maximum(te, t_min), np.minimum(tx, t_max)
-    fields = [equal("hit", hit),
+    fields = [equal("hit", hit, decisive=True),
               close("t_enter", np.where(hit, te, INF), 1e-5, 1e-6, where="hit", any_of=[np.where(hit, te_c, INF)]),
               close("t_exit", np.where(hit, tx, INF), 1e-5, 1e-6, where="hit", any_of=[np.where(hit, tx_c, INF)])]
     return _case("intersect_aabb", name, [o, inv, lo, hi], fields, hint, kwargs=kw, weight=weight)
@@ -857,26 +1049,36 @@ def _intersect_aabb(rng, public):
     hint = ("Slab test: t0 = (min - o) * inv_d, t1 = (max - o) * inv_d per axis; enter = max(min(t0, t1)), "
             "exit = min(max(t0, t1)); hit if max(enter, t_min) <= min(exit, t_max). Avoid NaN from 0 * inf.")
     lo, hi = arr([(-1, -1, -6)]), arr([(1, 1, -4)])
+    edges = [
+        ("hit from outside", (0, 0, 0), (0, 0, -1), {}, hint),
+        ("miss", (0, 3, 0), (0, 0, -1), {}, hint),
+        ("origin inside the box", (0, 0, -5), (0.3, 0.1, -1), {}, "Inside the box enter < 0 <= exit: still a hit."),
+        ("box behind the origin", (0, 0, 0), (0, 0, 1), {}, "exit < t_min: a miss."),
+        ("zero direction component inside the slab", (0.5, 0, 0), (0, 0, -1), {}, "inv_d = inf: the slab covers all t when o is inside it."),
+        ("zero direction component outside the slab", (3, 0, 0), (0, 0, -1), {}, "inv_d = inf and o outside the slab: no t works, a miss."),
+        ("origin on a slab plane, zero component (NaN trap)", (1, 0, 0), (0, 0, -1), {},
+         "(max - o) * inv_d = 0 * inf = NaN; treat it so the box is still hit (e.g. replace NaN, or compare so NaN is ignored)."),
+        ("origin on a slab plane, -0.0 component", (0, -1, 0), (0, -0.0, -1), {},
+         "-0.0 gives inv_d = -inf; 0 * -inf = NaN again; the box is still hit."),
+        ("t_max before the box", (0, 0, 0), (0, 0, -1), {"t_max": 3.0}, "enter > t_max: a miss."),
+        ("t_min beyond the box", (0, 0, 0), (0, 0, -1), {"t_min": 7.0}, "exit < t_min: a miss."),
+    ]
+    for name, o, d, kw, h in edges:
+        # control rays, one hit and one miss: a constant answer never passes a case
+        ctrl = {3.0: ((0, 0, -3), (0, 0, -1)), 7.0: ((0, 0, 5), (0, 0, -1))}.get(
+            kw.get("t_max", kw.get("t_min")), ((0, 0, 0), (0, 0, -1))), ((0, 3, 0), (0, 0, -1))
+        assert [truth.slab(*c, lo[0], hi[0], kw.get("t_min", 0.0), kw.get("t_max", INF))[0] for c in ctrl] == [True, False]
+        # hidden: the same edge moved by an exact transform (axes permuted and flipped, scaled, shifted)
+        T = IDENTITY if public else exact_transform(rng)
+        a, b = t_point(lo, T), t_point(hi, T)
+        rays_o, rays_d = t_point([o, *(c[0] for c in ctrl)], T), t_dir([d, *(c[1] for c in ctrl)], T)
+        kw = {key: v * T[2] for key, v in kw.items()}
+        out.append(_aabb_case(name, rays_o, rays_d, np.minimum(a, b), np.maximum(a, b), h, kw, weight=2 if public else 1))
     if public:
-        edges = [
-            ("hit from outside", (0, 0, 0), (0, 0, -1), {}, hint),
-            ("miss", (0, 3, 0), (0, 0, -1), {}, hint),
-            ("origin inside the box", (0, 0, -5), (0.3, 0.1, -1), {}, "Inside the box enter < 0 <= exit: still a hit."),
-            ("box behind the origin", (0, 0, 0), (0, 0, 1), {}, "exit < t_min: a miss."),
-            ("zero direction component inside the slab", (0.5, 0, 0), (0, 0, -1), {}, "inv_d = inf: the slab covers all t when o is inside it."),
-            ("zero direction component outside the slab", (3, 0, 0), (0, 0, -1), {}, "inv_d = inf and o outside the slab: no t works, a miss."),
-            ("origin on a slab plane, zero component (NaN trap)", (1, 0, 0), (0, 0, -1), {},
-             "(max - o) * inv_d = 0 * inf = NaN; treat it so the box is still hit (e.g. replace NaN, or compare so NaN is ignored)."),
-            ("origin on a slab plane, -0.0 component", (0, -1, 0), (0, -0.0, -1), {},
-             "-0.0 gives inv_d = -inf; 0 * -inf = NaN again; the box is still hit."),
-            ("t_max before the box", (0, 0, 0), (0, 0, -1), {"t_max": 3.0}, "enter > t_max: a miss."),
-            ("t_min beyond the box", (0, 0, 0), (0, 0, -1), {"t_min": 7.0}, "exit < t_min: a miss."),
-        ]
-        for name, o, d, kw, h in edges:
-            out.append(_aabb_case(name, [o], [d], lo, hi, h, kw, weight=2))
         for dt in (F64, F32):
             found, glo, ghi = _graze_rays(rng, 8, dt)
             if found:
+                found.append((arr((5, 5, 5), dt), arr((1, 0, 0), dt)))  # and a miss
                 o, d = arr([f[0] for f in found], dt), arr([f[1] for f in found], dt)
                 out.append(_aabb_case(f"{len(found)} rays grazing an edge, {np.dtype(dt).name}", o, d, glo[None], ghi[None],
                                       "These rays touch the box edge exactly; rounding makes exit a hair smaller than "
@@ -896,8 +1098,8 @@ def _intersect_aabb(rng, public):
             if rng.random() < 0.2:
                 dd[int(rng.integers(3))] = 0.0
             hit, te, tx = truth.slab(o, dd, c - ext, c + ext, 0.0, INF)
-            if hit and (tx - max(te, 0)) < 1e-6 * (1 + abs(tx)):
-                continue
+            if hit and (tx - max(te, 0)) < 1e-6 * (1 + abs(tx)) or hit != (len(rows) % 2 == 0):
+                continue  # near-grazes are rejected; rows alternate hit, miss
             rows.append((o, dd, c - ext, c + ext))
         cols = [arr([r[i] for r in rows]) for i in range(4)]
         out.append(_aabb_case(f"random rays and boxes {k}", *cols, hint))
@@ -942,29 +1144,53 @@ def _build_bvh(rng, public):
             out.append(_case(ex, name, [a, b], [prop("bvh", "bvh_valid", prim_min=a, prim_max=b, leaf_size=4, method="sah")],
                              "Zero or one primitive, all-equal centroids and duplicates must all build (no endless recursion).",
                              weight=2))
+    # the leaf rule at its boundary, by design: leaf_size boxes make one leaf, leaf_size + 1 must
+    # split, and identical boxes are split by count
+    leaf = 3 if public else int(rng.integers(1, 6))
+    for n, what in ((leaf, "exactly leaf_size boxes: one leaf"), (leaf + 1, "leaf_size + 1 boxes: split"),
+                    (2 * leaf + 3, "identical boxes, leaf_size given: split by count")):
+        a, b = _boxes(rng, n)
+        if "identical" in what:
+            a, b = np.repeat(a[:1], n, axis=0), np.repeat(b[:1], n, axis=0)
+        out.append(_case(ex, f"{what} ({n} boxes, leaf_size {leaf})", [a, b],
+                         [prop("bvh", "bvh_valid", prim_min=a, prim_max=b, leaf_size=leaf, method="median")],
+                         "A node with at most leaf_size primitives is a leaf; a node with more is split, by count when "
+                         "its centroids are all equal.", kwargs={"method": "median", "leaf_size": leaf}, weight=2))
     return out
 
 
-def _layers(rng, per_layer=40, layers=4):
-    """Triangles in layers along -z with holes: nearer layers hide farther ones."""
+def _layers(rng, per_layer=30, layers=10):
+    """Ten nearly opaque layers of triangles along -z, deeper than wide: the tree splits them
+    by depth, so a walk that prunes by the closest hit so far skips the layers behind the first
+    one and a walk that does not visits all of them (several times the work)."""
     tris = []
     for k in range(layers):
-        z = -3.0 - 1.5 * k
+        z = -3.0 - 2.0 * k
         for _ in range(per_layer):
-            c = np.r_[rng.uniform(-4, 4, 2), z + rng.uniform(-0.2, 0.2)]
-            tris.append(c + rng.normal(size=(3, 3)) * [0.6, 0.6, 0.1])
+            c = np.r_[rng.uniform(-3, 3, 2), z + rng.uniform(-0.1, 0.1)]
+            tris.append(c + rng.normal(size=(3, 3)) * [1.2, 1.2, 0.05])
     t = np.array(tris)
     return t[:, 0], t[:, 1], t[:, 2]
 
 
-def _traversal_setup(rng, n_rays=96):
+def _traversal_setup(rng, n_rays=30):
     v0, v1, v2 = _layers(rng)
     pmin = np.minimum(np.minimum(v0, v1), v2); pmax = np.maximum(np.maximum(v0, v1), v2)
     bvh = truth.median_bvh(pmin, pmax, 4)
-    o = np.c_[rng.uniform(-3, 3, (n_rays, 2)), np.full(n_rays, 1.0)]
-    d = np.c_[rng.uniform(-3, 3, (n_rays, 2)), np.full(n_rays, -6.0)] - o
+    o = np.c_[rng.uniform(-2.5, 2.5, (n_rays, 2)), np.full(n_rays, 1.0)]
+    aim = rng.uniform(-2.5, 2.5, (n_rays, 2))
+    aim[::6] = np.sign(aim[::6]) * 40  # every sixth ray passes beside the mesh: some misses in every case
+    d = np.c_[aim, np.full(n_rays, -6.0)] - o
     tt, uu, vv = truth.triangles_hit_np(o[:, None], d[:, None], v0[None], v1[None], v2[None])
     return bvh, (v0, v1, v2), o, d, tt, uu, vv
+
+
+def _short_t_max(rng, n):
+    """Per-ray t_max for shadow-like queries: t_min = 0.65 skips the first layer (t about 0.57)
+    and every fourth ray stops at 0.75, before the second layer (t about 0.86)."""
+    t = rng.uniform(0.7, 1.4, n)
+    t[::4] = 0.75
+    return t
 
 
 def _ref_counts(bvh, tris, o, d, any_hit=False, t_min=0.0, t_max=None):
@@ -979,28 +1205,31 @@ def _ref_counts(bvh, tris, o, d, any_hit=False, t_min=0.0, t_max=None):
         def one(p, ti=ti, tm=tm):
             t = ti[p]
             return float(t) if t_min < t < tm else INF
-        res.append(truth.traverse(bvh, o[i], d[i], one, any_hit)[2:])
+        res.append(truth.traverse(bvh, o[i], d[i], one, any_hit, tm)[2:])
     return np.array(res, float)
 
 
 def _closest_hit(rng, public):
     ex = "closest_hit"
     out = []
-    hint = ("Walk the tree with a per-ray stack: skip nodes whose box the ray misses or enters beyond the current "
-            "closest t, test the primitives order[first:first + count] of leaves, keep the nearest t in (t_min, t_max); "
+    hint = ("Walk the tree with a per-ray stack, nearer child first: skip nodes whose box the ray misses or enters "
+            "beyond the current closest t, test the primitives order[first:first + count] of leaves, keep the nearest t in (t_min, t_max); "
             "report prim = order[...] (the primitive index), and count the work.")
-    for k in range(2 if public else LIMITS.hidden_cases):
+    for k in ((0, 1) if public else (1,)):  # hidden: one mesh per seed (loop traversals are slow)
         bvh, tris, o, d, tt, uu, vv = _traversal_setup(rng)
-        kw = {} if k == 0 else {"t_min": 0.4, "t_max": rng.uniform(0.5, 1.2, len(o))}
+        kw = {} if k == 0 else {"t_min": 0.65, "t_max": _short_t_max(rng, len(o))}
         t_min, t_max = kw.get("t_min", 0.0), kw.get("t_max", INF)
         tt = np.where((tt > t_min) & (tt < np.broadcast_to(t_max, (len(o),))[:, None]), tt, INF)
-        prim = np.argmin(tt, axis=1); t = tt[np.arange(len(o)), prim]
-        hit = np.isfinite(t); prim = np.where(hit, prim, -1)
-        u = np.where(hit, uu[np.arange(len(o)), np.maximum(prim, 0)], 0); v = np.where(hit, vv[np.arange(len(o)), np.maximum(prim, 0)], 0)
+        prim = np.argmin(tt, axis=1)
+        prim = np.where(np.isfinite(tt[np.arange(len(o)), prim]), prim, -1)
+        # the float64 pair test picks the triangle; its t, u, v come exact from mpmath
+        exact = [truth.triangle_hit(o[i], d[i], tris[0][p], tris[1][p], tris[2][p], 0, INF)[:3] if p >= 0 else (INF, 0.0, 0.0)
+                 for i, p in enumerate(prim)]
+        t, u, v = (arr([e[j] for e in exact]) for j in range(3))
         ref = _ref_counts(bvh, tris, o, d, False, t_min, None if k == 0 else t_max)
         name = f"{len(tris[0])} triangles in layers, {len(o)} rays" + ("" if k == 0 else ", t_min and per-ray t_max")
         out.append(_case(ex, name, [{"__bvh__": bvh}, o, d, {"__tri_intersector__": {"v0": tris[0], "v1": tris[1], "v2": tris[2]}}],
-                         [close("t", t, 1e-9, 1e-12), equal("prim", prim), close("u", u, 1e-9, 1e-12, where="t"),
+                         [close("t", t, 1e-9, 1e-12, decisive=True), equal("prim", prim), close("u", u, 1e-9, 1e-12, where="t"),
                           close("v", v, 1e-9, 1e-12, where="t"),
                           prop("stats", "traversal_counts", ref_nodes=float(ref[:, 0].mean()), ref_prims=float(ref[:, 1].mean()),
                                n_prims=len(tris[0]), n_nodes=len(bvh["left"]), n_rays=len(o))],
@@ -1013,16 +1242,16 @@ def _any_hit(rng, public):
     out = []
     hint = ("Like closest_hit, but a ray is done at its first hit in (t_min, t_max): shadow rays need a yes or no, "
             "not the nearest surface.")
-    for k in range(2 if public else LIMITS.hidden_cases):
+    for k in ((0, 1) if public else (1,)):
         bvh, tris, o, d, tt, _, _ = _traversal_setup(rng)
-        kw = {} if k == 0 else {"t_min": 0.4, "t_max": rng.uniform(0.5, 1.2, len(o))}
+        kw = {} if k == 0 else {"t_min": 0.65, "t_max": _short_t_max(rng, len(o))}
         t_min, t_max = kw.get("t_min", 0.0), kw.get("t_max", INF)
         hit = np.any((tt > t_min) & (tt < np.broadcast_to(t_max, (len(o),))[:, None]), axis=1)
         ref = _ref_counts(bvh, tris, o, d, True, t_min, None if k == 0 else t_max)
         name = f"{len(tris[0])} triangles in layers, {len(o)} rays" + ("" if k == 0 else ", t_min and per-ray t_max")
         out.append(_case(ex, name, [{"__bvh__": bvh}, o, d, {"__tri_intersector__": {"v0": tris[0], "v1": tris[1], "v2": tris[2]}}],
-                         [equal("hit", hit),
-                          prop("stats", "traversal_counts", ref_nodes=float(ref[:, 0].mean()), ref_prims=float(ref[:, 1].mean()),
+                         [equal("hit", hit, decisive=True),  # any hit may be found first: a looser limit
+                          prop("stats", "traversal_counts", factor=3.0, ref_nodes=float(ref[:, 0].mean()), ref_prims=float(ref[:, 1].mean()),
                                n_prims=len(tris[0]), n_nodes=len(bvh["left"]), n_rays=len(o))],
                          hint, kwargs=kw, weight=3))
     return out
@@ -1034,7 +1263,7 @@ GENERATORS = {name: globals()["_" + name] for name in EXERCISES}
 # ---------------------------------------------------------------- public / hidden API
 
 def _seed_for(seed: int, name: str) -> np.random.Generator:
-    return np.random.default_rng([seed, *name.encode()])
+    return Draws(np.random.default_rng([seed, *name.encode()]))
 
 
 def generate(name: str, public: bool, seed: int) -> list[dict]:

@@ -8,6 +8,7 @@ scores them and says what is wrong.
 from __future__ import annotations
 
 import dataclasses
+import re
 from typing import Any
 
 import numpy as np
@@ -112,6 +113,17 @@ def _check_shape(name, got, exp):
     return None
 
 
+def _compared(spec, expected_all) -> np.ndarray:
+    """Where a close field is compared: everywhere, or where its ``where`` field's expected
+    value is a hit (finite t, hit True): decided from the expected values alone, never from
+    the learner's answer."""
+    mask = np.ones(np.shape(spec["value"]), bool)
+    ew = expected_all.get(spec.get("where"))
+    if ew is not None:
+        mask &= np.isfinite(ew) if ew.dtype.kind == "f" else ew.astype(bool)
+    return mask
+
+
 def check_close(spec, got, fields, expected_all) -> tuple[bool, str]:
     name, exp = spec["field"], np.asarray(spec["value"], np.float64)
     if exp.shape == () and got.shape == (1,):
@@ -124,16 +136,7 @@ def check_close(spec, got, fields, expected_all) -> tuple[bool, str]:
     if spec.get("dtype") and got.dtype != np.dtype(spec["dtype"]):
         return False, f"{name}: dtype {got.dtype}, expected {spec['dtype']} (compute in the input dtype)"
     g = got.astype(np.float64)
-    mask = np.ones(exp.shape, bool)
-    if "where" in spec:
-        w = spec["where"]
-        ew = expected_all.get(w)
-        gw = fields.get(w)
-        if ew is not None and gw is not None and np.shape(gw) == ew.shape:
-            gw = np.asarray(gw)
-            mask &= (np.isfinite(ew) & np.isfinite(gw.astype(float))) if ew.dtype.kind == "f" else (ew.astype(bool) & gw.astype(bool))
-        elif ew is not None:
-            mask &= np.isfinite(ew) if ew.dtype.kind == "f" else ew.astype(bool)
+    mask = _compared(spec, expected_all)
     if "where_not" in spec:
         wn = np.asarray(spec["where_not"], bool)
         mask &= ~wn.reshape(wn.shape + (1,) * (exp.ndim - wn.ndim))
@@ -152,11 +155,30 @@ def check_close(spec, got, fields, expected_all) -> tuple[bool, str]:
     idx = tuple(np.argwhere(bad)[0])
     n, m = int(bad.sum()), int(mask.sum())
     lead = f"{name}: {n} of {m} values wrong" if m > 1 else f"{name}: wrong"
-    return False, f"{lead}{_where(idx)}: expected {fmt(exp[idx])}, got {fmt(g[idx])}" + _said(diagnose_close(spec, g, exp, bad))
+    return False, f"{lead}{_where(idx)}: expected {fmt(exp[idx])}, got {fmt(g[idx])}" + _said(diagnose_close(spec, g, exp, bad, mask))
+
+
+DIAGNOSIS_SEP = " — "
 
 
 def _said(diagnosis: str) -> str:
-    return f" — {diagnosis}" if diagnosis else ""
+    return f"{DIAGNOSIS_SEP}{diagnosis}" if diagnosis else ""
+
+
+def diagnoses(messages: list[str]) -> set[str]:
+    """The diagnoses (named causes) in a case's messages: the text after each separator."""
+    return {part.strip() for m in messages for part in m.split(DIAGNOSIS_SEP)[1:] if part.strip()}
+
+
+def hidden_feedback(hidden_cases: list[dict], hidden_results: list[dict]) -> str:
+    """What a learner may read about the hidden cases: how many fail and of which kinds (the
+    case names without their numbers). Neutral on purpose: no cause is guessed, no input shown."""
+    bad = [c for c, r in zip(hidden_cases, hidden_results) if not r["ok"]]
+    if not bad:
+        return f"hidden cases: all {len(hidden_cases)} pass" if hidden_cases else ""
+    kinds = sorted({re.sub(r"(?<!float)(?<![\d.])\d[\d.e+-]*", "N", c["name"]) for c in bad})
+    return (f"hidden cases: {len(bad)} of {len(hidden_cases)} fail ({'; '.join(kinds)}); they are like the "
+            "public cases, with other inputs")
 
 
 def _close_to(g, e, spec) -> np.ndarray:
@@ -181,26 +203,31 @@ def _safe(fn):
     return wrapped
 
 
-def _matches_mistake(spec, g, bad, close) -> str:
-    """The ``says`` of the first of the case's ``mistakes`` (wrong answers a typical mistake
-    gives) that every wrong value equals."""
+def _matches_mistake(spec, g, compared, close) -> str:
+    """The ``says`` of the first of the case's ``mistakes`` (the whole answer a typical mistake
+    gives) that the answer equals wherever it is compared: right and wrong values alike, so a
+    wrong value that happens to equal a mistake's is not taken for it (NaN matches NaN)."""
     for m in spec.get("mistakes", ()):
         v = np.asarray(m["value"])
-        if v.shape == g.shape and np.all(close(g, v)[bad]):
-            return m["says"]
+        if v.shape == g.shape:
+            with np.errstate(invalid="ignore"):
+                same = close(g, v) | (np.isnan(g.astype(float)) & np.isnan(v.astype(float)))
+            if np.all(same[compared]):
+                return m["says"]
     return ""
 
 
 @_safe
-def diagnose_close(spec, g, exp, bad) -> str:
+def diagnose_close(spec, g, exp, bad, compared=None) -> str:
     """Name the mistake behind the wrong values ``g[bad]`` from how they differ from ``exp``:
     a known wrong answer of the case, the expected value negated, or a unit vector that points
     the right way with the wrong length. '' when nothing fits."""
-    said = _matches_mistake(spec, g, bad, lambda a, b: _close_to(a, b, spec))
+    compared = np.ones(exp.shape, bool) if compared is None else compared
+    said = _matches_mistake(spec, g, compared, lambda a, b: _close_to(a, b, spec))
     if said:
         return said
     with np.errstate(invalid="ignore", over="ignore"):
-        if np.all(exp[bad] != 0) and np.all(_close_to(g, -exp, spec)[bad]):
+        if np.all(exp[bad] != 0) and np.all(_close_to(g, -exp, spec)[compared]):  # the whole answer, not just the wrong values
             return spec.get("negated", "every wrong value is the expected one with its sign flipped")
         if exp.ndim >= 1 and exp.shape[-1] == 3:
             rows = bad.any(axis=-1)
@@ -215,10 +242,11 @@ def diagnose_close(spec, g, exp, bad) -> str:
 
 @_safe
 def diagnose_equal(spec, g, exp, bad) -> str:
-    said = _matches_mistake(spec, g, bad, lambda a, b: a == b)
+    said = _matches_mistake(spec, g, np.ones(exp.shape, bool) if "either" not in spec else ~np.asarray(spec["either"], bool),
+                            lambda a, b: a == b)
     if said:
         return said
-    if exp.dtype.kind == "b" and np.all(bad) and exp.any() and not exp.all():
+    if exp.dtype.kind == "b" and exp.size >= 4 and np.all(bad) and exp.any() and not exp.all():
         return "every answer is the opposite of the expected one (the test is inverted)"
     return ""
 
@@ -228,6 +256,7 @@ def diagnose_swap(case, fields, failed) -> str:
     """Two failing fields of the same shape whose values are each other's expected ones (u and
     v swapped ...); the words are the field's ``swapped``."""
     specs = {s["field"]: s for s in case["expect"] if s["kind"] == "close" and s["field"] in failed}
+    expected = {s["field"]: np.asarray(s["value"]) for s in case["expect"] if "value" in s}
     names = list(specs)
     for i, a in enumerate(names):
         for b in names[i + 1:]:
@@ -235,7 +264,7 @@ def diagnose_swap(case, fields, failed) -> str:
             ga, gb = (np.asarray(fields.get(k), np.float64) for k in (a, b))
             if not (ea.shape == eb.shape == ga.shape == gb.shape) or np.allclose(ea, eb):
                 continue
-            fin = np.isfinite(ea) & np.isfinite(eb)
+            fin = np.isfinite(ea) & np.isfinite(eb) & _compared(specs[a], expected) & _compared(specs[b], expected)
             if not fin.any():
                 continue
             if np.all((_close_to(ga, eb, specs[a]) & _close_to(gb, ea, specs[b]))[fin]):
@@ -313,6 +342,24 @@ def prop_samples_jittered(got, p, fields, case):
     centres = (cells + 0.5) / n
     if np.allclose(off, centres):
         return False, "every sample sits at its cell centre: jitter it randomly inside the cell"
+    jitter = (off * n - cells).reshape(-1, spp, 2)  # where each sample sits inside its cell
+    if spp > 1:
+        same = np.flatnonzero(np.all(np.abs(jitter - jitter[:, :1]) < 1e-12, axis=(1, 2)))
+        if len(same):
+            return False, (f"pixel {same[0]}: all its samples sit at the same place in their cells: draw a new "
+                           "jitter for every sample")
+    return _independent_pixels(jitter)
+
+
+def _independent_pixels(offsets):
+    """Pixels must not repeat each other's sample offsets (a pattern drawn once and reused)."""
+    flat = np.round(offsets.reshape(len(offsets), -1), 12)
+    _, first, counts = np.unique(flat, axis=0, return_index=True, return_counts=True)
+    if len(offsets) > 1 and np.any(counts > 1):
+        k = int(first[np.argmax(counts)])
+        twin = int(next(j for j in range(len(flat)) if j != k and np.array_equal(flat[j], flat[k])))
+        return False, (f"pixels {k} and {twin} have exactly the same sample offsets: draw new random numbers "
+                       "for every pixel, not one pattern for all")
     return True, ""
 
 
@@ -322,7 +369,7 @@ def prop_samples_random(got, p, fields, case):
         return False, msg
     if len(np.unique(np.round(off, 9), axis=0)) < max(2, len(off) // 2):
         return False, "samples repeat the same offsets in every pixel: draw each one at random"
-    return True, ""
+    return _independent_pixels(off.reshape(-1, int(p["spp"]), 2))
 
 
 def prop_no_nan(fields, p, case):
@@ -347,6 +394,8 @@ def prop_shared_edge(got, p, fields, case):
     leaks = int(np.sum(~fin.any(axis=1)))
     if p["watertight"] and leaks:
         return False, f"{leaks} of {len(te)} rays through the shared edge miss both triangles (a crack)"
+    if leaks > len(te) // 4:  # far beyond Moller-Trumbore's rounding leak
+        return False, f"{leaks} of {len(te)} rays through the shared edge miss both triangles"
     return True, (f"{leaks} of {len(te)} rays leak through the edge (expected of Moller-Trumbore)" if leaks else "")
 
 
@@ -402,9 +451,10 @@ def validate_bvh(b, pmin, pmax, leaf_size, method):
                 (f" (missing {lost[:5]})" if lost else f" (length {len(order)}, with repeats)"))
     seen = np.zeros(K, int)
     slots = np.zeros(len(order), int)
-    stack = [0]
+    stack, visited = [0], []
     while stack:
         k = stack.pop()
+        visited.append(k)
         seen[k] += 1
         if seen[k] > 1:
             return f"node {k} is reached twice: not a tree"
@@ -413,10 +463,9 @@ def validate_bvh(b, pmin, pmax, leaf_size, method):
                 return f"leaf {k}: slots {first[k]}..{first[k] + count[k]} outside order (length {len(order)})"
             prims = order[first[k]:first[k] + count[k]]
             slots[first[k]:first[k] + count[k]] += 1
-            if count[k] > leaf_size and method == "median":
-                c = (pmin[prims] + pmax[prims]) / 2
-                if np.ptp(c, axis=0).max() > 0:
-                    return f"leaf {k} holds {count[k]} primitives, more than leaf_size = {leaf_size}"
+            if count[k] > leaf_size:
+                return (f"leaf {k} holds {count[k]} primitives, more than leaf_size = {leaf_size} (when their "
+                        "centroids are all equal, split them by count)")
             if len(prims) and (np.any(lo[k] > pmin[prims].min(0)) or np.any(hi[k] < pmax[prims].max(0))):
                 return f"leaf {k}: its box does not contain its primitives"
             continue
@@ -429,12 +478,13 @@ def validate_bvh(b, pmin, pmax, leaf_size, method):
         stack.extend([c, c + 1])
     if P and np.any(slots != 1):
         return f"{int(np.sum(slots == 0))} primitive slots are in no leaf, {int(np.sum(slots > 1))} in several"
-    big = [k for k in range(K) if seen[k] and count[k] > max(2 * leaf_size, 8)]
-    for k in big:
-        prims = order[first[k]:first[k] + count[k]]
-        cc = (pmin[prims] + pmax[prims]) / 2
-        if np.ptp(cc, axis=0).max() > 0:
-            return f"leaf {k} holds {count[k]} primitives (leaf_size = {leaf_size}): split further"
+    size = np.where(count > 0, count, 0).astype(np.int64)  # primitives under each node, leaves up
+    for k in reversed(visited):
+        if not (count[k] > 0 or left[k] < 0):
+            size[k] = size[left[k]] + size[left[k] + 1]
+            if size[k] <= leaf_size:
+                return (f"node {k} holds {size[k]} primitives, at most leaf_size = {leaf_size}, yet it is split: "
+                        "a node with at most leaf_size primitives is a leaf")
     return ""
 
 
@@ -468,6 +518,20 @@ def _reference_bvh(pmin, pmax, method, leaf_size):
     return truth.median_bvh(pmin, pmax, leaf_size), "a median-split BVH"
 
 
+_REFERENCE_COSTS: dict[str, tuple[float, str]] = {}
+
+
+def _reference_cost(pmin, pmax, method, leaf_size, o, d) -> tuple[float, str]:
+    """The yardstick tree's traversal cost on these rays, computed once per case."""
+    import hashlib
+    key = hashlib.sha256(b"".join(np.ascontiguousarray(a).tobytes() for a in (pmin, pmax, o, d))
+                         + f"{method}/{leaf_size}".encode()).hexdigest()
+    if key not in _REFERENCE_COSTS:
+        ref, what = _reference_bvh(pmin, pmax, method, leaf_size)
+        _REFERENCE_COSTS[key] = (bvh_cost(ref, pmin, pmax, o, d), what)
+    return _REFERENCE_COSTS[key]
+
+
 def prop_bvh_valid(got, p, fields, case):
     b, msg = _bvh_arrays(got)
     if b is None:
@@ -479,8 +543,8 @@ def prop_bvh_valid(got, p, fields, case):
     if "rays_o" not in p:
         return True, ""
     o, d = np.asarray(p["rays_o"], float), np.asarray(p["rays_d"], float)
-    ref, what = _reference_bvh(pmin, pmax, p["method"], int(p["leaf_size"]))
-    mine, theirs = bvh_cost(b, pmin, pmax, o, d), bvh_cost(ref, pmin, pmax, o, d)
+    theirs, what = _reference_cost(pmin, pmax, p["method"], int(p["leaf_size"]), o, d)
+    mine = bvh_cost(b, pmin, pmax, o, d)
     info = f"{mine:.1f} boxes + primitives tested per ray (brute force {len(pmin)}, {what} {theirs:.1f})"
     if mine > 1.5 * theirs + 2:
         return False, f"the tree is slow to traverse: {info}; split along the widest axis and keep boxes tight"
@@ -502,9 +566,12 @@ def prop_traversal_counts(got, p, fields, case):
             f"reference walk {p['ref_nodes']:.1f} nodes, {p['ref_prims']:.1f} primitives)")
     if mn < 1:
         return False, f"stats.nodes_visited: count every node whose box is tested ({info})"
-    if mp > 0.5 * p["n_prims"] or mp > 3 * p["ref_prims"] + 4:
-        return False, f"too many primitives tested: {info}; skip subtrees the ray misses or that start beyond the closest t"
-    if mn > 0.75 * p["n_nodes"] or mn > 3 * p["ref_nodes"] + 8:
+    # limits from the reference walk's counts on the same mesh and rays (ordered, pruned): 1.5
+    # times its primitives (twice its nodes: ways of counting them differ) leave room for ties
+    # and other counting, none for a walk that does not prune or does not go nearer child first
+    if mp > 0.5 * p["n_prims"] or mp > p.get("factor", 1.5) * p["ref_prims"] + 2:
+        return False, f"too many primitives tested: {info}; visit the nearer child first and skip subtrees the ray misses or that start beyond the closest t"
+    if mn > 0.75 * p["n_nodes"] or mn > 2 * p["ref_nodes"] + 4:
         return False, f"too many nodes visited: {info}; prune subtrees beyond the closest hit"
     return True, info
 
@@ -529,12 +596,16 @@ def compare_case(case: dict, fields: dict[str, Any] | None, error: str | None = 
         return {"score": 0.0, "ok": False, "messages": [error], "info": []}
     partial = EXERCISES[case["exercise"]].partial
     expected_all = {s["field"]: np.asarray(s["value"]) for s in case["expect"] if "value" in s}
-    results, messages, info = [], [], list(notes or [])
+    results, checked, messages, info, gate_failed = [], [], [], list(notes or []), []
     failed = set()
     for spec in case["expect"]:
         kind, name = spec["kind"], spec["field"]
         if kind == "ignore":
+            got = fields.get(name) if fields else None
+            if "shape" in spec and (isinstance(got, dict) or np.shape(got) != tuple(spec["shape"])):
+                gate_failed.append(f"{name}: shape {np.shape(got) if got is not None else None}, expected {tuple(spec['shape'])}")
             continue
+        checked.append(spec)
         try:
             if name == "*":
                 ok, msg = prop_no_nan(fields, spec.get("params", {}), case)
@@ -562,19 +633,46 @@ def compare_case(case: dict, fields: dict[str, Any] | None, error: str | None = 
             failed.add(name)
         if msg:
             messages.append(msg)
-    if len(failed) > 1:
+    decisive_ok = all(ok for spec, ok in zip(checked, results) if spec.get("decisive"))
+    if len(failed) > 1 and decisive_ok:  # a swap is named only when the hits and misses are right
         swap = diagnose_swap(case, fields, failed)
         if swap:  # said once, after the first of the two fields' messages
             k = next((i for i, m in enumerate(messages) if m.split(":")[0] in failed), None)
             if k is not None:
-                messages[k] += f" — {swap}"
-    if not results:
+                messages[k] += f"{DIAGNOSIS_SEP}{swap}"
+    # decisive fields (t, hit) and whole-output checks ("*": no NaN anywhere) gate the case: a
+    # wrong hit / miss answer earns nothing for it, whatever else is right; "*" checks earn nothing
+    gates = [ok for spec, ok in zip(checked, results) if spec.get("decisive") or spec["field"] == "*"]
+    credit = [ok for spec, ok in zip(checked, results) if spec["field"] != "*"]
+    messages += gate_failed
+    if gate_failed:
+        score = 0.0
+    elif not results:
         score = 1.0
+    elif not all(gates):
+        score = 0.0
     elif partial:
-        score = sum(results) / len(results)
+        score = sum(credit) / len(credit) if credit else 1.0
     else:
         score = float(all(results))
-    return {"score": score, "ok": all(results), "messages": messages, "info": info}
+    return {"score": score, "ok": all(results) and not gate_failed, "messages": messages, "info": info}
+
+
+def weighted(results: list[dict], cases: list[dict], points: float) -> float:
+    """``points`` spread over ``cases`` by their weight, each earning its result's score."""
+    w = sum(c["weight"] for c in cases)
+    return points * sum(r["score"] * c["weight"] for r, c in zip(results, cases)) / w if w else 0.0
+
+
+def exercise_score(public_results: list[dict], public_cases: list[dict], hidden_results: list[dict],
+                   hidden_cases: list[dict], points: float, hidden_share: float) -> float:
+    """An exercise's score: ``points * (1 - hidden_share)`` on the public cases and
+    ``points * hidden_share`` on the hidden ones (all on the public ones without hidden cases)."""
+    share = hidden_share if hidden_cases else 0.0
+    score = weighted(public_results, public_cases, points * (1 - share))
+    if hidden_cases:
+        score += weighted(hidden_results, hidden_cases, points * share)
+    return score
 
 
 # ---------------------------------------------------------------- images

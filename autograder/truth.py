@@ -81,6 +81,11 @@ def _sphere_quadratic(o, d, c, r):
     return a, b, b * b - a * cc, a * r * r
 
 
+def sphere_half_b(o, d, c) -> float:
+    """b' = (o - c).d, exactly (its sign decides which stable root is the near one)."""
+    return float(_dot(_sub(_v(o), _v(c)), _v(d)))
+
+
 def sphere_roots(o, d, c, r) -> tuple[float, float]:
     """Both roots (near, far) of |o + t d - c|^2 = r^2, whatever their sign; (inf, inf) if none."""
     a, b, disc, _ = _sphere_quadratic(o, d, c, r)
@@ -152,7 +157,12 @@ def interpolate_normal(n0, n1, n2, u, v):
 
 # ---------------------------------------------------------------- shading
 
-def phong(n, v, l, light, albedo, kd, ks, shininess):
+def phong(n, v, l, light, albedo, kd, ks, shininess, variant=None):
+    """kd max(N.L, 0) albedo light + ks max(R.V, 0)^shininess light, R = 2 (N.L) N - L.
+
+    ``variant`` gives what a typical mistake computes instead: ``"pow_first"`` clamps after
+    the power (max((R.V)^s, 0): NaN for a negative base and a fractional power),
+    ``"back_zeroed"`` drops the specular term where N.L < 0."""
     n, v, l, light, albedo = _v(n), _v(v), _v(l), _v(light), _v(albedo)
     kd, ks, sh = _m(kd), _m(ks), _m(shininess)
     nl = _dot(n, l)
@@ -160,10 +170,42 @@ def phong(n, v, l, light, albedo, kd, ks, shininess):
     rv = _dot(rr, v)
     diff = kd * max(nl, 0)
     spec = ks * (max(rv, 0) ** sh) if rv > 0 else mp.mpf(0)
+    if variant == "pow_first" and rv < 0:
+        spec = ks * max(rv ** int(sh), 0) if sh == int(sh) else mp.nan
+    if variant == "back_zeroed" and nl < 0:
+        spec = mp.mpf(0)
+    return _f([diff * albedo[i] * light[i] + spec * light[i] for i in range(3)])
+
+
+def blinn_phong(n, v, l, light, albedo, kd, ks, shininess):
+    """Blinn-Phong (a typical mistake in a Phong exercise): N.H, H = normalize(L + V)."""
+    n, v, l, light, albedo = _v(n), _v(v), _v(l), _v(light), _v(albedo)
+    kd, ks, sh = _m(kd), _m(ks), _m(shininess)
+    h = _unit([l[i] + v[i] for i in range(3)])
+    nh = _dot(n, h)
+    spec = ks * nh ** sh if nh > 0 else mp.mpf(0)
+    diff = kd * max(_dot(n, l), 0)
     return _f([diff * albedo[i] * light[i] + spec * light[i] for i in range(3)])
 
 
 # ---------------------------------------------------------------- optics
+
+def incidence_dir(angle_deg):
+    """Unit direction (sin a, -cos a, 0) hitting the plane y = 0 at ``angle_deg`` from its normal."""
+    a = mp.radians(_m(angle_deg))
+    return [float(mp.sin(a)), float(-mp.cos(a)), 0.0]
+
+
+def critical_angle_deg(eta):
+    """The critical angle (degrees) leaving a medium of relative index ``eta`` = n1 / n2 > 1."""
+    return float(mp.degrees(mp.asin(1 / _m(eta))))
+
+
+def angle_deg(a, b) -> float:
+    """Degrees between the 3-vectors a and b."""
+    a, b = _v(a), _v(b)
+    c = _dot(a, b) / mp.sqrt(_dot(a, a) * _dot(b, b))
+    return float(mp.degrees(mp.acos(max(-1, min(1, c)))))
 
 def reflect(d, n):
     d, n = _v(d), _v(n)
@@ -204,6 +246,13 @@ def schlick(cos_i, n1, n2):
         c = mp.sqrt(1 - s2)
         return float(r0 + (1 - r0) * (1 - c) ** 5), float(1 - s2)
     return float(r0 + (1 - r0) * (1 - c) ** 5), 1.0
+
+
+def schlick_incident(cos_i, n1, n2):
+    """Schlick with the incident cosine whatever the side (a typical mistake leaving glass)."""
+    ci, n1, n2 = _m(cos_i), _m(n1), _m(n2)
+    r0 = ((n1 - n2) / (n1 + n2)) ** 2
+    return float(r0 + (1 - r0) * (1 - ci) ** 5)
 
 
 # ---------------------------------------------------------------- boxes
@@ -291,14 +340,14 @@ def _as_lists(bvh):
     return np.asarray(bvh["bounds_min"], float).tolist(), np.asarray(bvh["bounds_max"], float).tolist()
 
 
-def traverse(bvh: dict, o, d, intersect_one, any_hit=False):
-    """Ordered traversal of one ray (near child first, prune by the current t).
-    Returns (t, prim, nodes_visited, prims_tested)."""
+def traverse(bvh: dict, o, d, intersect_one, any_hit=False, t_max=math.inf):
+    """Ordered traversal of one ray (near child first, prune by the current t, which starts
+    at ``t_max``). Returns (t, prim, nodes_visited, prims_tested)."""
     o = [float(x) for x in o]
     inv = [math.copysign(math.inf, x) if x == 0 else 1.0 / x for x in map(float, d)]
     lo, hi = _as_lists(bvh)
     left, first, count, order = (bvh[k].tolist() for k in ("left", "first", "count", "order"))
-    t_best, prim, nodes, tested = np.inf, -1, 0, 0
+    t_best, prim, nodes, tested = float(t_max), -1, 0, 0
     stack = [0] if len(order) else []
     while stack:
         k = stack.pop()
