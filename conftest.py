@@ -3,7 +3,7 @@
 When this file is imported the solved copies are built into ``build/solved/`` (``tools.notebooks
 solve``), and both ``chapters/*/*.ipynb`` and ``build/solved/*/*.ipynb`` are added to the
 collection when pytest runs with its default paths. ``--nbval-lax`` (in ``pyproject.toml``)
-executes every cell and compares only cells marked ``# NBVAL_CHECK_OUTPUT``, after the
+executes every cell and compares only cells tagged ``nbval-check-output``, after the
 timing sanitizer ``tests/nbval_sanitize.cfg``.
 """
 from __future__ import annotations

@@ -142,33 +142,69 @@ def test_source_format_errors_name_file_and_line(tmp_path):
     bad.write_text("# %% [exercise] nomodule\n", encoding="utf-8")
     with pytest.raises(nbt.SourceError, match="module.function"):
         nbt.parse_source(bad)
-    bad.write_text("# %%\nprint(1)\n# %% [output]\n# 1\n", encoding="utf-8")
-    with pytest.raises(nbt.SourceError, match="NBVAL_CHECK_OUTPUT"):
+    bad.write_text("# %%\n# NBVAL_CHECK_OUTPUT\nprint(1)\n# %% [output]\n# 1\n", encoding="utf-8")
+    with pytest.raises(nbt.SourceError, match=r"09_bad.py:1: .*nbval-check-output"):
+        nbt.parse_source(bad)
+    bad.write_text("# %% [markdown]\n# text\n# %% [output]\n# 1\n", encoding="utf-8")
+    with pytest.raises(nbt.SourceError, match="must follow a code cell"):
         nbt.parse_source(bad)
 
 
 def test_output_blocks_become_stored_outputs(tmp_path):
     src = tmp_path / "09_demo.py"
-    src.write_text("# %%\n# NBVAL_CHECK_OUTPUT\nprint('a')\n# %% [output]\n# a\n# %% tags=[\"x\"]\n"
+    src.write_text("# %%\nprint('a')\n# %% [output]\n# a\n# %% tags=[\"x\"]\n"
                    "# SELF-CHECK\nf = 1\n", encoding="utf-8")
     nb = nbt.build_notebook(src)
     assert [c.outputs for c in nb.cells][0] == [nbformat.v4.new_output("stream", name="stdout", text="a\n")]
+    assert nb.cells[0].metadata["tags"] == ["nbval-check-output"]     # nbval's tag, no visible marker
+    assert nb.cells[0].source == "print('a')"
     assert nb.cells[1].metadata["tags"] == ["x", "selfcheck"]
     assert nbt.dumps(nb) == nbt.dumps(nbt.build_notebook(src))   # reproducible
 
 
 @pytest.mark.parametrize("chapter", CHAPTERS)
 def test_every_checked_cell_has_an_output_block(chapter):
-    """nbval compares only cells that ship with an output: a ``# NBVAL_CHECK_OUTPUT`` cell
-    without a ``# %% [output]`` block would run unchecked (``python -m tools.notebooks fill``)."""
+    """nbval compares only cells that ship with an output: a cell tagged ``nbval-check-output``
+    without a ``# %% [output]`` block would run unchecked (``python -m tools.notebooks fill``).
+    The marker is a cell tag: no cell shows nbval's comment markers to the learner."""
     src = _source(chapter)
     cells = nbt.parse_source(src)
-    checked = [c for c in cells if c.kind in ("code", "setup") and nbt._is_checked(c.lines)]
+    checked = [c for c in cells if nbt._is_checked(c)]
+    assert len(checked) >= 3, f"{src.name}: only {len(checked)} output-checked cells"
     missing = [c.lineno for c in checked if c.output is None]
-    assert not missing, f"{src.name}: NBVAL_CHECK_OUTPUT cells without an [output] block at lines {missing}"
+    assert not missing, f"{src.name}: nbval-check-output cells without an [output] block at lines {missing}"
     nb = nbt.build_notebook(src)
-    stored = [c for c in nb.cells if c.cell_type == "code" and "# NBVAL_CHECK_OUTPUT" in c.source]
+    stored = [c for c in nb.cells if c.cell_type == "code" and nbt.CHECK_TAG in c.metadata.get("tags", [])]
     assert len(stored) == len(checked) and all(c.outputs and c.execution_count for c in stored)
+    assert not [c for c in nb.cells if c.cell_type == "code" and c.outputs and c not in stored], \
+        "only output-checked cells ship with an output"
+    assert not [c.id for c in nb.cells if "NBVAL" in c.source], "a cell shows an nbval comment marker"
+
+
+@pytest.mark.parametrize("chapter", CHAPTERS)
+def test_setup_cell_defines_the_names_of_the_signatures_and_nothing_of_other_chapters(chapter):
+    """The first code cell imports the exercise prelude, the type names the signatures use
+    (``NDArray``, ``Array``), and no dataclass the chapter does not use."""
+    src = _source(chapter)
+    nb = nbt.build_notebook(src)
+    setup = [c for c in nb.cells if c.cell_type == "code"][0].source
+    ns: dict = {}
+    exec(compile(setup, "setup", "exec"), ns)
+    annotations = set()
+    for module, name in nbt.exercises(src):
+        func = ast.parse(nbt.solution_source(module, name)).body[0]
+        for node in ast.walk(func):
+            for ann in (getattr(node, "annotation", None), getattr(node, "returns", None)):
+                if ann is not None:
+                    annotations |= {n.id for n in ast.walk(ann) if isinstance(n, ast.Name)}
+    undefined = {n for n in annotations if n not in ns and not hasattr(builtins, n)}
+    assert not undefined, f"{chapter}: signatures use {sorted(undefined)}, which the setup cell does not define"
+    text = "\n".join(c.source for c in nb.cells[1:] if c.cell_type == "code")
+    solved = "\n".join(nbt.solution_source(m, n) for m, n in nbt.exercises(src))
+    for name in ("Camera", "BVH", "TraversalStats", "PairIntersector"):
+        if name in ns:
+            assert re.search(rf"\b{name}\b", text + solved + setup.split(name, 1)[1].split("\n", 1)[1]) or \
+                name in annotations, f"{chapter}: the setup cell imports {name}, which the chapter never uses"
 
 
 _CHECK_IMAGE = re.compile(r"""check_image\([^()]*?["']([\w.-]+\.png)["']""")

@@ -27,9 +27,10 @@ cell starts with a marker line:
     Any marker may end with ``tags=[...]`` (a JSON list of strings): cell tags.
 ``# %% [setup]``
     The setup cell (first code cell of a notebook): the builder writes the exercise prelude
-    (:data:`PRELUDE`: numpy, ``dot norm normalize cross``, ``as_vectors as_directions
-    as_scalars``, the dataclasses ``Camera BVH TraversalStats``) and then the cell's own lines.
-    A plain ``# %%`` cell with the same imports written out works too.
+    (:func:`prelude`: numpy, ``dot norm normalize cross``, ``as_vectors as_directions
+    as_scalars``, which every exercise may use, then only those of the dataclasses
+    ``Camera BVH TraversalStats`` and the type names ``NDArray Array PairIntersector`` that
+    the chapter's code or its exercises' signatures use) and then the cell's own lines.
 ``# %% [exercise] module.function``
     An exercise, e.g. ``# %% [exercise] sphere.intersect_sphere``. Emitted as a code cell with
     tag ``exercise`` whose first line is ``# EXERCISE: function``. As shipped, the rest is the
@@ -40,12 +41,16 @@ cell starts with a marker line:
     ``inspect.getsource`` of the solution. The signature and docstring therefore always come
     from ``solutions``: one source of truth.
 ``# %% [output]``
-    The expected standard output of the code cell just before it, which must contain the
-    line ``# NBVAL_CHECK_OUTPUT``. Lines as in markdown (``# `` stripped). The builder stores
-    it as that cell's output (with an execution count, so nbval treats it as run), and
-    ``pytest --nbval-lax`` compares it with what the cell prints
-    (after ``tests/nbval_sanitize.cfg``). No other cell ships with an output: built notebooks
-    are a pure function of the source and ``solutions``, and need no execution to build.
+    The expected standard output of the code cell just before it. Lines as in markdown
+    (``# `` stripped). The builder gives that cell the tag ``nbval-check-output`` (nbval's
+    cell tag for "compare this cell's output"; a source may also write it in the cell's
+    ``tags=[...]``, so that ``fill`` adds the block) and stores the text as the cell's output
+    (with an execution count, so nbval treats it as run), and ``pytest --nbval-lax`` compares
+    it with what the cell prints (after ``tests/nbval_sanitize.cfg``). nbval's comment markers
+    (``# NBVAL_CHECK_OUTPUT`` and the like) are refused: the learner would see them; use the
+    tags (``nbval-check-output``, ``nbval-ignore-output``, ``nbval-skip``). No other cell ships
+    with an output: built notebooks are a pure function of the source and ``solutions``, and
+    need no execution to build.
 
 A code cell whose first line starts with ``# SELF-CHECK`` gets the tag ``selfcheck``; a cell
 tagged ``selfcheck`` must start with that line. Self-checks call
@@ -59,7 +64,7 @@ Expected outputs: ``fill``
 
 ``fill`` builds a chapter, executes the notebook *as shipped* (exercise stubs, so the
 self-checks fall back to ``solutions``; :func:`execute`, the same machinery as ``run``), and
-for every code cell containing ``# NBVAL_CHECK_OUTPUT`` replaces the ``# %% [output]`` block
+for every code cell tagged ``nbval-check-output`` replaces the ``# %% [output]`` block
 after it in the source (adding one if missing) with what the cell printed to stdout; then it
 rebuilds the notebook. A block whose text differs only in what ``tests/nbval_sanitize.cfg``
 masks (timings, addresses) is left alone, so re-filling does not churn the sources. It warns
@@ -98,10 +103,22 @@ PRELUDE = """\
 from __future__ import annotations
 
 import numpy as np
+# What your exercises may use besides numpy: the course's vector helpers and input checks.
 from solutions.vec import dot, norm, normalize, cross
-from solutions.validate import as_vectors, as_directions, as_scalars
-from solutions.camera import Camera
-from solutions.bvh import BVH, TraversalStats"""
+from solutions.validate import as_vectors, as_directions, as_scalars"""
+
+# Names a chapter may need besides PRELUDE: (name, the line that defines it), in order. Each
+# is written into the setup cell only if the chapter's code or its exercises use it.
+OPTIONAL_NAMES = (
+    ("NDArray", "from numpy.typing import NDArray"),
+    ("Camera", "from solutions.camera import Camera"),
+    ("BVH", "from solutions.bvh import BVH"),
+    ("TraversalStats", "from solutions.bvh import TraversalStats"),
+    ("PairIntersector", "from solutions.bvh import PairIntersector"),
+    ("Array", "Array = NDArray[np.floating]   # the signatures' name for a float array of any shape"),
+)
+CHECK_TAG = "nbval-check-output"
+_NBVAL_COMMENT = re.compile(r"^\s*#\s*(NBVAL_[A-Z_]+|PYTEST_VALIDATE_IGNORE_OUTPUT)\s*$")
 
 KINDS = ("code", "markdown", "setup", "exercise", "output")
 _MARKER = re.compile(r"^# %%(?:\s+\[(?P<kind>[a-z]+)\])?(?P<rest>.*)$")
@@ -202,11 +219,17 @@ def parse_source(path: str | Path) -> list[Cell]:
             prev = out[-1] if out else None
             if prev is None or prev.kind not in ("code", "setup") or prev.output is not None:
                 raise SourceError(f"{where}:{cell.lineno}: [output] must follow a code cell")
-            if not any(l.strip() == "# NBVAL_CHECK_OUTPUT" for l in prev.lines):
-                raise SourceError(f"{where}:{cell.lineno}: [output] follows a cell without '# NBVAL_CHECK_OUTPUT'")
+            if CHECK_TAG not in prev.tags:
+                prev.tags.append(CHECK_TAG)
             prev.output = "\n".join(cell.lines) + "\n"
             prev.output_span = (cell.lineno, cell.end)
             continue
+        if cell.kind in ("code", "setup", "exercise"):
+            for k, line in enumerate(cell.lines):
+                if _NBVAL_COMMENT.match(line):
+                    raise SourceError(f"{where}:{cell.lineno}: {line.strip()!r} would show in the notebook: "
+                                      f"use the cell tag {line.strip().lstrip('#').strip().lower().replace('_', '-')!r}"
+                                      " (an [output] block adds nbval-check-output by itself)")
         if cell.kind in ("code", "setup"):
             is_check = bool(cell.lines) and cell.lines[0].startswith("# SELF-CHECK")
             if is_check and "selfcheck" not in cell.tags:
@@ -270,6 +293,47 @@ def exercise_source(cell: Cell, solved: bool) -> str:
     return f"# EXERCISE: {name}\n{body}"
 
 
+def _names_used(texts: list[str]) -> set[str]:
+    """Every identifier read or annotated in ``texts`` (Python code cells)."""
+    found: set[str] = set()
+    for text in texts:
+        try:
+            tree = ast.parse(text)
+        except SyntaxError:
+            continue
+        found |= {n.id for n in ast.walk(tree) if isinstance(n, ast.Name)}
+    return found
+
+
+def prelude(cells: list[Cell]) -> str:
+    """The setup cell's first lines for a chapter: :data:`PRELUDE`, then the lines of
+    :data:`OPTIONAL_NAMES` whose name the chapter uses (in a code cell, or in an exercise as
+    shipped or solved: its signature and its solution)."""
+    texts = []
+    for cell in cells:
+        if cell.kind == "exercise":
+            texts += [exercise_source(cell, solved=False), exercise_source(cell, solved=True)]
+        elif cell.kind in ("code", "setup"):
+            texts.append("\n".join(cell.lines))
+    used = _names_used(texts)
+    if "Array" in used:
+        used.add("NDArray")                       # Array is defined from it
+    lines = [line for name, line in OPTIONAL_NAMES if name in used]
+    grouped: dict[str, list[str]] = {}
+    out = []
+    for line in lines:                            # one import line per module
+        if line.startswith("from ") and " import " in line:
+            module, _, name = line[5:].partition(" import ")
+            if module not in grouped:
+                grouped[module] = []
+                out.append(module)
+            grouped[module].append(name)
+        else:
+            out.append(line)
+    text = [f"from {m} import {', '.join(grouped[m])}" if m in grouped else m for m in out]
+    return PRELUDE + ("\n" + "\n".join(text) if text else "")
+
+
 def build_notebook(source: str | Path, solved: bool = False) -> nbformat.NotebookNode:
     """The notebook made from ``source`` (shipped, or with the solutions filled in)."""
     source = Path(source)
@@ -280,14 +344,15 @@ def build_notebook(source: str | Path, solved: bool = False) -> nbformat.Noteboo
         "language_info": {"name": "python"},
         "course": {"source": f"chapters/sources/{source.name}", "solved": solved},
     }
-    for i, cell in enumerate(parse_source(source)):
+    cells = parse_source(source)
+    for i, cell in enumerate(cells):
         if cell.kind == "markdown":
             nbc = nbformat.v4.new_markdown_cell("\n".join(cell.lines))
         else:
             if cell.kind == "exercise":
                 text = exercise_source(cell, solved)
             elif cell.kind == "setup":
-                text = PRELUDE + ("\n" + "\n".join(cell.lines) if cell.lines else "")
+                text = prelude(cells) + ("\n\n" + "\n".join(cell.lines) if cell.lines else "")
             else:
                 text = "\n".join(cell.lines)
             nbc = nbformat.v4.new_code_cell(text)
@@ -379,7 +444,7 @@ def run(path: Path, timeout: int = 300, save: Path | None = None) -> float:
         print(f"{seconds:7.2f} s  [{i:3d}] {first[:70]}")
         for out in cell.outputs:
             if out.output_type == "stream":
-                mark = "=" if _is_checked(cell.source) else "|"
+                mark = "=" if CHECK_TAG in cell.metadata.get("tags", []) else "|"
                 print(textwrap.indent(out.text.rstrip(), f"          {mark} "))
 
     t_all = time.perf_counter()
@@ -396,9 +461,9 @@ def run(path: Path, timeout: int = 300, save: Path | None = None) -> float:
 SANITIZE = ROOT / "tests" / "nbval_sanitize.cfg"
 
 
-def _is_checked(source: str | list[str]) -> bool:
-    lines = source.splitlines() if isinstance(source, str) else source
-    return any(l.strip() == "# NBVAL_CHECK_OUTPUT" for l in lines)
+def _is_checked(cell: Cell) -> bool:
+    """Is this source cell's output compared by nbval (tag ``nbval-check-output``)?"""
+    return cell.kind in ("code", "setup") and CHECK_TAG in cell.tags
 
 
 def sanitize(text: str) -> str:
@@ -423,7 +488,7 @@ def _stored_as(text: str) -> str:
 
 @dataclass
 class Filled:
-    """What a run printed in one ``# NBVAL_CHECK_OUTPUT`` cell."""
+    """What a run printed in one checked (``nbval-check-output``) cell."""
     cell: Cell                    # the source cell
     index: int                    # its position in the notebook
     stdout: str
@@ -436,7 +501,7 @@ class Filled:
 
 
 def collect_outputs(source: Path, nb: nbformat.NotebookNode) -> list[Filled]:
-    """The printed output of every ``# NBVAL_CHECK_OUTPUT`` cell of an executed notebook
+    """The printed output of every checked (``nbval-check-output``) cell of an executed notebook
     built from ``source`` (notebook cell ``i`` is source cell ``i``)."""
     cells = parse_source(source)
     if len(cells) != len(nb.cells):
@@ -444,7 +509,7 @@ def collect_outputs(source: Path, nb: nbformat.NotebookNode) -> list[Filled]:
                           f"{len(cells)} (rebuild it)")
     found = []
     for i, (cell, nbc) in enumerate(zip(cells, nb.cells)):
-        if nbc.cell_type != "code" or not _is_checked(cell.lines):
+        if nbc.cell_type != "code" or not _is_checked(cell):
             continue
         stdout = [o.text for o in nbc.outputs if o.output_type == "stream" and o.name == "stdout"]
         problems = []
@@ -483,7 +548,7 @@ def fill_source(source: Path, filled: list[Filled]) -> str:
 
 def fill(source: Path, check: bool = False, timeout: int = 600) -> int:
     """Build and run the shipped notebook of ``source``; then write the stdout of its
-    ``# NBVAL_CHECK_OUTPUT`` cells into the source and rebuild (``check``: only report the
+    checked (``nbval-check-output``) cells into the source and rebuild (``check``: only report the
     cells whose stored output differs). Returns 0, or 1 if a cell differs (``check``) or has
     stderr, an error, or output nbval cannot match."""
     path = write(source)

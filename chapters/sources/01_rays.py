@@ -300,7 +300,6 @@ plt.tight_layout()
 plt.show()
 
 # %%
-# NBVAL_CHECK_OUTPUT
 # worst edge pixel, in 8-bit levels, by samples per pixel
 print("edge        pattern   " + "".join(f"{s:>6d}" for s in SPPS))
 for name in EDGES:
@@ -413,7 +412,6 @@ for name, img, rays in (("uniform 256 spp", uniform, rays_uniform), ("adaptive 4
     print(f"{name:18s} rays {rays:8d}   worst {d.max():3d} levels   pixels off by > 1 level: {(d > 1).sum()}")
 
 # %%
-# NBVAL_CHECK_OUTPUT
 print(f"adaptive sampling uses {rays_adaptive / rays_uniform:.1%} of the rays of uniform 256 spp")
 # %% [output]
 # adaptive sampling uses 6.8% of the rays of uniform 256 spp
@@ -436,7 +434,6 @@ final = render_floor(ARTICLE_CAMERA, 320, 240, 16, "grid")
 result = check_image(final, "01_checker_floor.png")
 
 # %%
-# NBVAL_CHECK_OUTPUT
 print(f"pixels within 1 level of the reference: {result['fraction_ok']:.2%}")
 # %% [output]
 # pixels within 1 level of the reference: 100.00%

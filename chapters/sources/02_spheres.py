@@ -289,7 +289,6 @@ plt.show()
 # Read the largest $D/r$ at which each variant stays below the 8-bit threshold:
 
 # %%
-# NBVAL_CHECK_OUTPUT
 for method, dt in VARIANTS:
     ok = DISTANCES[np.array(errors[method, dt]) < 0.004]
     print(f"{method:6s} {np.dtype(dt).name}: error invisible up to D/r = {ok.max() if len(ok) else 0:.0e}")
@@ -324,7 +323,6 @@ img32 = render_spheres(ARTICLE_CAMERA, 320, 240, dtype=np.float32)
 img64 = render_spheres(ARTICLE_CAMERA, 320, 240, dtype=np.float64)
 
 # %%
-# NBVAL_CHECK_OUTPUT
 d8 = np.abs(to_uint8(img32).astype(int) - to_uint8(img64))
 print(f"float32 vs float64 on the article's scene: max difference {d8.max():.0f} levels, "
       f"{np.mean(d8.max(axis=2) > 1):.2%} of pixels off by more than one")
@@ -354,7 +352,6 @@ plt.tight_layout()
 plt.show()
 
 # %%
-# NBVAL_CHECK_OUTPUT
 ref8 = to_uint8(far_images["robust", np.float64]).astype(int)
 for key in [("naive", np.float32), ("robust", np.float32)]:
     bad = np.abs(to_uint8(far_images[key]) - ref8).max(axis=2) > 2
@@ -396,7 +393,6 @@ fig.colorbar(im, ax=axs, label="relative error of t")
 plt.show()
 
 # %%
-# NBVAL_CHECK_OUTPUT
 for method, rel in huge.items():
     lo, hi = np.percentile(rel, [1, 99])
     print(f"{method:6s} float32: {np.mean(rel > 1e-3):.1%} of ground pixels off by > 1e-3, "
@@ -427,7 +423,6 @@ final = render_spheres(ARTICLE_CAMERA, 320, 240, mode="normals")
 result = check_image(final, "02_article_normals.png")
 
 # %%
-# NBVAL_CHECK_OUTPUT
 print(f"pixels within 1 level of the reference: {result['fraction_ok']:.2%}")
 # %% [output]
 # pixels within 1 level of the reference: 100.00%

@@ -269,7 +269,6 @@ plt.tight_layout()
 plt.show()
 
 # %%
-# NBVAL_CHECK_OUTPUT
 print(f"pair tests: {pairs} instead of {320 * 240 * len(MESHES['torus'].faces)} for all rays x all triangles")
 
 # %% [output]
@@ -382,7 +381,6 @@ plt.tight_layout()
 plt.show()
 
 # %%
-# NBVAL_CHECK_OUTPUT
 for (method, dt), (ns, miss) in stats.items():
     print(f"{method:10s} {np.dtype(dt).name}: {'leaks' if miss.any() else 'no leaks'}")
 print("watertight leaks in total:", sum(int(stats['watertight', dt][1].sum()) for dt in (np.float32, np.float64)))
@@ -429,7 +427,6 @@ final, _ = render_mesh(MESHES["torus"], cam, 320, 240, "watertight", smooth=Fals
 result = check_image(final, "03_torus_flat.png")
 
 # %%
-# NBVAL_CHECK_OUTPUT
 print(f"pixels within 1 level of the reference: {result['fraction_ok']:.1%}")
 # %% [output]
 # pixels within 1 level of the reference: 100.0%

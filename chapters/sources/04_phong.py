@@ -200,7 +200,6 @@ plt.figure(figsize=(4, 3)); plt.imshow(to_uint8(first)); plt.axis("off"); plt.sh
 # How many rays is that, and does the image change?
 
 # %%
-# NBVAL_CHECK_OUTPUT
 counts_skip, counts_all = {}, {}
 a = render_spheres(counts=counts_skip, skip_behind=True)
 b = render_spheres(counts=counts_all, skip_behind=False)
@@ -411,7 +410,6 @@ for name, start in STARTS.items():
                                 leak=int((~ref_lit & lit & same).sum()), seconds=dt, lit=lit, same=same)
 
 # %%
-# NBVAL_CHECK_OUTPUT
 def _level(n):
     """Coarse bands, so the table reads the same on every machine."""
     f = n / (W * H)
@@ -554,7 +552,6 @@ final = render_spheres(width=400, height=300, start=lambda p, n, l, sizes: offse
 check_image(final, "04_phong.png", tolerance=1)
 
 # %%
-# NBVAL_CHECK_OUTPUT
 reference = load_png(str(ROOT / "assets/reference/04_phong.png"))
 samples = np.random.default_rng(4).integers(0, [400, 300], size=(300, 2))
 scalar = to_uint8(np.array([scalar_pixel(x, y) for x, y in samples])).astype(int)
@@ -576,7 +573,6 @@ print(f"your render within 1 of the reference, all pixels:      {compare_images(
 # is that of 100, not of 5. Leave out `scale` and the bound is more than ten times too small:
 
 # %%
-# NBVAL_CHECK_OUTPUT
 no_size = render_spheres(width=400, height=300, start=lambda p, n, l, sizes: offset_robust(p, n, l, None))
 wrong = np.any(np.abs(to_uint8(no_size).astype(int) - reference) > 1, axis=-1)
 print(f"robust offset with scale=None: {np.count_nonzero(wrong)} wrong pixels (acne on the floor); with the sizes:"

@@ -30,7 +30,7 @@ import matplotlib.pyplot as plt
 
 import solutions
 from solutions import optics as reference_optics
-from solutions.image import compare_images, encode_png, load_png, to_uint8
+from solutions.image import compare_images, load_png, to_uint8
 from solutions.camera import look_at
 from solutions.render import render
 from solutions.scene import load_scene
@@ -179,7 +179,6 @@ for label, (n1, n2) in {"air → glass": (1.0, GLASS), "glass → air": (GLASS, 
 mask = {"air → glass": np.ones_like(below), "glass → air": below}
 
 # %%
-# NBVAL_CHECK_OUTPUT
 for label, (n1, n2) in {"air → glass": (1.0, GLASS), "glass → air": (GLASS, 1.0)}.items():
     c, m = curves[label], mask[label]
     print(f"{label}: exact formula and angle form agree within 1e-12:"
@@ -253,7 +252,6 @@ plt.tight_layout(); plt.show()
 # light over all of them.
 
 # %%
-# NBVAL_CHECK_OUTPUT
 n_in = np.array([0.0, 0.0, -1.0])   # the surface z = 0, air above; the normal faces the ray, into the glass
 crit = np.degrees(np.arcsin(1 / GLASS))
 for deg in [0.0, 30.0, 41.5, 41.8, 41.9, 60.0, 89.0]:
@@ -330,7 +328,6 @@ for depth in range(1, 9):
     depth_rows.append((depth, sec, 1 - cmp["fraction_ok"], cmp["mean_abs"], stats.secondary_rays))
 
 # %%
-# NBVAL_CHECK_OUTPUT
 print("depth  pixels off by >1   mean |diff| (8-bit)   secondary rays")
 for depth, sec, off, mad, rays in depth_rows:
     print(f"{depth:5d}  {off:17.1%}   {mad:19.2f}   {rays:14d}")
@@ -364,7 +361,6 @@ plt.tight_layout(); plt.show()
 # good; the rays inside the ball are where the cosine choice matters.
 
 # %%
-# NBVAL_CHECK_OUTPUT
 img_exact, _, sec_exact = render_at(glass_scene, max_depth=8, fresnel="exact")
 img_schlick, _, sec_schlick = render_at(glass_scene, max_depth=8, fresnel="schlick")
 cmp = compare_images(to_uint8(img_schlick), to_uint8(img_exact), 1)
@@ -384,7 +380,6 @@ print(f"Schlick against exact Fresnel, glass scene: {1 - cmp['fraction_ok']:.2%}
 # pixel, and the renderer stops it. How many rays does that save, and does the image change?
 
 # %%
-# NBVAL_CHECK_OUTPUT
 cut_img, cut_stats, cut_sec = render_at(glass_scene, max_depth=16)
 full_img, full_stats, full_sec = render_at(glass_scene, max_depth=16, cutoff=False)
 print(f"secondary rays: {cut_stats.secondary_rays} with the cut, {full_stats.secondary_rays} without"
@@ -468,7 +463,6 @@ article_image, article_stats = render(article)
 check_image(article_image, "article_400x300.png", tolerance=1)
 
 # %%
-# NBVAL_CHECK_OUTPUT
 oracle = load_png(str(ROOT / "assets/reference/article_400x300.png"))
 cmp = compare_images(to_uint8(article_image), oracle, 1)
 print(f"pixels within 1 of the article's JavaScript: {cmp['fraction_ok']:.2%}, max diff {cmp['max_diff']}")

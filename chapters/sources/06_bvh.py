@@ -32,11 +32,11 @@ from solutions import accel
 from solutions.aabb import intersect_aabb_naive
 from solutions.bvh import build_bvh as reference_build_bvh, sah_cost
 from solutions.camera import look_at, primary_rays
-from solutions.image import compare_images, load_png, save_png, to_uint8
+from solutions.image import to_uint8
 from solutions.mesh import Mesh, make_mesh, transform
 from solutions.offset import offset_robust
 from solutions.shading import ambient, phong
-from solutions.triangle import intersect_triangle, triangle_normals
+from solutions.triangle import triangle_normals
 from autograder.selfcheck import check, check_image
 
 ROOT = Path(solutions.__file__).resolve().parent.parent
@@ -142,7 +142,6 @@ intersect_aabb = check("intersect_aabb", intersect_aabb)
 # touches the box. The textbook test (`1/d`, `np.minimum`, `np.maximum`) drops some of them.
 
 # %%
-# NBVAL_CHECK_OUTPUT
 box_lo, box_hi = np.zeros(3), np.ones(3)
 cases = {
     "in the face y = 0, d = (1, 0, 0)": ([-1.0, 0.0, 0.5], [1.0, 0.0, 0.0]),
@@ -221,7 +220,6 @@ naive_hit, *_ = intersect_aabb_naive(o, d, lo32, hi32)
 robust_hit, *_ = intersect_aabb(o, safe_inverse(d), lo32, hi32)
 
 # %%
-# NBVAL_CHECK_OUTPUT
 print(f"{n} float32 rays across box edges; {truth.sum()} really touch the box (exact arithmetic)")
 print(f"  textbook test: misses {np.sum(truth & ~naive_hit)} of those (holes), hits {np.sum(~truth & naive_hit)} that do not")
 print(f"  robust test:   misses {np.sum(truth & ~robust_hit)} of those, hits {np.sum(~truth & robust_hit)} that do not (harmless: a few more tests)")
@@ -348,7 +346,6 @@ any_hit = check("any_hit", any_hit)
 # split by count instead; the tree below stays shallow and every leaf is small.
 
 # %%
-# NBVAL_CHECK_OUTPUT
 tri = np.array([[0.0, 0, 0], [1, 0, 0], [0, 1, 0]])
 same_lo = np.tile(tri.min(0), (1000, 1)); same_hi = np.tile(tri.max(0), (1000, 1))
 t_same = build_bvh(same_lo, same_hi, method="sah", leaf_size=4)
@@ -371,7 +368,6 @@ print(f"one triangle: {len(one.count)} node; zero triangles: {len(build_bvh(np.z
 # two-triangle ground plane, where every centroid falls in one bin of the plane's box.
 
 # %%
-# NBVAL_CHECK_OUTPUT
 def textbook_sah_split(lo, hi, bins=16):
     """Left-side mask of the cheapest binned SAH cut of one node, or None if no cut splits it."""
     c = (lo + hi) / 2
@@ -500,7 +496,6 @@ for faces in SIZES:
     bench[faces] = row
 
 # %%
-# NBVAL_CHECK_OUTPUT
 print("all methods find the same nearest triangle:", all(r["agree"] for r in bench.values()))
 print(f"{'triangles':>10s} {'tests/ray brute':>16s} {'median: nodes, tris':>20s} {'SAH: nodes, tris':>17s}")
 for r in bench.values():
@@ -565,7 +560,6 @@ ax.set_xlabel("triangles"); ax.set_ylabel("ms for 1 200 rays"); ax.legend(fontsi
 plt.tight_layout(); plt.show()
 
 # %%
-# NBVAL_CHECK_OUTPUT
 for mesh in [make_mesh("box"), make_mesh("icosphere", frequency=1)]:
     print(f"{len(mesh.faces):3d} triangles: MeshIntersector picks {accel.MeshIntersector(mesh).accel!r}"
           f" (brute force up to {accel.BRUTE_FORCE_MAX_TRIANGLES})")
@@ -744,7 +738,6 @@ final, (t_b, prim_b, stats_b, work_b) = render_mesh(both, final_cam, 320, 240, r
 check_image(final, "06_bvh.png", tolerance=1)
 
 # %%
-# NBVAL_CHECK_OUTPUT
 import trimesh
 
 o_f, d_f = primary_rays(final_cam, 320, 240)
@@ -795,10 +788,7 @@ except ImportError:
 # work per ray (fewer nodes, fewer triangles), not only less overhead.
 
 # %%
-from pathlib import Path
-import solutions
-
-bench = Path(solutions.__file__).resolve().parent.parent / "benchmarks"
+bench = ROOT / "benchmarks"
 if (bench / "REPORT.md").exists():
     wanted = ("vs Embree,", "SAH build", "ceiling", "differ")   # of the report's summary table
     for line in (bench / "REPORT.md").read_text().split("## 1.")[0].splitlines():
