@@ -40,6 +40,10 @@ cell starts with a marker line:
     not indented at all the builder indents them). Solved (``solve``), the rest is
     ``inspect.getsource`` of the solution. The signature and docstring therefore always come
     from ``solutions``: one source of truth.
+``# %% [howto]``, ``# %% [reminder]``
+    A markdown cell with no lines of its own: the builder writes how the course works
+    (:data:`HOWTO`, chapter 01) or the short reminder of it (:data:`REMINDER`, the other
+    chapters), both with the grading rules (:data:`GRADING`) and the chapter's file name.
 ``# %% [output]``
     The expected standard output of the code cell just before it. Lines as in markdown
     (``# `` stripped). The builder gives that cell the tag ``nbval-check-output`` (nbval's
@@ -120,7 +124,62 @@ OPTIONAL_NAMES = (
 CHECK_TAG = "nbval-check-output"
 _NBVAL_COMMENT = re.compile(r"^\s*#\s*(NBVAL_[A-Z_]+|PYTEST_VALIDATE_IGNORE_OUTPUT)\s*$")
 
-KINDS = ("code", "markdown", "setup", "exercise", "output")
+KINDS = ("code", "markdown", "setup", "exercise", "output", "howto", "reminder")
+
+# How the grader treats a notebook: said in every chapter, in these words (see autograder/).
+GRADING = (
+    "When your notebook is graded, the grader runs your exercise cells and every code cell you "
+    "added or changed, top to bottom (not the course's own unchanged cells and not the self-check "
+    "cells), each in a sandbox; a cell that fails is reported by name. It then calls each exercise "
+    "function on the public cases (the ones the self-checks use, which you can see) and on hidden "
+    "cases (other inputs of the same kinds, which you cannot see); each exercise's points are "
+    "split half and half between public and hidden cases, with partial credit per case. When an "
+    "exercise calls another exercise (e.g. `nearest_sphere` calling `intersect_sphere`), it is "
+    "graded with the course's version of the other, so one mistake costs one exercise. Finally it "
+    "renders the chapter's image with your functions and compares it with the reference.")
+
+HOWTO = """\
+## How this course works
+
+**Where you write.** Every exercise is a code cell whose first line is `# EXERCISE: name`. It
+holds the function's signature and docstring (the task), then
+`raise NotImplementedError(...)`: replace that line with your code, keep the first line and the
+function's name, and run the cell (Shift+Enter). Your code may use numpy and the helpers that
+the first code cell imports (`dot`, `norm`, `normalize`, `cross`, `as_vectors`,
+`as_directions`, `as_scalars`); helpers of your own go in cells of your own, above the exercise
+that calls them.
+
+**The self-check.** The cell after an exercise starts with `# SELF-CHECK`. It calls your
+function on that exercise's *public cases* (fixed inputs with known answers, shipped with the
+course in `assets/cases/`) and prints ✓, or each failing case with what was expected and a hint.
+While your function fails, or is not written yet, the self-check says so and hands the rest of
+the chapter the course's reference version (from `solutions`) instead, so every cell still
+runs: **the pictures and numbers after a failing self-check are the reference's, not yours.**
+
+**When to re-run.** A cell uses the functions as they were when it ran. After you change an
+exercise, run it, its self-check and every cell below it again (menu *Run ▸ Run Selected Cell
+and All Below*); *Run ▸ Run All Cells* starts over from the top.
+
+**How it is graded.** {grading}
+
+**Handing in.** Save the notebook (Ctrl+S) and hand in the notebook file itself, `{name}.ipynb`
+(in JupyterLab's file browser: `{name}/{name}.ipynb`), the way your course collects work. Its
+outputs do not matter: the grader runs the code."""
+
+REMINDER = """\
+**How this notebook works** (in full: chapter 01, *How this course works*). Write each exercise in
+the cell that starts `# EXERCISE: name`, replacing `raise NotImplementedError(...)`; the
+`# SELF-CHECK` cell after it runs the public cases, and while your function fails or is not
+written it hands the chapter the reference version, so the pictures after it are not yours.
+After a change, re-run that cell, its self-check and the cells below. Hand in this file,
+`{name}.ipynb`.
+
+**How it is graded.** {grading}"""
+
+
+def course_text(kind: str, name: str) -> str:
+    """The markdown of a ``[howto]`` or ``[reminder]`` cell for chapter ``name``."""
+    return (HOWTO if kind == "howto" else REMINDER).format(name=name, grading=GRADING)
 _MARKER = re.compile(r"^# %%(?:\s+\[(?P<kind>[a-z]+)\])?(?P<rest>.*)$")
 _TAGS = re.compile(r"^tags\s*=\s*(?P<tags>\[.*\])$")
 _TARGET = re.compile(r"^(?P<module>[a-z_][a-z0-9_]*)\.(?P<func>[A-Za-z_][A-Za-z0-9_]*)$")
@@ -215,6 +274,8 @@ def parse_source(path: str | Path) -> list[Cell]:
             cell.lines = _trim(_comment_text(cell.lines, where, cell.lineno))
         else:
             cell.lines = _trim(cell.lines)
+        if cell.kind in ("howto", "reminder") and cell.lines:
+            raise SourceError(f"{where}:{cell.lineno}: a [{cell.kind}] cell has no lines of its own")
         if cell.kind == "output":
             prev = out[-1] if out else None
             if prev is None or prev.kind not in ("code", "setup") or prev.output is not None:
@@ -348,6 +409,8 @@ def build_notebook(source: str | Path, solved: bool = False) -> nbformat.Noteboo
     for i, cell in enumerate(cells):
         if cell.kind == "markdown":
             nbc = nbformat.v4.new_markdown_cell("\n".join(cell.lines))
+        elif cell.kind in ("howto", "reminder"):
+            nbc = nbformat.v4.new_markdown_cell(course_text(cell.kind, stem))
         else:
             if cell.kind == "exercise":
                 text = exercise_source(cell, solved)

@@ -16,9 +16,16 @@
 #
 # **What you need.** numpy arrays and broadcasting, and vectors (dot and cross products).
 #
+# **Where it comes from.** The course follows the article *Ray Tracing from Scratch —
+# intersections, shading and BVH* (a tutorial that builds a ray tracer in plain JavaScript):
+# its scope, its formulas and its example scene. When a later chapter says "the article", it
+# means this one; the article's own program rendered the reference image of chapter 05.
+#
 # | you write | in `solutions` |
 # |---|---|
 # | `pixel_samples`, `primary_rays` | `camera` |
+
+# %% [howto]
 
 # %% [setup]
 import time
@@ -62,8 +69,14 @@ plt.rcParams.update({"figure.dpi": 72, "font.size": 9})
 # square they go is the sampling pattern:
 #
 # - **grid**: an $n \times n$ sub-grid (`spp` $= n^2$);
-# - **jittered** (stratified): one random point inside each cell of that sub-grid;
+# - **jittered**: one random point inside each cell of that sub-grid. This is *stratified*
+#   sampling: the square is cut into strata (the cells) and each gets exactly one sample, so
+#   the samples cannot clump the way purely random ones do;
 # - **random**: `spp` points anywhere in the square.
+#
+# Sampling a picture too sparsely for its detail is *aliasing*: detail finer than the samples
+# shows up as a false, coarser pattern (jagged edges, stripes), the way a spinning wheel seems
+# to turn backwards on film.
 
 # %%
 fig, (ax, *pat) = plt.subplots(1, 4, figsize=(12, 3.2), gridspec_kw={"width_ratios": [1.6, 1, 1, 1]})
@@ -145,6 +158,12 @@ primary_rays = check("primary_rays", primary_rays)
 # $t = (-1 - o_y) / d_y$ by every ray going down ($d_y < 0$). Each hit point gets the colour of
 # its checker square; rays going up see a sky that brightens toward the horizon. The camera is
 # the article's: at $(0, 1, 1)$, looking along $(0, -0.1, -1)$ with a 90° field of view.
+#
+# Two ways to make a camera: `from_basis(position, forward, right, up, tan_half_fov)` takes the
+# three frame vectors as given (the article writes its camera this way, with a forward that is
+# not exactly perpendicular to up, so we keep its numbers to match its image), while
+# `look_at(position, target, vfov_deg=...)` computes a perpendicular frame from a point to
+# look at, which is handier for orbiting.
 
 # %%
 LIGHT, DARK = np.array([0.85, 0.85, 0.8]), np.array([0.15, 0.2, 0.3])
@@ -178,17 +197,18 @@ plt.show()
 
 # %% [markdown]
 # Far away, a single pixel covers many checker squares. One ray per pixel picks one of them
-# at random-looking places: the far floor turns into moiré stripes and noise. With 16 jittered
+# at random-looking places: the far floor turns into *moiré* stripes (broad false bands, from
+# two regular patterns beating against each other: the pixels and the checkers) and noise. With 16 jittered
 # samples the pixel shows the average, a calm grey. That is aliasing, and the cure is to
 # sample each pixel more than once.
 #
 # ## Live: move the camera
 #
 # The preview renders 320 × 240 on every slider move, in float32 (enough for directions, see
-# chapter 02), at 1 sample per pixel: the budget for a preview that follows the mouse is
-# about 100 ms. Orbit around the origin, raise the
-# camera, widen the lens, change the samples per pixel and the pattern, and watch the far
-# floor and the render time.
+# chapter 02), at 1 sample per pixel. Its budget is 100 ms from the slider to the new picture;
+# if a frame takes longer, the next ones are rendered at a lower resolution and the line under
+# the picture says so. Orbit around the origin, raise the camera, widen the lens, change the
+# samples per pixel and the pattern, and watch the far floor and the render time.
 
 # %%
 def preview_floor(width, height, orbit, height_m, fov, spp, pattern, square):
@@ -209,12 +229,13 @@ preview = live_preview(preview_floor, controls)
 display(preview)
 
 # %%
-# What one slider move costs: re-render at 320 x 240 plus the PNG for the browser.
+# What one slider move costs in the kernel: the re-render plus the PNG for the browser.
 for spp in (1, 4):
     controls["spp"].value = spp
-    ms = preview.measure("orbit", [10, 20, 30, 40, 50])
-    print(f"{spp} spp: median {np.median(ms):.0f} ms per update")
+    ms = preview.measure("orbit", [10, 20, 30, 40, 50, 60, 70])
+    print(f"{spp} spp: {preview.report(ms)}")
 controls["spp"].value = 1
+controls["orbit"].value = 0
 
 # %% [markdown]
 # ## Speed against accuracy: how many samples, which pattern?
@@ -223,11 +244,15 @@ controls["spp"].value = 1
 # line, its exact value is the *area* of the part of the pixel on one side of it. Put a slanted
 # edge on the plane $z = -1$ right in front of a camera looking down $-z$: every ray hits that
 # plane at its screen point $(s_x, s_y)$, and the edge $s_x\cos\theta + s_y\sin\theta < c$ is,
-# in pixel coordinates, a line $a x + b y < c'$. The area of the unit pixel square under that
-# line is the distribution function of $|a|U + |b|V$ for uniform $U, V$, a piecewise
-# quadratic, so the exact image costs nothing. The next cell checks the closed form against
-# a brute-force count, 1024 grid samples per pixel straight in pixel space: the printed
-# differences should be no larger than that count's own resolution (a few thousandths).
+# in pixel coordinates, a line $a x + b y < c'$. The exact value of a pixel is the area of the
+# part of its unit square below that line. That area has a closed form: as the line sweeps
+# across the square it cuts off first a small triangle (area growing with the square of the
+# distance swept), then a band of constant width (growing linearly), then all but a triangle.
+# `edge_exact` writes those three pieces out (in probability terms it is the distribution
+# function of $|a|U + |b|V$ for independent uniform $U, V$ in $[0, 1)$), so the exact image
+# costs nothing. The next cell checks the closed form against a brute-force count, 1024 grid
+# samples per pixel straight in pixel space: the differences must be no larger than that
+# count's own resolution, and the cell asserts it.
 
 # %%
 EDGE_W, EDGE_H, EDGE_C = 64, 48, 0.05
@@ -268,34 +293,50 @@ for name, th in EDGES.items():
     xy = pixel_samples(EDGE_W, EDGE_H, 1024, "grid")
     dense = (a * xy[:, 0] + b * xy[:, 1] < c).reshape(EDGE_H, EDGE_W, 1024).mean(axis=2)
     ep = (exact[name] > 0) & (exact[name] < 1)
-    print(f"{name}: {ep.sum()} edge pixels; 1024-spp count vs closed form: "
-          f"max |diff| {np.abs(dense - exact[name]).max():.4f}")
+    worst = np.abs(dense - exact[name]).max()
+    print(f"{name}: {ep.sum()} edge pixels; 1024-spp count vs closed form: max |diff| {worst:.4f}")
+    assert worst < 2 / 32, "the closed form disagrees with the count by more than the count's resolution"
 
 # %%
 SPPS = [1, 4, 16, 64, 256]
-results = {}
+PATTERNS = ("grid", "jittered", "random")
+results = {}        # (edge, pattern, spp) -> (rays traced, RMS error, worst pixel in 8-bit levels)
 for name, th in EDGES.items():
     ep = (exact[name] > 0) & (exact[name] < 1)
-    for pattern in ("grid", "jittered", "random"):
+    for pattern in PATTERNS:
         for spp in SPPS:
-            t0 = time.perf_counter()
             img = edge_image(EDGE_CAMERA, EDGE_W, EDGE_H, spp, pattern, th)
-            ms = (time.perf_counter() - t0) * 1e3
             err = img[ep] - exact[name][ep]
-            results[name, pattern, spp] = (ms, np.sqrt(np.mean(err**2)), np.abs(err).max() * 255)
+            results[name, pattern, spp] = (EDGE_W * EDGE_H * spp, np.sqrt(np.mean(err**2)), np.abs(err).max() * 255)
 
-fig, axs = plt.subplots(1, 2, figsize=(11, 3.8), sharey=True)
+# Time: the median of 7 runs per point, with the spread (fastest to slowest) as a bar.
+timing = {}
+for pattern in PATTERNS:
+    for spp in SPPS:
+        runs = []
+        for _ in range(7):
+            t0 = time.perf_counter()
+            edge_image(EDGE_CAMERA, EDGE_W, EDGE_H, spp, pattern, EDGES["slanted 20°"])
+            runs.append((time.perf_counter() - t0) * 1e3)
+        timing[pattern, spp] = np.median(runs), min(runs), max(runs)
+
+fig, axs = plt.subplots(1, 3, figsize=(13, 3.8))
 for a, name in zip(axs, EDGES):
-    for pattern, m in zip(("grid", "jittered", "random"), "os^"):
-        ms, rms, _ = np.array([results[name, pattern, s] for s in SPPS]).T
-        a.loglog(ms, rms, m + "-", label=pattern)
-        if pattern == "grid":
-            for s, x, y in zip(SPPS, ms, rms):
-                a.annotate(str(s), (x, y), textcoords="offset points", xytext=(-4, -12), fontsize=7)
-    a.set(xlabel=f"time for {EDGE_W}x{EDGE_H} pixels (ms)", title=f"edge {name} (labels: spp)")
+    for pattern, m in zip(PATTERNS, "os^"):
+        rays, rms, _ = np.array([results[name, pattern, s] for s in SPPS]).T
+        a.loglog(rays, rms, m + "-", label=pattern)
+    a.set(xlabel=f"rays traced for {EDGE_W}x{EDGE_H} pixels (1 to 256 per pixel)", title=f"edge {name}")
     a.legend()
     a.grid(True, which="both", alpha=0.3)
 axs[0].set_ylabel("RMS error on edge pixels")
+for pattern, m in zip(PATTERNS, "os^"):
+    med, lo, hi = np.array([timing[pattern, s] for s in SPPS]).T
+    rays = np.array(SPPS) * EDGE_W * EDGE_H
+    axs[2].errorbar(rays, med, yerr=[med - lo, hi - med], fmt=m + "-", capsize=3, label=pattern)
+axs[2].set(xscale="log", yscale="log", xlabel="rays traced", ylabel="ms (median of 7, bar: fastest-slowest)",
+           title="what the rays cost")
+axs[2].legend()
+axs[2].grid(True, which="both", alpha=0.3)
 plt.tight_layout()
 plt.show()
 
@@ -315,17 +356,37 @@ for name in EDGES:
 #         3°  jittered     242    93    29    10     4
 #         3°  random       242   137    53    31    17
 
+# %% tags=["nbval-check-output"]
+# The claims below, checked on the numbers of the charts (RMS error by rays traced).
+rms = {k: v[1] for k, v in results.items()}
+worse = all(rms[e, "random", s] >= max(rms[e, "grid", s], rms[e, "jittered", s]) for e in EDGES for s in SPPS[1:])
+print("random has the largest RMS error at every budget above 1 spp, on both edges:", worse)
+slope = {p: np.polyfit(np.log(SPPS[1:]), np.log([rms["slanted 20°", p, s] for s in SPPS[1:]]), 1)[0] for p in PATTERNS}
+print("error ~ spp^k on the 20° edge, k =", ", ".join(f"{p} {slope[p]:.1f}" for p in PATTERNS))
+print("grid beats jittered on the 20° edge at every budget above 1 spp:",
+      all(rms["slanted 20°", "grid", s] < rms["slanted 20°", "jittered", s] for s in SPPS[1:]))
+assert all(timing[p, 256][0] > timing[p, 1][0] for p in PATTERNS), "time should grow with the rays"
+
+# %% [output]
+# random has the largest RMS error at every budget above 1 spp, on both edges: True
+# error ~ spp^k on the 20° edge, k = grid -0.9, jittered -0.7, random -0.5
+# grid beats jittered on the 20° edge at every budget above 1 spp: True
+
 # %% [markdown]
-# What the measurements say (each point to the right costs more time):
-# - **random** is the worst at every budget: its error falls only about as
-#   $\text{spp}^{-1/2}$, because random points clump and leave gaps.
+# What the measurements say (each point to the right traces four times as many rays; the right
+# chart shows that time follows the rays, median of 7 runs with their spread, so the same
+# charts hold on a faster or a busier machine, only the milliseconds change):
+# - **random** is the worst at every budget above one sample (checked above): its error falls
+#   only about as $\text{spp}^{-1/2}$ (the printed $k$ near $-0.5$), because random points
+#   clump and leave gaps.
 # - For a single straight edge the **grid** wins: a regular lattice measures the area under a
 #   line very well. Its worst pixel (the table) still needs the largest budget to get within a
 #   couple of 8-bit levels, and for the nearly vertical edge its RMS error is no better than
 #   jittered's over most of the range (an $n\times n$ grid can only count $n + 1$ columns
 #   crossing the edge: banding).
-# - **jittered** costs the same as grid (the time is the rays, not the pattern) and is close to
-#   it here. Its errors are noise, not structure; the next section shows why that matters.
+# - **jittered** costs the same as grid (the time is the rays, not the pattern: the right
+#   chart) and its error falls faster than random's (a steeper $k$). Its errors are noise, not
+#   structure; the next section shows why that matters.
 #
 # ## Where it breaks: a regular grid meets a regular scene
 #
@@ -333,15 +394,15 @@ for name in EDGES:
 # *moiré*: large, smooth stripes that are not in the scene at all, and more grid samples only
 # move them further off. Jittering turns the stripes into fine noise, which is what the eye
 # forgives and what more samples average away. Below, the far floor at 4 spp, grid against
-# jittered, next to a 256-spp reference. Two numbers per image, over the far floor: the RMS
+# jittered, next to a 64-spp reference (192 × 144 pixels). Two numbers per image, over the far floor: the RMS
 # error per pixel, and the RMS error left after averaging 4 × 4 blocks of pixels, which is
 # roughly what the eye does from a distance: noise averages away, stripes do not.
 
 # %%
 FAR_CAMERA = look_at((0, 0.2, 0), (0, -0.5, -20), vfov_deg=40)
-FW, FH = 96, 72
-ref_far = render_floor(FAR_CAMERA, FW, FH, 256, "jittered", seed=7)
-band = slice(44, FH)                                # rows showing the floor far away
+FW, FH = 192, 144
+ref_far = render_floor(FAR_CAMERA, FW, FH, 64, "jittered", seed=7)
+band = slice(88, FH)                                # rows showing the floor far away
 
 
 def blocks(img):
@@ -350,13 +411,13 @@ def blocks(img):
     return img[:h, :w].reshape(h // 4, 4, w // 4, 4, 3).mean(axis=(1, 3))
 
 
-fig, axs = plt.subplots(1, 3, figsize=(12, 3.3))
+fig, axs = plt.subplots(1, 3, figsize=(13, 3.6))
 far_err = {}
 for a, pattern in zip(axs, ("grid", "jittered", None)):
     img = ref_far if pattern is None else render_floor(FAR_CAMERA, FW, FH, 4, pattern)
     a.imshow(img, interpolation="nearest")
     if pattern is None:
-        a.set(title="256 spp (reference)", xticks=[], yticks=[])
+        a.set(title="64 spp jittered (reference)", xticks=[], yticks=[])
         continue
     err = img[band] - ref_far[band]
     far_err[pattern] = np.sqrt(np.mean(err**2)), np.sqrt(np.mean(blocks(err) ** 2))
@@ -365,11 +426,20 @@ for a, pattern in zip(axs, ("grid", "jittered", None)):
 plt.tight_layout()
 plt.show()
 
+# %% tags=["nbval-check-output"]
+(g_px, g_blur), (j_px, j_blur) = far_err["grid"], far_err["jittered"]
+print(f"per pixel: grid {g_px:.3f}, jittered {j_px:.3f}; after the 4 x 4 blur: grid {g_blur:.3f},"
+      f" jittered {j_blur:.3f} ({g_blur / j_blur:.1f} times less)")
+assert j_blur < g_blur, "the blur should leave jittered's error below the grid's stripes"
+
+# %% [output]
+# per pixel: grid 0.042, jittered 0.042; after the 4 x 4 blur: grid 0.021, jittered 0.011 (2.0 times less)
+
 # %% [markdown]
-# Read the two numbers in the titles. Per pixel, jittered is a little *worse* than grid (its
-# samples are noisier); after the 4 × 4 blur it is clearly better, because the grid's error is
-# a stripe pattern that survives averaging: more samples per pixel average jitter's noise
-# away, while a finer grid only moves its stripes further off.
+# Read the two numbers in the titles (the cell above checks the second claim). Per pixel the
+# two are close (jittered's samples are noisier); after the 4 × 4 blur jittered is clearly
+# better, because the grid's error is a stripe pattern that survives averaging: more samples
+# per pixel average jitter's noise away, while a finer grid only moves its stripes further off.
 #
 # ## Model no more than the scene needs: samples only where the pixel changes
 #
@@ -407,9 +477,12 @@ adaptive = np.where(refine, uniform, coarse)
 # (a renderer would trace only the refined pixels again; here we slice them out of a full pass)
 rays_uniform = 256 * ex.size
 rays_adaptive = 4 * ex.size + 256 * int(refine.sum())
+errors_8bit = {}
 for name, img, rays in (("uniform 256 spp", uniform, rays_uniform), ("adaptive 4 -> 256", adaptive, rays_adaptive)):
     d = np.abs(to8(img) - to8(ex))
+    errors_8bit[name] = (d.max(), (d > 1).sum())
     print(f"{name:18s} rays {rays:8d}   worst {d.max():3d} levels   pixels off by > 1 level: {(d > 1).sum()}")
+assert errors_8bit["uniform 256 spp"] == errors_8bit["adaptive 4 -> 256"], "adaptive sampling lost accuracy"
 
 # %%
 print(f"adaptive sampling uses {rays_adaptive / rays_uniform:.1%} of the rays of uniform 256 spp")
@@ -417,8 +490,9 @@ print(f"adaptive sampling uses {rays_adaptive / rays_uniform:.1%} of the rays of
 # adaptive sampling uses 6.8% of the rays of uniform 256 spp
 
 # %% [markdown]
-# The two printed lines have the same worst error and the same count of pixels off, from the
-# fraction of the rays printed below them, because the scene has edges in few pixels. The price is a blind spot: a feature smaller
+# The two printed lines have the same worst error and the same count of pixels off (the cell
+# asserts it), from the fraction of the rays printed below them, because the scene has edges
+# in few pixels. The price is a blind spot: a feature smaller
 # than a pixel that none of the first samples touches (a far-away wire) is never refined.
 # Chapter 04 meets the same idea again: don't trace what the image cannot show.
 #
@@ -441,5 +515,12 @@ print(f"pixels within 1 level of the reference: {result['fraction_ok']:.2%}")
 # %% [markdown]
 # ## What you have now
 #
-# `primary_rays(camera, W, H, spp, pattern)` gives every ray of an image in one array. From
-# here on the question is only what each ray hits: spheres in chapter 02, triangles in 03.
+# - `pixel_samples` and `primary_rays(camera, W, H, spp, pattern)`: every ray of an image in
+#   one array, one or many per pixel.
+# - Measured: one ray per pixel aliases; at the same number of rays, grid and jittered samples
+#   beat random ones on an edge, and jittered turns the grid's moiré stripes into noise that
+#   averages away.
+# - Adaptive sampling: many samples only where a pixel holds an edge, for the same 8-bit
+#   image at a small fraction of the rays.
+#
+# From here on the question is only what each ray hits: spheres in chapter 02, triangles in 03.

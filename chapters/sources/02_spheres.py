@@ -19,6 +19,8 @@
 # |---|---|
 # | `intersect_sphere_naive`, `intersect_sphere`, `nearest_sphere`, `sphere_normals` | `sphere` |
 
+# %% [reminder]
+
 # %% [setup]
 import time
 from pathlib import Path
@@ -203,8 +205,9 @@ preview = live_preview(preview_spheres, controls)
 display(preview)
 
 # %%
-ms = preview.measure("orbit", [10, 20, 30, 40, 50, 60])
-print(f"median {np.median(ms):.0f} ms per update at 320 x 240 (budget 100 ms)")
+ms = preview.measure("orbit", [10, 20, 30, 40, 50, 60, 70])
+print(f"per slider move, in the kernel: {preview.report(ms)} (budget 100 ms to the screen)")
+controls["orbit"].value = 0
 
 # %% [markdown]
 # ## Speed against accuracy: naive or robust, float32 or float64?
@@ -255,27 +258,33 @@ for D in DISTANCES:
             err = np.where(np.isfinite(t), np.abs(t - exact), 1.0)     # a lost hit counts as 1 radius
             errors[method, dt].append(np.median(err))
 
-# time per ray-sphere test, 1M rays against one sphere at D = 1000
+# time per ray-sphere test, 1M rays against one sphere at D = 1000: median of 5 runs and spread
 timing = {}
 o, d, c = aim_rays(1000.0, n=1_000_000)
 for method, dt in VARIANTS:
     oo, dd, cc = o.astype(dt), d.astype(dt), c.astype(dt)
     FUNCS[method](oo[:1000], dd[:1000], cc, dt(1.0))
-    t0 = time.perf_counter()
-    FUNCS[method](oo, dd, cc, dt(1.0))
-    timing[method, dt] = (time.perf_counter() - t0) * 1e3     # ns per test
+    runs = []
+    for _ in range(5):
+        t0 = time.perf_counter()
+        FUNCS[method](oo, dd, cc, dt(1.0))
+        runs.append((time.perf_counter() - t0) * 1e3)     # ms per 1M tests = ns per test
+    timing[method, dt] = np.median(runs), min(runs), max(runs)
 
 fig, (a1, a2) = plt.subplots(1, 2, figsize=(11, 3.8))
 for (method, dt), m in zip(VARIANTS, "o^sv"):
     label = f"{method} {np.dtype(dt).name}"
     a1.loglog(DISTANCES, np.maximum(errors[method, dt], 1e-17), m + "-", label=label)
     i = np.argmin(np.abs(DISTANCES - 1000))
-    a2.loglog(timing[method, dt], max(errors[method, dt][i], 1e-17), m, ms=9, label=label)
+    med, lo, hi = timing[method, dt]
+    a2.errorbar(med, max(errors[method, dt][i], 1e-17), xerr=[[med - lo], [hi - med]], fmt=m, ms=9, capsize=3,
+                label=label)
 a1.axhline(0.004, color="k", ls="--", lw=0.8)
 a1.annotate("visible at 8 bits", (4, 0.006), fontsize=8)
 a1.set(xlabel="distance / radius", ylabel="hit point error (radii), median", title="error against distance")
 a2.axhline(0.004, color="k", ls="--", lw=0.8)
-a2.set(xlabel="time per ray-sphere test (ns)", ylabel="error at D = 1000 (radii)",
+a2.set(xscale="log", yscale="log", xlabel="time per ray-sphere test (ns; median of 5, bar: fastest-slowest)",
+       ylabel="error at D = 1000 (radii)",
        title="error against time (D = 1000)")
 for a in (a1, a2):
     a.legend(fontsize=8)
@@ -307,18 +316,21 @@ for method, dt in VARIANTS:
 # %%
 import tracemalloc
 
+peaks = {}
 for dt in (np.float64, np.float32):
     render_spheres(ARTICLE_CAMERA, 80, 60, dtype=dt)
     t0 = time.perf_counter()
     for _ in range(3):
         img = render_spheres(ARTICLE_CAMERA, 320, 240, dtype=dt)
-    ms = (time.perf_counter() - t0) / 3 * 1e3
+    ms = (time.perf_counter() - t0) / 3 * 1e3                  # mean of 3 renders
     tracemalloc.start()                     # numpy reports its arrays to tracemalloc
     render_spheres(ARTICLE_CAMERA, 320, 240, dtype=dt)
     peak = tracemalloc.get_traced_memory()[1]
     tracemalloc.stop()
+    peaks[np.dtype(dt).name] = peak
     print(f"{np.dtype(dt).name}: {ms:.0f} ms per 320 x 240 image, peak {peak / 2**20:.1f} MB of arrays"
           f" ({peak / (320 * 240):.0f} bytes per ray)")
+assert peaks["float32"] < 0.6 * peaks["float64"], "float32 should need about half the memory"
 img32 = render_spheres(ARTICLE_CAMERA, 320, 240, dtype=np.float32)
 img64 = render_spheres(ARTICLE_CAMERA, 320, 240, dtype=np.float64)
 
@@ -426,3 +438,17 @@ result = check_image(final, "02_article_normals.png")
 print(f"pixels within 1 level of the reference: {result['fraction_ok']:.2%}")
 # %% [output]
 # pixels within 1 level of the reference: 100.00%
+
+# %% [markdown]
+# ## What you have now
+#
+# - `intersect_sphere_naive` and `intersect_sphere`: the same roots, the second without the
+#   two cancellations, so float32 keeps its accuracy a thousand times farther away.
+# - `nearest_sphere`: N rays against M spheres in one `(N, M)` array, with a per-ray `t_max`
+#   (chapter 04's shadow rays use it), and `sphere_normals`.
+# - Measured: where float32 is enough (the article's scene, at half the memory), and the two
+#   ways a sphere breaks it: far away (the discriminant) and huge (a ground that should be a
+#   plane).
+#
+# Chapter 03 does the same for triangles, where the trouble is not distance but the edges
+# two triangles share.

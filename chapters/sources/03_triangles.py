@@ -19,6 +19,8 @@
 # |---|---|
 # | `intersect_triangle_mt`, `intersect_triangle`, `triangle_normals`, `interpolate_normals` | `triangle` |
 
+# %% [reminder]
+
 # %% [setup]
 import tempfile
 import time

@@ -21,6 +21,8 @@
 # | `ambient`, `phong` | `shading` |
 # | `offset_fixed`, `offset_robust` | `offset` |
 
+# %% [reminder]
+
 # %% [setup]
 import time
 from pathlib import Path

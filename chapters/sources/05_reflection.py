@@ -21,6 +21,8 @@
 # |---|---|
 # | `reflect`, `refract`, `fresnel_dielectric`, `schlick` | `optics` |
 
+# %% [reminder]
+
 # %% [setup]
 import time
 from dataclasses import replace

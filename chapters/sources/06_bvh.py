@@ -20,6 +20,8 @@
 # | `safe_inverse`, `intersect_aabb` | `aabb` |
 # | `build_bvh`, `closest_hit`, `any_hit` | `bvh` |
 
+# %% [reminder]
+
 # %% [setup]
 import time
 from pathlib import Path
