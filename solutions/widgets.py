@@ -166,10 +166,11 @@ class LivePreview(widgets.VBox):
             self.scale = fits[0] if fits else SCALES[-1]
             self._calm = 0
         else:
-            # Go back up only after a few calm frames, and only if the bigger frame is predicted
-            # well inside the budget: a fixed cost per frame makes small frames look cheap.
+            # Go back up after a few calm frames if the bigger frame is predicted inside the
+            # budget (time per pixel from this frame: with a fixed cost per frame that
+            # overestimates a bigger frame, so the step is safe).
             self._calm += 1
-            if i > 0 and self._calm >= CALM_FRAMES and per_pixel * SCALES[i - 1] ** 2 <= 0.6 * limit:
+            if i > 0 and self._calm >= CALM_FRAMES and per_pixel * SCALES[i - 1] ** 2 <= 0.9 * limit:
                 self.scale = SCALES[i - 1]
                 self._calm = 0
 

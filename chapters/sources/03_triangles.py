@@ -312,9 +312,10 @@ display(preview)
 # %%
 for mesh in MESHES:
     controls["mesh"].value = mesh
-    ms = preview.measure("orbit", [10, 20, 30, 40])
-    print(f"{mesh:10s} median {np.median(ms):.0f} ms per update at 320 x 240")
+    ms = preview.measure("orbit", [10, 20, 30, 40, 50, 60, 70])
+    print(f"{mesh:10s} {preview.report(ms)}")
 controls["mesh"].value = "torus"
+controls["orbit"].value = 0
 
 # %% [markdown]
 # ## Where it breaks: rays through shared edges
@@ -359,16 +360,18 @@ stats = {}
 for dt in (np.float32, np.float64):
     o, d, length, targets = edge_rays(torus, dtype=dt)
     for method in ("mt", "watertight"):
-        t0 = time.perf_counter()
-        miss = leaks(torus, o, d, length, method)
-        ns = (time.perf_counter() - t0) / (len(o) * len(torus.faces)) * 1e9
-        stats[method, dt] = (ns, miss)
+        runs = []
+        for _ in range(3):                   # median of 3 runs: one timing on a busy machine is noise
+            t0 = time.perf_counter()
+            miss = leaks(torus, o, d, length, method)
+            runs.append((time.perf_counter() - t0) / (len(o) * len(torus.faces)) * 1e9)
+        stats[method, dt] = (np.median(runs), miss)
 
 fig, (a1, a2) = plt.subplots(1, 2, figsize=(11, 3.8))
 for (method, dt), (ns, miss) in stats.items():
     a1.semilogy(ns, max(miss.mean(), 1e-5), "o" if method == "mt" else "s", ms=9,
                 label=f"{method} {np.dtype(dt).name}: {miss.sum()} leaks")
-a1.set(xlabel="time per ray-triangle test (ns)", ylabel="fraction of edge rays that leak",
+a1.set(xlabel="time per ray-triangle test (ns, median of 3 runs)", ylabel="fraction of edge rays that leak",
        title=f"{len(o)} rays through edges (1e-5 = none)")
 a1.legend(fontsize=8)
 a1.grid(True, which="both", alpha=0.3)
@@ -401,20 +404,28 @@ print("watertight leaks in total:", sum(int(stats['watertight', dt][1].sum()) fo
 # watertight test on the same rays, and what the watertight test costs.
 
 # %%
+mt_faster = 0
 for name, mesh in MESHES.items():
-    renders = {}
+    renders, ms = {}, {}
     for method in ("mt", "watertight"):
-        t0 = time.perf_counter()
-        renders[method] = render_mesh(mesh, cam, 320, 240, method, smooth=False)[0]
-        renders[method + " ms"] = (time.perf_counter() - t0) * 1e3
+        runs = []
+        for _ in range(5):
+            t0 = time.perf_counter()
+            renders[method] = render_mesh(mesh, cam, 320, 240, method, smooth=False)[0]
+            runs.append((time.perf_counter() - t0) * 1e3)
+        ms[method] = np.median(runs)
+    mt_faster += ms["mt"] < ms["watertight"]
     diff = np.any(renders["mt"] != renders["watertight"], axis=2).sum()
     print(f"{name:10s} pixels that differ MT vs watertight: {diff:3d}   "
-          f"time MT {renders['mt ms']:.0f} ms, watertight {renders['watertight ms']:.0f} ms")
+          f"render time, median of 5: MT {ms['mt']:.0f} ms, watertight {ms['watertight']:.0f} ms")
+print(f"Möller-Trumbore was the faster on {mt_faster} of {len(MESHES)} meshes on this machine")
 
 # %% [markdown]
 # For opaque meshes seen by primary rays, leaks are rare to absent (the printed counts: a
-# pixel leaks only if its ray passes an edge within rounding), so Möller–Trumbore is enough,
-# and the printed times show it is the cheaper test.
+# pixel leaks only if its ray passes an edge within rounding), so Möller–Trumbore is enough.
+# It is the simpler test (no permutation, no shear, no float64 fallback); whether that makes
+# it faster here the last printed line says, for this machine: the rest of the render (the
+# candidate pairs, the gathers, the shading) costs the same for both.
 # Where the ray must *not* escape, because it is inside a closed glass object (chapter 05) or
 # because the count of crossings decides inside from outside, use the watertight test.
 #
@@ -432,3 +443,15 @@ result = check_image(final, "03_torus_flat.png")
 print(f"pixels within 1 level of the reference: {result['fraction_ok']:.1%}")
 # %% [output]
 # pixels within 1 level of the reference: 100.0%
+
+# %% [markdown]
+# ## What you have now
+#
+# - `intersect_triangle_mt` (Möller–Trumbore) and `intersect_triangle` (watertight): the hit
+#   distance and barycentrics of every ray-triangle pair in one call.
+# - `triangle_normals` and `interpolate_normals`: flat and smooth shading of a mesh.
+# - Measured: Möller–Trumbore leaks rays through shared edges in float32 and float64 alike;
+#   the watertight test leaks none. For primary rays on opaque meshes that rarely shows; for
+#   rays that must not escape (inside glass, inside/outside counts) it matters.
+#
+# Chapter 04 lights what the rays hit, and starts the first rays that leave a surface.

@@ -136,10 +136,11 @@ def article_start(points, normals, to_light, sizes):
     return points + 1e-3 * normals
 
 
-def primary_hits(spheres, origins, directions, t_min=1e-3):
-    """What each ray sees: ray numbers that hit, sphere index, point, normal, view direction."""
+def primary_hits(spheres, origins, directions, t_min=1e-3, nearest=None):
+    """What each ray sees: ray numbers that hit, sphere index, point, normal, view direction.
+    ``nearest``: the ``(t, index)`` of ``nearest_sphere`` for these rays, if already known."""
     C, R = spheres["centers"].astype(origins.dtype), spheres["radii"].astype(origins.dtype)
-    t, idx = nearest_sphere(origins, directions, C, R, t_min=t_min)
+    t, idx = nearest if nearest is not None else nearest_sphere(origins, directions, C, R, t_min=t_min)
     hit = np.flatnonzero(idx >= 0)
     P = origins[hit] + t[hit, None] * directions[hit]
     sizes = (np.max(np.abs(C), axis=1) + R)[idx[hit]]     # how big the object hit is
@@ -225,10 +226,14 @@ import ipywidgets as widgets
 from solutions.widgets import live_preview
 
 
-# What a slider changes decides what is recomputed: the primary hits only when the camera
-# moves, the shadow rays when the camera or a light moves, the Phong terms always. float32 is
-# cheaper still (at this scene's size the article's offset is still fine in float32; see below).
+# What a slider changes decides what is recomputed. A material slider only re-shades. A camera
+# move needs what the camera sees (the nearest sphere of every ray, the costly search) and
+# the shadow rays from there: both are kept per orbit angle, and computed here, once, for
+# every position of the orbit slider with the scene's lights, so orbiting costs what a
+# material change costs. A light move casts the shadow rays again. float32 is cheaper still
+# (at this scene's size the article's offset is still fine in float32; see below).
 PIVOT = np.array([0.0, 0.0, -5.0])      # the red ball: the camera orbits around it
+ORBITS = np.arange(-90.0, 90.1, 5.0)    # the orbit slider's positions
 
 
 def orbit_camera(deg):
@@ -239,26 +244,43 @@ def orbit_camera(deg):
                   CAMERA.right @ rot.T, CAMERA.up @ rot.T, CAMERA.tan_half_fov, CAMERA.aspect)
 
 
-_hit_cache, _shadow_cache = {}, {}
+_seen = {}       # (orbit, width, height) -> (t, sphere index) per camera ray: 5 bytes a pixel
+_lit = {}        # (orbit, width, height, light position) -> which hits that light reaches
+_last = {}       # the hit points of the last camera, while only materials or lights change
+
+
+def hits_for(orbit, width, height):
+    key = (orbit, width, height)
+    if _last.get("key") != key:
+        o, d = primary_rays(orbit_camera(orbit), width, height, dtype=np.float32)
+        if key not in _seen:
+            if len(_seen) > 2 * len(ORBITS):
+                _seen.clear()
+            C, R = (SPHERES[k].astype(np.float32) for k in ("centers", "radii"))
+            t, idx = nearest_sphere(o, d, C, R, t_min=1e-3)
+            _seen[key] = (t, idx.astype(np.int8))
+        _last.update(key=key, hits=primary_hits(SPHERES, o, d, nearest=_seen[key]))
+    return _last["hits"]
+
+
+def shadows_for(orbit, width, height, hits, pos):
+    key = (orbit, width, height, *pos)
+    if key not in _lit:
+        if len(_lit) > 4 * len(ORBITS):
+            _lit.clear()
+        lit, _ = shadow_test(SPHERES, hits, pos, article_start)
+        _lit[key] = lit
+    to_l = pos.astype(hits["P"].dtype) - hits["P"]
+    return _lit[key], to_l / norm(to_l)[:, None]
 
 
 def preview(orbit=0.0, light_x=5.0, light_y=8.0, light_z=-2.0, ka=0.05, kd=0.7, ks=0.4,
             shininess=40.0, width=320, height=240):
-    if len(_shadow_cache) > 64:
-        _shadow_cache.clear()
-    if (orbit, width, height) not in _hit_cache:
-        o, d = primary_rays(orbit_camera(orbit), width, height, dtype=np.float32)
-        _hit_cache[orbit, width, height] = primary_hits(SPHERES, o, d)
-    hits = _hit_cache[orbit, width, height]
+    hits = hits_for(orbit, width, height)
     s = {k: v.copy() for k, v in SPHERES.items()}
     s["ka"][0], s["kd"][0], s["ks"][0], s["shininess"][0] = ka, kd, ks, shininess
     lights = [(np.array([light_x, light_y, light_z]), LIGHTS[0][1]), LIGHTS[1]]
-    shadows = []
-    for pos, _ in lights:
-        key = (orbit, width, height, *pos)
-        if key not in _shadow_cache:
-            _shadow_cache[key] = shadow_test(SPHERES, hits, pos, article_start)
-        shadows.append(_shadow_cache[key])
+    shadows = [shadows_for(orbit, width, height, hits, pos) for pos, _ in lights]
     return shade_hits(s, lights, hits, shadows).reshape(height, width, 3)
 
 
@@ -266,17 +288,23 @@ def slider(value, lo, hi, step, name):
     return widgets.FloatSlider(value=value, min=lo, max=hi, step=step, description=name)
 
 
-controls = dict(orbit=slider(0, -90, 90, 5, "orbit °"), light_x=slider(5, -8, 8, 0.25, "light x"), light_y=slider(8, -1, 12, 0.25, "light y"),
-                light_z=slider(-2, -10, 4, 0.25, "light z"), ka=slider(0.05, 0, 0.5, 0.01, "ka"),
-                kd=slider(0.7, 0, 1, 0.01, "kd"), ks=slider(0.4, 0, 1, 0.01, "ks"),
-                shininess=slider(40, 1, 200, 1, "shininess"))
+t0 = time.perf_counter()
+for deg in ORBITS:                      # what every orbit position sees, with the scene's lights
+    preview(orbit=float(deg))
+warm_s = time.perf_counter() - t0
+controls = dict(orbit=slider(0, -90, 90, 5, "orbit °"), light_x=slider(5, -8, 8, 0.25, "light x"),
+                light_y=slider(8, -1, 12, 0.25, "light y"), light_z=slider(-2, -10, 4, 0.25, "light z"),
+                ka=slider(0.05, 0, 0.5, 0.01, "ka"), kd=slider(0.7, 0, 1, 0.01, "kd"),
+                ks=slider(0.4, 0, 1, 0.01, "ks"), shininess=slider(40, 1, 200, 1, "shininess"))
 view = live_preview(preview, controls)
-ms_orbit = view.measure("orbit", [10.0, 20.0, 30.0, 0.0])
+ms_orbit = view.measure("orbit", [10.0, 20.0, 30.0, 40.0, 50.0, 0.0])
 ms_light = view.measure("light_x", [4.0, 3.0, 2.0, 1.0, 0.0, 5.0])
-ms_ks = view.measure("ks", [0.3, 0.5, 0.6, 0.4])
-print(f"latency at 320x240 (render + PNG), median over slider moves: orbiting the camera"
-      f" {np.median(ms_orbit):.0f} ms, moving the light {np.median(ms_light):.0f} ms,"
-      f" changing the material {np.median(ms_ks):.0f} ms (target ≤ 100 ms)")
+ms_ks = view.measure("ks", [0.3, 0.5, 0.6, 0.7, 0.2, 0.4])
+print(f"{len(ORBITS)} orbit positions prepared in {warm_s:.1f} s"
+      f" ({sum(t.nbytes + i.nbytes for t, i in _seen.values()) / 2**20:.0f} MB of distances and sphere numbers)")
+print("per slider move, in the kernel (render + PNG; target 100 ms to the screen):")
+for name, ms in (("orbit", ms_orbit), ("light", ms_light), ("material", ms_ks)):
+    print(f"  {name:8s} {view.report(ms)}")
 view
 
 # %% [markdown]
@@ -372,7 +400,7 @@ W, H = 160, 120
 
 def shadow_mask(scale, start, dtype):
     """For each pixel: index of the sphere seen (-1: sky), whether the light reaches it, and
-    the time of the shadow pass (offset + shadow rays)."""
+    the time of the shadow pass (offset + shadow rays): median, fastest and slowest of 5 runs."""
     cam = look_at(np.array([0, 1.2, 1.5]) * scale, np.array([0.3, -0.6, -5]) * scale, vfov_deg=45)
     o, d = primary_rays(cam, W, H, dtype=dtype)
     C = (OFF_SCENE["centers"] * scale).astype(dtype)
@@ -385,12 +413,13 @@ def shadow_mask(scale, start, dtype):
     dist = norm(to_l)
     L = to_l / dist[:, None]
     sizes = (np.max(np.abs(C), axis=1) + R)[idx[hit]]
-    seconds = np.inf
-    for _ in range(3):                  # best of 3: one timing on a busy machine is noise
+    runs = []
+    for _ in range(5):                  # one timing on a busy machine is noise
         t0 = time.perf_counter()
         origin = start(P, Nrm, L, sizes)
         ts, _ = nearest_sphere(origin, L, C, R, t_min=0.0, t_max=dist)
-        seconds = min(seconds, time.perf_counter() - t0)
+        runs.append(time.perf_counter() - t0)
+    seconds = (np.median(runs), min(runs), max(runs))
     lit = np.zeros(W * H, bool)
     lit[hit] = np.isinf(ts) & (dot(Nrm, L) > 0)
     return idx, lit, seconds
@@ -462,24 +491,27 @@ plt.tight_layout(); plt.show()
 # %% [markdown]
 # ### Speed against accuracy
 #
-# Each point is one offset choice: the time of the shadow pass (computing the start points and
-# tracing the shadow rays; best of three runs, fastest of the six scales) against the wrong
-# pixels summed over all six scales. The robust offset costs a few array operations more than
-# `points + eps * normals`, a small part of the shadow pass, whose time is mostly the
-# intersection tests; and it is the only one that is right at every scale.
+# Each point is one offset choice: the time of the shadow pass at scale 1 (computing the start
+# points and tracing the shadow rays; median of five runs, the bar from the fastest to the
+# slowest) against the wrong pixels summed over all six scales. The robust offset costs a few
+# array operations more than `points + eps * normals`, a small part of the shadow pass, whose
+# time is mostly the intersection tests (the cell prints the ratio measured here); and it is
+# the only one that is right at every scale.
 
 # %%
 fig, ax = plt.subplots(figsize=(5, 3))
 for name in STARTS:
-    ms = 1e3 * min(results[name, s]["seconds"] for s in SCALES)
+    med, lo, hi = (1e3 * x for x in results[name, 1.0]["seconds"])
     wrong = sum(results[name, s]["acne"] + results[name, s]["leak"] for s in SCALES)
-    ax.scatter(ms, wrong + 1, s=50)
-    ax.annotate(name, (ms, wrong + 1), textcoords="offset points", xytext=(6, 4), fontsize=8)
-ax.set_yscale("log"); ax.set_xlabel("shadow pass, ms (160×120, float32)")
+    ax.errorbar(med, wrong + 1, xerr=[[med - lo], [hi - med]], fmt="o", ms=7, capsize=3)
+    ax.annotate(name, (med, wrong + 1), textcoords="offset points", xytext=(6, 4), fontsize=8)
+ax.set_yscale("log"); ax.set_xlabel("shadow pass at scale 1, ms (160×120, float32; median of 5)")
 ax.set_ylabel("acne + leak pixels + 1\n(all six scales)")
 ax.set_title("offset choices: cost against error")
 ax.margins(x=0.4)
 plt.tight_layout(); plt.show()
+ratio = results["robust", 1.0]["seconds"][0] / results["fixed 1e-3 (article)", 1.0]["seconds"][0]
+print(f"shadow pass with the robust offset: {ratio:.2f} times the article's fixed offset (medians, this machine)")
 
 # %% [markdown]
 # ## Closing render, and an independent check
@@ -551,7 +583,7 @@ def scalar_pixel(px, py, width=400, height=300):
 
 # %%
 final = render_spheres(width=400, height=300, start=lambda p, n, l, sizes: offset_robust(p, n, l, sizes))
-check_image(final, "04_phong.png", tolerance=1)
+result = check_image(final, "04_phong.png", tolerance=1)
 
 # %%
 reference = load_png(str(ROOT / "assets/reference/04_phong.png"))

@@ -4,13 +4,16 @@
 # **What you will build.** The four functions that turn a hit into the next ray: the mirror
 # direction, the refracted direction through glass (or the news that there is none), and how
 # much light is reflected rather than transmitted, exactly (Fresnel) and fast (Schlick).
-# With them the renderer becomes recursive: Whitted ray tracing.
+# With them the renderer becomes recursive: *Whitted ray tracing* (after Turner Whitted,
+# 1980), where every hit on a mirror or on glass sends out new rays, and their colours,
+# weighted, add up to the pixel's.
 #
 # **What you will learn.**
 # - Snell's law as vector algebra, and total internal reflection as the point where its
 #   square root has no real answer.
 # - How good Schlick's approximation is (very, from outside) and how it goes wrong from inside
-#   glass if you feed it the wrong cosine, as the article does.
+#   glass if you feed it the wrong cosine, as the article does ("the article" is chapter 01's
+#   source, *Ray Tracing from Scratch — intersections, shading and BVH*).
 # - How deep the recursion needs to go, and why a path can stop as soon as its weight can no
 #   longer change an 8-bit pixel.
 #
@@ -55,12 +58,19 @@ plt.rcParams.update({"figure.dpi": 72, "font.size": 9})
 #    \cos\theta_t = \sqrt{1 - \sin^2\theta_t}, \qquad
 #    t = \eta\, d + (\eta \cos\theta_i - \cos\theta_t)\, n . $$
 #
+# $n_1$ and $n_2$ are the *indices of refraction* (IOR) of the two media: how many times slower
+# light is there than in vacuum (air 1.0, water 1.33, glass about 1.5). Glass and water are
+# *dielectrics*: materials that do not conduct electricity, so light that is not reflected goes
+# through instead of being absorbed at the surface (metals are the other kind).
+#
 # If $\sin^2\theta_t \ge 1$ (at and past the critical angle) there is no transmitted ray:
 # **total internal reflection** (TIR).
 # It happens only when leaving the denser medium ($n_1 > n_2$), past the critical angle
 # $\theta_c = \arcsin(n_2 / n_1)$, 41.8° for glass to air.
 #
-# **Fresnel.** The fraction of light reflected, averaged over the two polarisations:
+# **Fresnel.** The fraction of light reflected. It differs for the two *polarisations* of light
+# (the direction its electric field swings in: perpendicular to the plane of $d$ and $n$, $s$,
+# or in that plane, $p$); ordinary light is an even mix of both, so we average:
 #
 # $$ r_s = \frac{n_1\cos\theta_i - n_2\cos\theta_t}{n_1\cos\theta_i + n_2\cos\theta_t},\quad
 #    r_p = \frac{n_2\cos\theta_i - n_1\cos\theta_t}{n_2\cos\theta_i + n_1\cos\theta_t},\quad
@@ -111,6 +121,9 @@ reflect = check("reflect", reflect)
 # %% [markdown]
 # ## Exercise 2: refract
 #
+# Who normalises: `refract` itself (its docstring says so). A caller may pass a `d` or an `n`
+# that is only close to unit length, a computed normal for instance, so normalise both first;
+# `n` must face the incoming ray (`d·n ≤ 0`), and `eta` is $n_1 / n_2$.
 # Return two things: the transmitted unit directions and a boolean mask `tir`. Where `tir` is
 # true the transmitted direction does not exist; return the mirror direction there, so the
 # array is always usable. Clamp `1 - sin²θ_t` at 0 before the square root so no NaN is made
@@ -216,31 +229,33 @@ for ax, label in zip(axes[:2], curves):
 axes[0].legend(fontsize=8)
 n = 1_000_000
 c_big = np.random.default_rng(0).random(n)
-timings = {}
+timings = {}      # ns per cosine: median, fastest, slowest of 7 runs
 for name, fn in [("exact", reference_optics.fresnel_dielectric), ("Schlick", reference_optics.schlick),
                  ("Schlick (article)", reference_optics.schlick_naive)]:
-    best = np.inf
-    for _ in range(3):                  # best of 3: one timing on a busy machine is noise
-        t0 = time.perf_counter(); fn(c_big, GLASS, 1.0); best = min(best, time.perf_counter() - t0)
-    timings[name] = best * 1e9 / n
+    runs = []
+    for _ in range(7):                  # one timing on a busy machine is noise
+        t0 = time.perf_counter(); fn(c_big, GLASS, 1.0); runs.append((time.perf_counter() - t0) * 1e9 / n)
+    timings[name] = np.median(runs), min(runs), max(runs)
 angle_form_diff = np.max(np.abs(curves["glass → air"]["exact"][below] - fresnel_angle_form(theta[below], GLASS, 1.0)))
 errs = {"exact": angle_form_diff,   # against the angle form: rounding only
         "Schlick": np.max(np.abs(curves["glass → air"]["schlick"] - curves["glass → air"]["exact"])),
         "Schlick (article)": np.max(np.abs(curves["glass → air"]["naive"] - curves["glass → air"]["exact"]))}
 ax = axes[2]
-for name in timings:
-    ax.scatter(timings[name], errs[name], s=50)
-    ax.annotate(name, (timings[name], errs[name]), xytext=(5, 5), textcoords="offset points", fontsize=8)
-ax.set_yscale("log"); ax.set_xlabel("ns per cosine (1e6 at once)"); ax.set_ylabel("max error, glass → air")
+for name, (med, lo, hi) in timings.items():
+    ax.errorbar(med, errs[name], xerr=[[med - lo], [hi - med]], fmt="o", ms=7, capsize=3)
+    ax.annotate(name, (med, errs[name]), xytext=(5, 5), textcoords="offset points", fontsize=8)
+ax.set_yscale("log"); ax.set_xlabel("ns per cosine (1e6 at once; median of 7)"); ax.set_ylabel("max error, glass → air")
 ax.set_title("speed against accuracy"); ax.margins(x=0.5, y=0.3)
 plt.tight_layout(); plt.show()
+print(f"Schlick (right cosine) takes {timings['Schlick'][0] / timings['exact'][0]:.0%} of exact Fresnel's time"
+      f" here (medians), the article's Schlick {timings['Schlick (article)'][0] / timings['exact'][0]:.0%}")
 
 # %% [markdown]
 # From outside (the first printed block), Schlick's mean error is under 0.01 and its worst
 # is near grazing incidence: the article's "within 1% for most angles" holds there. Done right
-# it is as good from inside (second block). The right panel shows what it saves: less than the
-# short polynomial suggests, because leaving glass it needs `cos_t` too, the same few array
-# operations as the exact formula. The article's version, fed the incident cosine from inside
+# it is as good from inside (second block). The right panel and the line under it show what it
+# saves on this machine: less than the short polynomial suggests, because leaving glass it needs
+# `cos_t` too, the same few array operations as the exact formula. The article's version, fed the incident cosine from inside
 # glass, is wrong by almost the whole range (the last printed line): it has no idea that a
 # critical angle exists.
 #
@@ -308,7 +323,8 @@ plt.tight_layout(); plt.show()
 #
 # `max_depth` counts the rays along a path as the article's `MAX_DEPTH` does: 1 is the camera
 # ray alone (mirrors and glass show the sky), 2 allows one bounce, and so on. We render at
-# depths 1 to 8 against a reference at depth 16, and time each render.
+# depths 1 to 8 against a reference at depth 16, and count the rays each traces: the work,
+# the same on any machine.
 
 # %%
 glass_scene = load_scene(str(ROOT / "assets/scenes/glass.json"))
@@ -349,9 +365,11 @@ for depth, sec, off, mad, rays in depth_rows:
 fig, axes = plt.subplots(1, 3, figsize=(12, 3))
 ax = axes[0]
 for depth, sec, off, mad, rays in depth_rows:
-    ax.scatter(sec * 1e3, max(off, 1e-4), color="tab:blue")
-    ax.annotate(str(depth), (sec * 1e3, max(off, 1e-4)), xytext=(4, 3), textcoords="offset points")
-ax.set_yscale("log"); ax.set_xlabel("render time, ms (200×150)"); ax.set_ylabel("pixels off by > 1 vs depth 16")
+    work = 200 * 150 + rays                        # camera rays plus secondary rays
+    ax.scatter(work, max(off, 1e-4), color="tab:blue")
+    ax.annotate(str(depth), (work, max(off, 1e-4)), xytext=(4, 3), textcoords="offset points")
+ax.set_yscale("log"); ax.set_xlabel("rays traced, camera + secondary (200×150; labels: depth)")
+ax.set_ylabel("pixels off by > 1 vs depth 16")
 ax.set_title("recursion depth: cost against error")
 axes[1].imshow(to_uint8(render_at(glass_scene, max_depth=1)[0])); axes[1].axis("off"); axes[1].set_title("depth 1")
 axes[2].imshow(deep8); axes[2].axis("off"); axes[2].set_title("depth 16")
@@ -399,14 +417,15 @@ print(f"8-bit pixels that differ: {round((1 - cmp['fraction_ok']) * cut_img.shap
 # total, by construction). Three quarters of the secondary rays were not worth tracing.
 
 # %%
-print(f"time: {cut_sec * 1e3:.0f} ms with the cut, {full_sec * 1e3:.0f} ms without")
+print(f"time of that one render on this machine: {cut_sec * 1e3:.0f} ms with the cut, {full_sec * 1e3:.0f} ms without")
 
 # %% [markdown]
 # ## Live preview
 #
 # Orbit the camera; change the glass ball's index of refraction, the mirror's reflectivity,
-# and the recursion depth. The picture is 320×240, one ray per pixel; the cell measures
-# what a move of the IOR and of the orbit slider costs.
+# and the recursion depth. The picture is 320×240, one ray per pixel (lower if a frame takes
+# longer than the budget, and then the line under it says so); the cell measures what a move
+# of the IOR and of the orbit slider costs.
 
 # %%
 import ipywidgets as widgets
@@ -442,10 +461,11 @@ controls = dict(
     depth=widgets.IntSlider(value=6, min=1, max=10, description="max depth"),
 )
 view = live_preview(preview, controls)
-ms_ior = view.measure("ior", [1.4, 1.3, 1.6, 1.5])
-ms_orbit = view.measure("orbit", [10, 20, -10, 0])
-print(f"320x240, one ray per pixel, median per slider move: {np.median(ms_ior):.0f} ms (glass IOR),"
-      f" {np.median(ms_orbit):.0f} ms (orbit) (target ≤ 100 ms)")
+ms_ior = view.measure("ior", [1.4, 1.3, 1.6, 1.7, 1.2, 1.5])
+ms_orbit = view.measure("orbit", [10, 20, 30, -10, -20, 0])
+print("per slider move, in the kernel (render + PNG; target 100 ms to the screen):")
+print(f"  glass IOR {view.report(ms_ior)}")
+print(f"  orbit     {view.report(ms_orbit)}")
 view
 
 # %% [markdown]
@@ -462,7 +482,7 @@ view
 # %%
 article = load_scene(str(ROOT / "assets/scenes/article.json"))
 article_image, article_stats = render(article)
-check_image(article_image, "article_400x300.png", tolerance=1)
+result = check_image(article_image, "article_400x300.png", tolerance=1)
 
 # %%
 oracle = load_png(str(ROOT / "assets/reference/article_400x300.png"))
