@@ -149,6 +149,8 @@ class LivePreview(widgets.VBox):
                    if self._full_ms is not None else "frames were slow")
             text += (f" (resolution lowered to stay within this preview's {self.budget_ms:.0f} ms budget:"
                      f" {why})")
+            if self.scale == SCALES[-1] and ms > KERNEL_SHARE * self.budget_ms:
+                text += "; still over budget at the lowest resolution (a busy machine?)"
         self.label.value = text + (f"; {note}" if note else "")
         self._adapt(ms)
         return ms

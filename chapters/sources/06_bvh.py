@@ -267,10 +267,15 @@ for (name, dt), (ns, holes) in slab_tradeoff.items():
 ax.set_xlabel("ns per ray-box test (100 000 pairs)"); ax.set_ylabel("holes (% of touching rays)")
 ax.set_title("slab test: time against holes"); ax.set_xlim(0, 1.5 * ax.get_xlim()[1]); ax.margins(y=0.15)
 plt.tight_layout(); plt.show()
+print("robust faster than textbook here: " + ", ".join(
+      f"{dt} {'yes' if slab_tradeoff['robust', dt][0] < slab_tradeoff['textbook', dt][0] else 'no'}"
+      f" ({slab_tradeoff['robust', dt][0] / slab_tradeoff['textbook', dt][0]:.2f} of its time)"
+      for dt in ("float32", "float64")))
 
 # %% [markdown]
-# No trade-off to make: the robust test has no holes in either precision, and it is the
-# faster one. Not because robustness is free but because of numpy: it takes the max and min
+# No trade-off to make: the robust test has no holes in either precision, and in the times
+# printed above (medians of 7 runs) it is also the faster one, on the machines we ran it on by
+# a third or more. Not because robustness is free but because of numpy: it takes the max and min
 # over the three slabs as chained `np.fmax` / `np.fmin` of columns, while the textbook's
 # `np.max(..., axis=-1)` over an axis of length 3 is a slow reduction. float64 does not close
 # the holes (a tenth of the touching rays still slip through): its rays are rounded in
@@ -486,14 +491,23 @@ for faces in SIZES:
     isect = mesh_pairs(mesh, o_bench, d_bench)
     row = {"faces": len(mesh.faces)}
     for method in ("median", "sah"):
-        t0 = time.perf_counter(); tree = build_bvh(lo, hi, method=method); row[method + " build"] = time.perf_counter() - t0
-        t0 = time.perf_counter(); t, prim, _, _, st = closest_hit(tree, o_bench, d_bench, isect)
-        row[method + " trace"] = (time.perf_counter() - t0) / len(o_bench)
+        runs = []
+        for _ in range(3):
+            t0 = time.perf_counter(); tree = build_bvh(lo, hi, method=method); runs.append(time.perf_counter() - t0)
+        row[method + " build"] = np.median(runs), min(runs), max(runs)
+        runs = []
+        for _ in range(5):
+            t0 = time.perf_counter(); t, prim, _, _, st = closest_hit(tree, o_bench, d_bench, isect)
+            runs.append((time.perf_counter() - t0) / len(o_bench))
+        row[method + " trace"] = np.median(runs), min(runs), max(runs)
         row[method + " nodes"], row[method + " tris"] = st.nodes_visited.mean(), st.prims_tested.mean()
         row[method + " prim"], row[method + " sah_cost"] = prim, sah_cost(tree)
     few = np.linspace(0, len(o_bench) - 1, 6 if faces > 20000 else 24).astype(int)
-    t0 = time.perf_counter(); _, prim_b = brute_force(mesh, o_bench[few], d_bench[few])
-    row["brute trace"], row["brute tris"] = (time.perf_counter() - t0) / len(few), len(mesh.faces)
+    runs = []
+    for _ in range(3):
+        t0 = time.perf_counter(); _, prim_b = brute_force(mesh, o_bench[few], d_bench[few])
+        runs.append((time.perf_counter() - t0) / len(few))
+    row["brute trace"], row["brute tris"] = (np.median(runs), min(runs), max(runs)), len(mesh.faces)
     row["agree"] = bool(np.array_equal(prim_b, row["sah prim"][few]) and np.array_equal(row["median prim"], row["sah prim"]))
     bench[faces] = row
 
@@ -513,12 +527,21 @@ for r in bench.values():
 #     100820           100820          34,    4.2       33,    4.2
 
 # %%
-fig, axes = plt.subplots(1, 3, figsize=(12, 3.2))
+fig, axes = plt.subplots(1, 3, figsize=(13, 3.6))
 F = [r["faces"] for r in bench.values()]
+
+
+def spread_plot(ax, key, scale, col, label):
+    """Median of repeated runs, with a bar from the fastest to the slowest."""
+    med, lo, hi = (np.array(v) * scale for v in zip(*[r[key] for r in bench.values()]))
+    ax.errorbar(F, med, yerr=[med - lo, hi - med], fmt="o-", color=col, capsize=3, label=label)
+    ax.set(xscale="log", yscale="log")
+
+
 ax = axes[0]
 for key, col in [("brute", "k"), ("median", "tab:orange"), ("sah", "tab:blue")]:
-    ax.loglog(F, [r[key + " trace"] * 1e6 for r in bench.values()], "o-", color=col, label=key)
-ax.set_xlabel("triangles"); ax.set_ylabel("µs per ray"); ax.set_title("time per ray"); ax.legend()
+    spread_plot(ax, key + " trace", 1e6, col, key)
+ax.set_xlabel("triangles"); ax.set_ylabel("µs per ray (median of 5; 3 for brute)"); ax.set_title("time per ray"); ax.legend()
 ax = axes[1]
 for key, col in [("median", "tab:orange"), ("sah", "tab:blue")]:
     ax.semilogx(F, [r[key + " nodes"] for r in bench.values()], "o-", color=col, label=key + ": nodes visited")
@@ -526,40 +549,54 @@ for key, col in [("median", "tab:orange"), ("sah", "tab:blue")]:
 ax.set_xlabel("triangles"); ax.set_ylabel("per ray"); ax.set_title("work per ray (brute force: all of them)"); ax.legend(fontsize=7)
 ax = axes[2]
 for key, col in [("median", "tab:orange"), ("sah", "tab:blue")]:
-    ax.loglog(F, [r[key + " build"] * 1e3 for r in bench.values()], "o-", color=col, label=key)
-ax.set_xlabel("triangles"); ax.set_ylabel("ms"); ax.set_title("build time"); ax.legend()
+    spread_plot(ax, key + " build", 1e3, col, key)
+ax.set_xlabel("triangles"); ax.set_ylabel("ms (median of 3)"); ax.set_title("build time"); ax.legend()
 plt.tight_layout(); plt.show()
+big = bench[SIZES[-1]]
+print(f"{big['faces']} triangles: brute force takes {big['brute trace'][0] / big['sah trace'][0]:.0f} times as long"
+      f" per ray as the SAH tree here (medians)")
 
 # %% [markdown]
 # The tests per ray (middle) grow with the logarithm of the mesh size, a straight line on the
 # log axis: the article's "10 000 triangles in 25 to 40 tests" holds (nodes plus triangles,
-# the 15 680 row of the table). The time per ray (left) stays far below brute force's and
-# nearly flat, but noisy: with 768 rays, numpy's fixed cost per traversal round weighs as much
-# as the tests themselves.
-#
-# ## Model no more than the scene needs: no tree for a small mesh
-#
-# Building a tree and walking it has a fixed cost; testing every triangle costs per triangle.
-# For a small mesh and few rays brute force can win. Where is the crossover for one frame of
-# rays, build included? The library measured it for a 320×240 frame, where the tree already
-# pays at one or two triangles, and `solutions.accel.MeshIntersector` uses brute force up to
-# `BRUTE_FORCE_MAX_TRIANGLES` triangles, a tree above.
-# Here we run the same measurement (`accel.measure_crossover`: random triangle soups in front
-# of a pinhole, build included) quickly, for 1 200 rays (a 40×30 frame). Timings on a busy
-# machine wobble; the shape does not: brute force grows with the triangle count, the tree
-# barely at all. Read the crossover off the chart and compare it with the dotted line, the
-# library's constant (printed below): with 64 times fewer rays than the library's frame, the
-# tree's fixed cost weighs more, so here brute force may keep winning up to a few triangles.
+# the 15 680 row of the table; the cell below checks it). The counts are the work, the same on
+# every machine; the times (left, right) are medians of repeated runs with their spread, and
+# only their scale depends on the machine. The time per ray stays far below brute force's
+# (the printed ratio) and grows slowly: with 768 rays, numpy's fixed cost per traversal
+# round weighs as much as the tests themselves.
 
 # %%
-crossover = accel.measure_crossover(sizes=(1, 2, 4, 8, 16, 32, 64, 256), width=40, height=30, repeat=2)
-fig, ax = plt.subplots(figsize=(5, 3))
-n_tri = [r["triangles"] for r in crossover]
-ax.loglog(n_tri, [r["brute"] * 1e3 for r in crossover], "ko-", label="brute force")
-ax.loglog(n_tri, [r["bvh"] * 1e3 for r in crossover], "o-", color="tab:blue", label="SAH BVH, build + trace")
+tests_16k = bench[16000]["sah nodes"] + bench[16000]["sah tris"]
+print(f"{bench[16000]['faces']} triangles: {tests_16k:.0f} tests per ray (SAH, nodes + triangles)")
+assert 25 <= tests_16k <= 40, "the article's 25 to 40 tests do not hold here"
+
+# %% [output]
+# 15680 triangles: 32 tests per ray (SAH, nodes + triangles)
+
+# %%
+import contextlib
+import io
+
+CROSS_SIZES = (1, 2, 4, 8, 16, 32, 64, 256)
+cross_runs = []
+for _ in range(5):
+    with contextlib.redirect_stdout(io.StringIO()):        # it prints a table per call
+        cross_runs.append(accel.measure_crossover(sizes=CROSS_SIZES, width=40, height=30, repeat=1))
+cross = {k: np.array([[row[k] * 1e3 for row in run] for run in cross_runs]) for k in ("brute", "bvh")}
+fig, ax = plt.subplots(figsize=(6, 3.4))
+for key, style, label in (("brute", "ko-", "brute force"), ("bvh", "o-", "SAH BVH, build + trace")):
+    med = np.median(cross[key], axis=0)
+    ax.errorbar(CROSS_SIZES, med, yerr=[med - cross[key].min(0), cross[key].max(0) - med], fmt=style,
+                capsize=3, label=label)
+ax.set(xscale="log", yscale="log")
 ax.axvline(accel.BRUTE_FORCE_MAX_TRIANGLES, color="0.5", ls=":", label="BRUTE_FORCE_MAX_TRIANGLES")
-ax.set_xlabel("triangles"); ax.set_ylabel("ms for 1 200 rays"); ax.legend(fontsize=8); ax.set_title("where a tree starts to pay")
+ax.set_xlabel("triangles"); ax.set_ylabel("ms for 1 200 rays (median of 5)")
+ax.legend(fontsize=8, loc="upper left"); ax.set_title("where a tree starts to pay")
 plt.tight_layout(); plt.show()
+tree_wins = np.median(cross["bvh"], axis=0) < np.median(cross["brute"], axis=0)
+last_brute = max([n for n, w in zip(CROSS_SIZES, tree_wins) if not w], default=0)
+print(f"here (1 200 rays), brute force was faster up to {last_brute} triangles"
+      f" (medians); the tree was faster for {[n for n, w in zip(CROSS_SIZES, tree_wins) if w]}")
 
 # %%
 for mesh in [make_mesh("box"), make_mesh("icosphere", frequency=1)]:
@@ -576,10 +613,14 @@ print(f"  1 triangles: MeshIntersector picks {accel.MeshIntersector(tiny).accel!
 # %% [markdown]
 # ## Live preview
 #
-# Orbit the camera around a project-made mesh; change the leaf size and the build method.
-# It traces a ray per pixel; on a slow machine switch "rays" to "half" (a ray per 2×2
-# pixels, about a third of the time). Either way it does no more work than the scene needs:
-# a camera move changes only the rays,
+# Orbit the camera around a project-made mesh; change the leaf size and the build method, and
+# switch *show* to **nodes visited** or **triangles tested**: the cost view, a heat map of the
+# work each pixel's ray did in the tree (the colour bar beside it gives the scale, fixed so
+# that two settings compare; the line under it the mean). Small leaves mean more nodes and
+# fewer triangles per ray, large leaves the other way round; the shaded picture is the same
+# for every tree, which is the point of a tree. It traces a ray per pixel, and renders
+# smaller when a frame takes longer than its 300 ms budget (the line under the picture says
+# so). It does no more work than the scene needs: a camera move changes only the rays,
 # so the tree (rebuilt only when its settings change), the triangles in the layout the pair
 # intersector gathers from and their normals are made once per mesh (`tree_for`,
 # `mesh_arrays`). The root box covers most of the screen, so `pixels_to_trace` projects every
@@ -590,7 +631,7 @@ print(f"  1 triangles: MeshIntersector picks {accel.MeshIntersector(tiny).accel!
 
 # %%
 import ipywidgets as widgets
-from solutions.widgets import live_preview
+from solutions.widgets import heat_map, live_preview
 
 PREVIEW_MESH = make_mesh("bumpy_sphere", faces=5000)
 LIGHT = np.array([3.0, 4.0, 2.0])
@@ -636,6 +677,23 @@ def pixels_to_trace(tree, camera, width, height):
     return mask
 
 
+def camera_hits(mesh, camera, width, height, tree, dtype=np.float64):
+    """The camera rays of the pixels that can hit a leaf box (``traced``, pixel numbers), and
+    their closest hits: ``(origins, directions, traced, t, prim, stats)``."""
+    o_all, d_all = primary_rays(camera, width, height, dtype=dtype)
+    traced = np.flatnonzero(pixels_to_trace(tree, camera, width, height))
+    o, d = o_all[traced], d_all[traced]
+    t, prim, _, _, stats = closest_hit(tree, o, d, mesh_pairs(mesh, o, d))
+    return o, d, traced, t, prim, stats
+
+
+def per_pixel(stats, traced, n_pixels):
+    """``TraversalStats`` for every pixel: a pixel that did not walk the tree did no work."""
+    out = TraversalStats(np.zeros(n_pixels, np.int64), np.zeros(n_pixels, np.int64))
+    out.nodes_visited[traced], out.prims_tested[traced] = stats.nodes_visited, stats.prims_tested
+    return out
+
+
 def render_mesh(mesh, camera, width, height, method="sah", leaf_size=4, dtype=np.float64, tree=None,
                 return_hits=False):
     """Phong-shaded image of one mesh with one light and a shadow ray per lit pixel (and, with
@@ -647,11 +705,8 @@ def render_mesh(mesh, camera, width, height, method="sah", leaf_size=4, dtype=np
     once per mesh; a camera move only makes rays."""
     tree = tree if tree is not None else tree_for(mesh, method, leaf_size)
     corners, normals = mesh_arrays(mesh, dtype)
-    o_all, d_all = primary_rays(camera, width, height, dtype=dtype)
-    n_pixels = len(d_all)
-    traced = np.flatnonzero(pixels_to_trace(tree, camera, width, height))
-    o, d = o_all[traced], d_all[traced]
-    t, prim, _, _, stats = closest_hit(tree, o, d, mesh_pairs(mesh, o, d))
+    n_pixels = width * height
+    o, d, traced, t, prim, stats = camera_hits(mesh, camera, width, height, tree, dtype)
 
     hit = np.flatnonzero(prim >= 0)
     f = prim[hit]
@@ -676,43 +731,58 @@ def render_mesh(mesh, camera, width, height, method="sah", leaf_size=4, dtype=np
     # Per pixel; a ray culled by pixels_to_trace tested no node and no triangle.
     t_px = np.full(n_pixels, np.inf, dtype=t.dtype); t_px[traced] = t
     prim_px = np.full(n_pixels, -1, dtype=prim.dtype); prim_px[traced] = prim
-    stats_px = TraversalStats(np.zeros(n_pixels, np.int64), np.zeros(n_pixels, np.int64))
-    stats_px.nodes_visited[traced], stats_px.prims_tested[traced] = stats.nodes_visited, stats.prims_tested
+    stats_px = per_pixel(stats, traced, n_pixels)
     work = dict(pixels=n_pixels, traced=len(traced), hits=len(hit), shadow=len(facing))
     return image, (t_px, prim_px, stats_px, work)
 
 
-def preview(angle=30.0, leaf_size=4, method="sah", resolution="full", width=320, height=240):
-    if resolution == "full":
-        return render_mesh(PREVIEW_MESH, orbit_camera(angle), width, height, method, int(leaf_size), dtype=np.float32)
-    half = render_mesh(PREVIEW_MESH, orbit_camera(angle), width // 2, height // 2, method, int(leaf_size),
-                       dtype=np.float32)
-    return half.repeat(2, axis=0).repeat(2, axis=1)
+COST_VIEWS = {   # what the cost view can show: the TraversalStats field, and the top of its colour bar
+    "nodes visited": ("nodes_visited", 64),
+    "triangles tested": ("prims_tested", 32),
+}
+
+
+def preview(angle=30.0, leaf_size=4, method="sah", show="shaded", width=320, height=240):
+    camera, tree = orbit_camera(angle), tree_for(PREVIEW_MESH, method, int(leaf_size))
+    if show == "shaded":
+        return render_mesh(PREVIEW_MESH, camera, width, height, tree=tree, dtype=np.float32)
+    field, vmax = COST_VIEWS[show]
+    _, _, traced, _, _, stats = camera_hits(PREVIEW_MESH, camera, width, height, tree, np.float32)
+    per_ray = getattr(stats, field)
+    values = getattr(per_pixel(stats, traced, width * height), field).reshape(height, width)
+    return heat_map(values, f"{show} per pixel", vmax=vmax, cmap="magma",
+                    note=f"{method} tree, leaf size {int(leaf_size)}: mean {per_ray.mean():.1f} {show}"
+                         f" per ray that walks the tree, {tree.count.size} nodes")
 
 
 controls = dict(angle=widgets.FloatSlider(value=30, min=0, max=360, step=5, description="orbit (°)"),
                 leaf_size=widgets.IntSlider(value=4, min=1, max=16, description="leaf size"),
                 method=widgets.Dropdown(options=["sah", "median"], value="sah", description="build"),
-                resolution=widgets.Dropdown(options=["full", "half"], value="full", description="rays"))
-view = live_preview(preview, controls)
-ms_full = view.measure("angle", [35.0, 40.0, 45.0, 50.0, 30.0])
-controls["resolution"].value = "half"
-ms_half = view.measure("angle", [35.0, 40.0, 30.0])
-controls["resolution"].value = "full"
+                show=widgets.ToggleButtons(options=["shaded", *COST_VIEWS], value="shaded", description="show"))
+view = live_preview(preview, controls, budget_ms=300)
+ms_orbit = view.measure("angle", [35.0, 40.0, 45.0, 50.0, 55.0, 60.0, 30.0])
+controls["show"].value = "nodes visited"
+ms_cost = view.measure("leaf_size", [1, 2, 8, 16, 4])
+cost_by_leaf = {}
+for leaf in (1, 4, 16):                 # the work the cost view shows, for three leaf sizes
+    _, _, _, _, _, st = camera_hits(PREVIEW_MESH, orbit_camera(30.0), 320, 240, tree_for(PREVIEW_MESH, "sah", leaf))
+    cost_by_leaf[leaf] = st.nodes_visited.mean(), st.prims_tested.mean()
+controls["show"].value = "shaded"
 o_30, d_30 = primary_rays(orbit_camera(30.0), 320, 240)
 root = tree_for(PREVIEW_MESH, "sah", 4)
 in_root_box, _, _ = intersect_aabb(o_30, safe_inverse(d_30), root.bounds_min[0], root.bounds_max[0])
 image64, (_, _, _, work) = render_mesh(PREVIEW_MESH, orbit_camera(30.0), 320, 240, return_hits=True)
-levels = np.abs(to_uint8(preview(30.0, resolution="full")).astype(int) - to_uint8(image64)).max(axis=-1)
-print(f"{len(PREVIEW_MESH.faces)} triangles, shown at 320x240, median per orbit step:"
-      f" {np.median(ms_full):.0f} ms tracing 320x240 rays (target ≤ 300 ms), {np.median(ms_half):.0f} ms tracing 160x120")
-if np.median(ms_full) > 300:
-    print("  slower than 300 ms on this machine (a busy or slow one): set rays to 'half' for a smoother orbit")
+levels = np.abs(to_uint8(preview(30.0)).astype(int) - to_uint8(image64)).max(axis=-1)
+print(f"{len(PREVIEW_MESH.faces)} triangles; per slider move, in the kernel (target 300 ms to the screen):")
+print(f"  orbit, shaded:         {view.report(ms_orbit)}")
+print(f"  leaf size, cost view:  {view.report(ms_cost)}")
 print(f"  {work['pixels']} pixels; {in_root_box.sum()} rays hit the root box, {work['traced']} can hit a leaf box"
       f" and walk the tree ({work['traced'] / work['pixels']:.0%}); {work['hits']} hit the mesh;"
       f" {work['shadow']} shadow rays, from hits facing the light")
 print(f"  float32 rays against float64: {np.count_nonzero(levels)} of {levels.size} pixels differ,"
       f" by at most {levels.max()} of 255")
+print("  per ray that walks the tree: " + "; ".join(f"leaf size {k}: {n:.1f} nodes, {t:.1f} triangles"
+                                                   for k, (n, t) in cost_by_leaf.items()))
 view
 
 # %% [markdown]
@@ -737,7 +807,7 @@ both = Mesh(np.concatenate([transform(scene_mesh, scale=0.6).vertices, torus.ver
                            np.concatenate([scene_mesh.faces, torus.faces + len(scene_mesh.vertices)]))
 final_cam = orbit_camera(25, elevation_deg=25, distance=4.8)
 final, (t_b, prim_b, stats_b, work_b) = render_mesh(both, final_cam, 320, 240, return_hits=True)
-check_image(final, "06_bvh.png", tolerance=1)
+result = check_image(final, "06_bvh.png", tolerance=1)
 
 # %%
 import trimesh
@@ -781,26 +851,36 @@ except ImportError:
 # Your traversal is the library's: the project's benchmarks (`python -m benchmarks`, see the
 # README) time it against Intel Embree (through `embreex`), Mitsuba 3 and trimesh on meshes of
 # 260 000 and a million triangles, and write `benchmarks/REPORT.md`. The cell shows the
-# figures of its last run (Embree, C++ with SIMD, is 14–19 times faster: the project set out
-# to reach a third of it, and the chart shows why numpy cannot), and the chart of where a numpy traversal's time goes: the slab and
-# triangle arithmetic a ray needs is a small part; most of it is the bookkeeping of walking
-# every ray at once (stacks, gathers, compaction), which Embree does in registers. The middle
-# bar is what numpy would reach with no bookkeeping at all, from the same counts of nodes and
-# triangles per ray: even that stays well below Embree, so a faster numpy tracer needs less
-# work per ray (fewer nodes, fewer triangles), not only less overhead.
+# figures of its last run and draws the ratios to Embree (Embree, C++ with SIMD, is many times
+# faster: the project set out to reach a third of it). Most of a numpy traversal's time is the
+# bookkeeping of walking every ray at once (stacks, gathers, compaction), which Embree does in
+# registers; the "kernels-only ceiling" is what numpy would reach with no bookkeeping at all,
+# from the same counts of nodes and triangles per ray. Even that stays well below Embree, so a
+# faster numpy tracer needs less work per ray (fewer nodes, fewer triangles), not only less
+# overhead. (`benchmarks/REPORT.md` has the full charts, with the time split by stage.)
 
 # %%
 bench = ROOT / "benchmarks"
 if (bench / "REPORT.md").exists():
     wanted = ("vs Embree,", "SAH build", "ceiling", "differ")   # of the report's summary table
+    ratios = {}
     for line in (bench / "REPORT.md").read_text().split("## 1.")[0].splitlines():
         cells = [c.strip() for c in line.strip("|").split("|")]
         if len(cells) == 5 and any(w in cells[1] for w in wanted):
             print(f"{cells[1]}: {cells[2]}")
-    from IPython.display import Image, display
-    for chart in ("profile.png", "meshes_rays.png"):
-        if (bench / "report" / chart).exists():
-            display(Image(filename=str(bench / "report" / chart), width=640))
+            if "vs Embree" in cells[1] and cells[2].endswith("×"):
+                ratios[cells[1].replace(" vs Embree", "")] = float(cells[2].rstrip("×"))
+    fig, ax = plt.subplots(figsize=(9, 0.32 * len(ratios) + 1.2))
+    names = list(ratios)
+    ax.barh(range(len(names)), [ratios[k] for k in names], color="tab:blue", label="this library (numpy)")
+    ax.axvline(1 / 3, color="tab:red", ls="--", label="the project's target: 1/3 of Embree")
+    ax.axvline(1.0, color="k", lw=1, label="Embree")
+    ax.set_yticks(range(len(names)), names, fontsize=9)
+    ax.invert_yaxis()
+    ax.set_xlabel("speed relative to Embree (rays per second; Embree = 1)", fontsize=10)
+    ax.set_title("the last benchmark run: the numpy BVH against Intel Embree", fontsize=11)
+    ax.legend(fontsize=9, loc="upper left", bbox_to_anchor=(1.01, 1.0))
+    plt.tight_layout(); plt.show()
 else:
     print("benchmarks/REPORT.md is not here (an installed copy of the library): see the project's README")
 
@@ -812,3 +892,5 @@ else:
 #   that count their work.
 # - Measured: where a tree starts to pay (the crossover chart), and that it cuts a hundred
 #   thousand tests per ray to under forty.
+# - The cost view: the work per pixel, which the leaf size and the build method trade between
+#   nodes and triangles while the picture stays the same.
