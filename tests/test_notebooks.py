@@ -239,3 +239,34 @@ def test_default_run_collects_shipped_and_solved_notebooks(request):
     solved = {p.parent.name for p in notebooks if p.parts[:2] == ("build", "solved")}
     assert shipped == set(CHAPTERS), f"shipped notebooks collected: {sorted(shipped)}"
     assert solved == set(CHAPTERS), f"solved notebooks collected: {sorted(solved)}"
+
+
+def test_readme_course_command_uses_the_course_settings():
+    """The README starts JupyterLab in chapters/ with the settings shipped in the course (no news
+    prompt, kernels start by themselves), exactly as the browser test does, and names the path
+    the learner sees there."""
+    import json
+
+    readme = (ROOT / "README.md").read_text(encoding="utf-8")
+    start = readme.split("## Start the course", 1)[1].split("\n## ", 1)[0]
+    assert "jupyter lab " + " ".join(nbt.COURSE_LAB_ARGS) in start
+    assert "open `01_rays`, then\n`01_rays.ipynb`" in start
+    settings = json.loads((ROOT / "chapters/.jupyter/lab/settings/overrides.json").read_text(encoding="utf-8"))
+    assert settings["@jupyterlab/apputils-extension:notification"]["fetchNews"] == "false"
+    assert settings["@jupyterlab/notebook-extension:tracker"]["autoStartDefaultKernel"] is True
+
+
+@pytest.mark.parametrize("chapter", CHAPTERS)
+def test_every_chapter_says_how_it_works_and_how_it_is_graded(chapter):
+    """Chapter 01 has the full "How this course works", every other chapter the reminder, near
+    the top; both carry the grading rules word for word and the chapter's file name."""
+    nb = nbt.build_notebook(_source(chapter))
+    first_code = next(i for i, c in enumerate(nb.cells) if c.cell_type == "code")
+    top = [c.source for c in nb.cells[:first_code] if c.cell_type == "markdown"]
+    text = "\n".join(top)
+    assert ("## How this course works" in text) == (chapter == "01_rays")
+    assert " ".join(nbt.GRADING.split()) in " ".join(text.split()), f"{chapter}: the grading rules are missing"
+    assert f"`{chapter}.ipynb`" in text and "raise NotImplementedError(...)" in text
+    assert "# EXERCISE: name" in text and "# SELF-CHECK" in text
+    last = [c for c in nb.cells if c.cell_type == "markdown"][-1].source
+    assert "## What you have now" in last, f"{chapter}: no summary at the end"

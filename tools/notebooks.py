@@ -122,6 +122,9 @@ OPTIONAL_NAMES = (
     ("Array", "Array = NDArray[np.floating]   # the signatures' name for a float array of any shape"),
 )
 CHECK_TAG = "nbval-check-output"
+# The README's course command after `jupyter lab`: the course's JupyterLab settings (no news
+# prompt, kernels start by themselves), and the chapters' folder as JupyterLab's home.
+COURSE_LAB_ARGS = ("--LabApp.app_settings_dir=chapters/.jupyter/lab/settings", "chapters/")
 _NBVAL_COMMENT = re.compile(r"^\s*#\s*(NBVAL_[A-Z_]+|PYTEST_VALIDATE_IGNORE_OUTPUT)\s*$")
 
 KINDS = ("code", "markdown", "setup", "exercise", "output", "howto", "reminder")
