@@ -122,8 +122,11 @@ def _api(url: str, token: str, path: str, method: str = "GET"):
 _WATCH = """([root, readout]) => {
   const img = root.querySelector('img');
   window.__rt = {pressed: null, changed: null, src: img.src};
-  readout.addEventListener('keydown', e => { if (e.key === 'Enter') window.__rt.pressed = performance.now(); },
-                           {capture: true, once: true});
+  const onKey = e => {
+    if (e.key === 'Enter' && window.__rt.pressed === null) { window.__rt.pressed = performance.now(); }
+  };
+  window.addEventListener('keydown', onKey, {capture: true});
+  window.__rt.stop = () => window.removeEventListener('keydown', onKey, {capture: true});
   const obs = new MutationObserver(() => {
     if (img.src !== window.__rt.src && window.__rt.changed === null) { window.__rt.changed = performance.now(); obs.disconnect(); }
   });
@@ -142,7 +145,38 @@ def _move(page, preview, slider_text: str, value) -> float:
     page.keyboard.type(f"{value:g}")
     page.keyboard.press("Enter")
     page.wait_for_function("() => window.__rt.changed !== null", timeout=30_000)
-    return page.evaluate("() => window.__rt.changed - window.__rt.pressed")
+    ms = page.evaluate("() => { window.__rt.stop(); return window.__rt.changed - window.__rt.pressed; }")
+    assert 0 <= ms < 30_000, f"latency {ms} ms: the key press or the new picture was not seen"
+    return ms
+
+
+_STATE = """() => {
+  const prompts = Array.from(document.querySelectorAll('.jp-CodeCell .jp-InputArea-prompt')).map(e => e.textContent);
+  return {cells: prompts.length, running: prompts.filter(t => t.includes('*')).length,
+          done: prompts.filter(t => /\\[\\d+\\]/.test(t)).length,
+          blank: prompts.filter(t => !t.includes('*') && !/\\[\\d+\\]/.test(t)).length,
+          errors: document.querySelectorAll('.jp-OutputArea-output[data-mime-type="application/vnd.jupyter.stderr"]').length};
+}"""
+
+
+def _wait_for_run_all(page, timeout_s: float) -> dict:
+    """Wait until Run All has finished (every code cell numbered, or it stopped at an error)."""
+    deadline, calm, state = time.time() + timeout_s, 0, {}
+    while time.time() < deadline:
+        state = page.evaluate(_STATE)
+        finished = state["done"] > 0 and state["running"] == 0 and (state["blank"] == 0 or state["errors"] > 0)
+        calm = calm + 1 if finished else 0
+        if calm >= 3:
+            return state
+        time.sleep(0.5)
+    page.screenshot(path=str(ARTEFACTS / "run-all-timeout.png"))
+    raise AssertionError(f"Run All did not finish in {timeout_s:.0f} s: {state}")
+
+
+def _show(preview) -> None:
+    """Scroll so that the preview's picture is in the middle of the window (for the screenshot)."""
+    preview.locator("img").first.evaluate("e => e.scrollIntoView({block: 'center'})")
+    time.sleep(0.3)
 
 
 def _latency(times: list[float]) -> dict:
@@ -172,22 +206,17 @@ def test_chapter_runs_and_previews_respond_in_the_browser(lab, browser, report, 
         t0 = time.perf_counter()
         page.locator(".lm-MenuBar-item", has_text="Run").first.click()
         page.locator(".lm-Menu-item", has_text="Run All Cells").first.click()
-        # done when the last code cell has an execution count and no cell shows [*]
-        page.wait_for_function(
-            """() => {
-                const prompts = Array.from(document.querySelectorAll('.jp-CodeCell .jp-InputArea-prompt'));
-                return prompts.length > 0 && /\\[\\d+\\]/.test(prompts[prompts.length - 1].textContent)
-                       && !prompts.some(e => e.textContent.includes('*'));
-            }""", timeout=300_000, polling=250)
+        state = _wait_for_run_all(page, timeout_s=float(os.environ.get("RT_RUN_ALL_TIMEOUT", 300)))
         result["run_all_s"] = round(time.perf_counter() - t0, 1)
+        assert state["blank"] == 0, f"Run All stopped with {state['blank']} code cells not run: {state}"
         news = page.locator(".jp-toast-message, .Toastify__toast", has_text="news")
         assert news.count() == 0, "JupyterLab's news prompt is showing: the course settings were not applied"
 
         stderr = page.locator(".jp-OutputArea-output[data-mime-type='application/vnd.jupyter.stderr']")
-        texts = stderr.all_inner_texts()
+        texts = stderr.all_text_contents()
         assert not texts, f"{len(texts)} cells wrote errors or warnings, the first: {texts[0][:1500]}"
         lengths = page.evaluate("""() => Array.from(document.querySelectorAll('.jp-Cell-outputArea'))
-            .map(e => e.innerText.replace(/\\n+$/, '').split('\\n').length)""")
+            .map(e => e.textContent.replace(/\\n+$/, '').split('\\n').length)""")
         assert max(lengths) <= MAX_OUTPUT_LINES, \
             f"an output is {max(lengths)} lines long (cell outputs longer than {MAX_OUTPUT_LINES} lines)"
 
@@ -198,9 +227,10 @@ def test_chapter_runs_and_previews_respond_in_the_browser(lab, browser, report, 
             preview = previews.nth(k)
             preview.scroll_into_view_if_needed()
             slider = preview.locator(".widget-slider", has_text="orbit").first
-            old = float(slider.locator(".widget-readout").first.inner_text().strip())
+            old = float(slider.locator(".widget-readout").first.text_content().strip())
             times = [_move(page, preview, "orbit", old + 5 * (i + 1)) for i in range(MOVES)]
             result["latency"][f"preview {k + 1} orbit"] = _latency(times)
+            _show(preview)
             page.screenshot(path=str(ARTEFACTS / f"{chapter}.png"))
             if chapter == "06_bvh":
                 _check_cost_view(page, preview, result)
@@ -224,9 +254,10 @@ def _check_cost_view(page, preview, result) -> None:
     colorbar.first.wait_for(timeout=30_000)
     page.wait_for_function("([el, src]) => el.src !== src", arg=[img.element_handle(), before], timeout=30_000)
     result["cost_view_toggle_ms"] = round((time.perf_counter() - t0) * 1e3)
-    assert "nodes visited" in colorbar.first.inner_text()
+    assert "nodes visited" in colorbar.first.text_content()
     times = [_move(page, preview, "leaf size", v) for v in (8, 16, 2, 1, 4)]
     result["latency"]["cost view leaf size"] = _latency(times)
+    _show(preview)
     page.screenshot(path=str(ARTEFACTS / "06_bvh-cost-view.png"))
     preview.locator("button", has_text="shaded").first.click()
     colorbar.first.wait_for(state="detached", timeout=30_000)
