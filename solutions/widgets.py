@@ -31,8 +31,9 @@ RenderFn = Callable[..., "NDArray | HeatMap"]
 
 #: Fractions of the full width and height a preview may drop to when it is over budget.
 SCALES = (1.0, 0.75, 0.5, 0.375, 0.25)
-#: Share of the budget the kernel may spend (render + PNG); the rest is the trip to the browser.
-KERNEL_SHARE = 0.75
+#: Share of the budget the kernel may spend (render + PNG); the rest is the trip to the browser
+#: and back (measured there at about 50 ms on a 2-core machine).
+KERNEL_SHARE = 0.5
 #: Frames within budget before a lowered resolution goes up one step again.
 CALM_FRAMES = 3
 
@@ -105,9 +106,10 @@ class LivePreview(widgets.VBox):
         self.sizes: list[tuple[int, int]] = []
         self._full_ms: float | None = None       # the last frame's time at full resolution
         self._calm = 0                            # frames within budget since the last one over
+        self._seen: dict[float, float] = {}       # scale -> the last frame's ms at that scale
         self.image = widgets.Image(format="png", width=self.width, height=self.height)
         self.colorbar = widgets.HTML()
-        self.label = widgets.Label()
+        self.label = widgets.HTML()
         for control in self.controls.values():
             control.observe(self._on_change, names="value")
         super().__init__([*self.controls.values(), widgets.HBox([self.image, self.colorbar]), self.label])
@@ -138,7 +140,7 @@ class LivePreview(widgets.VBox):
                 self.colorbar.value = ""
             self.image.value = png_bytes(img)
         except Exception as exc:  # show it under the picture instead of losing it in the log
-            self.label.value = f"render failed: {type(exc).__name__}: {exc}"
+            self.label.value = html.escape(f"render failed: {type(exc).__name__}: {exc}")
             raise
         ms = (time.perf_counter() - t0) * 1e3
         self.times_ms.append(ms)
@@ -149,30 +151,50 @@ class LivePreview(widgets.VBox):
                    if self._full_ms is not None else "frames were slow")
             text += (f" (resolution lowered to stay within this preview's {self.budget_ms:.0f} ms budget:"
                      f" {why})")
-            if self.scale == SCALES[-1] and ms > KERNEL_SHARE * self.budget_ms:
-                text += "; still over budget at the lowest resolution (a busy machine?)"
-        self.label.value = text + (f"; {note}" if note else "")
+        if ms > KERNEL_SHARE * self.budget_ms and self.scale < 1:
+            text += "; still over budget: a busy or slow machine"
+        self.label.value = ('<div class="rt-status" style="line-height:1.3;font-size:12px;max-width:640px">'
+                            f'{html.escape(text + (f"; {note}" if note else ""))}</div>')
         self._adapt(ms)
         return ms
 
+    def predict(self, scale: float) -> float:
+        """Predicted ms of a frame at ``scale``, from the last frame at each scale seen: a
+        fixed cost plus a cost per pixel, fitted when two scales are known (a per-pixel cost
+        alone from one)."""
+        pts = sorted(self._seen.items())
+        if len(pts) < 2:
+            s0, ms0 = pts[-1]
+            return ms0 * (scale / s0) ** 2
+        px = np.array([s * s for s, _ in pts])
+        ms = np.array([m for _, m in pts])
+        per_px, fixed = np.polyfit(px, ms, 1)
+        per_px, fixed = max(per_px, 0.0), max(fixed, 0.0)
+        return fixed + per_px * scale * scale
+
     def _adapt(self, ms: float) -> None:
-        """Pick the scale of the next frame: the largest whose predicted time (time grows with
-        the pixel count) fits the kernel's share of the budget, one step up at most."""
+        """Pick the scale of the next frame: the largest predicted to fit the kernel's share
+        of the budget (one step up at most, after a few calm frames). If none fits, the
+        largest that is not much slower than the smallest: with a big fixed cost per frame,
+        fewer pixels would not help."""
         if self.scale == 1.0:
             self._full_ms = ms
+        self._seen[self.scale] = ms
         limit = KERNEL_SHARE * self.budget_ms
-        per_pixel = ms / (self.scale ** 2)
         i = SCALES.index(self.scale)
         if ms > limit:
-            fits = [s for s in SCALES[i + 1:] if per_pixel * s * s <= limit]
-            self.scale = fits[0] if fits else SCALES[-1]
             self._calm = 0
+            fits = [s for s in SCALES[i + 1:] if self.predict(s) <= limit]
+            if fits:
+                self.scale = fits[0]
+            else:
+                floor = self.predict(SCALES[-1])
+                self.scale = next(s for s in SCALES[i:] if self.predict(s) <= 1.25 * floor)
         else:
-            # Go back up after a few calm frames if the bigger frame is predicted inside the
-            # budget (time per pixel from this frame: with a fixed cost per frame that
-            # overestimates a bigger frame, so the step is safe).
             self._calm += 1
-            if i > 0 and self._calm >= CALM_FRAMES and per_pixel * SCALES[i - 1] ** 2 <= 0.9 * limit:
+            if self._calm % (3 * CALM_FRAMES) == 0:      # long calm: forget old frames of other sizes
+                self._seen = {self.scale: ms}
+            if i > 0 and self._calm >= CALM_FRAMES and self.predict(SCALES[i - 1]) <= 0.9 * limit:
                 self.scale = SCALES[i - 1]
                 self._calm = 0
 

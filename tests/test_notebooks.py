@@ -14,6 +14,7 @@ import textwrap
 from pathlib import Path
 
 import nbformat
+import numpy as np
 import pytest
 
 from tools import notebooks as nbt
@@ -270,3 +271,43 @@ def test_every_chapter_says_how_it_works_and_how_it_is_graded(chapter):
     assert "# EXERCISE: name" in text and "# SELF-CHECK" in text
     last = [c for c in nb.cells if c.cell_type == "markdown"][-1].source
     assert "## What you have now" in last, f"{chapter}: no summary at the end"
+
+
+def test_preview_lowers_its_resolution_over_budget_and_says_so():
+    """A preview whose frames take longer than its budget renders smaller (shown at the same
+    size), says so under the picture, and goes back to full size when frames are fast again.
+    The render function sleeps in proportion to its pixels, so the test does not depend on the
+    machine's speed."""
+    import ipywidgets as widgets
+
+    from solutions.widgets import SCALES, heat_map, live_preview
+
+    cost = {"ms_per_full_frame": 400.0}
+    sizes = []
+
+    def render(width, height, x):
+        sizes.append((width, height))
+        import time
+        time.sleep(cost["ms_per_full_frame"] / 1e3 * width * height / (320 * 240))
+        return np.zeros((height, width, 3))
+
+    slider = widgets.FloatSlider(value=0, min=0, max=100)
+    view = live_preview(render, {"x": slider}, budget_ms=100)
+    assert sizes == [(320, 240)] and view.scale < 1
+    view.measure("x", [1.0, 2.0])
+    w, h = sizes[-1]
+    assert w < 320 and h < 240 and w * 3 == h * 4, sizes
+    assert "resolution lowered" in view.label.value and "320x240 frame took" in view.label.value
+    assert (view.image.width, view.image.height) == ("320", "240")      # shown at full size
+    cost["ms_per_full_frame"] = 1.0
+    view.measure("x", [float(v) for v in range(3, 23)])
+    assert sizes[-1] == (320, 240) and view.scale == SCALES[0]
+    assert "lowered" not in view.label.value
+    # a heat map gets a colour bar, an image none
+    view.render_fn = lambda width, height, x: heat_map(np.arange(width * height).reshape(height, width),
+                                                       "nodes visited per pixel", vmax=64)
+    view.refresh()
+    assert "rt-colorbar" in view.colorbar.value and "64+" in view.colorbar.value
+    view.render_fn = render
+    view.refresh()
+    assert view.colorbar.value == ""
