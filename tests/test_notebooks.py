@@ -311,3 +311,19 @@ def test_preview_lowers_its_resolution_over_budget_and_says_so():
     view.render_fn = render
     view.refresh()
     assert view.colorbar.value == ""
+
+
+@pytest.mark.parametrize("chapter", CHAPTERS)
+def test_no_cell_ends_in_a_call_that_returns_a_dict_or_array(chapter):
+    """A cell's last expression is displayed: ``check_image(...)`` there would print its whole
+    result dict (difference image included) under the picture. Assign it instead."""
+    nb = nbt.build_notebook(_source(chapter))
+    noisy = {"check_image", "compare_images", "render", "render_spheres", "render_mesh", "primary_rays"}
+    for cell in nb.cells:
+        if cell.cell_type != "code" or not cell.source.strip():
+            continue
+        last = ast.parse(cell.source).body[-1]
+        if isinstance(last, ast.Expr) and isinstance(last.value, ast.Call):
+            f = last.value.func
+            name = f.id if isinstance(f, ast.Name) else getattr(f, "attr", "")
+            assert name not in noisy, f"{chapter} cell {cell.id}: ends in {name}(...), whose result would be dumped"
