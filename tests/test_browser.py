@@ -230,6 +230,12 @@ def test_chapter_runs_and_previews_respond_in_the_browser(lab, browser, report, 
             old = float(slider.locator(".widget-readout").first.text_content().strip())
             times = [_move(page, preview, "orbit", old + 5 * (i + 1)) for i in range(MOVES)]
             result["latency"][f"preview {k + 1} orbit"] = _latency(times)
+            if chapter == "04_phong":                # a material move, to compare with the orbit
+                old = float(preview.locator(".widget-slider", has_text="ks").first
+                            .locator(".widget-readout").first.text_content().strip())
+                times = [_move(page, preview, "ks", round(old + 0.05 * (i + 1), 2)) for i in range(MOVES)]
+                result["latency"][f"preview {k + 1} material (ks)"] = _latency(times)
+            result.setdefault("status", []).append(preview.locator(".rt-status").first.text_content())
             _show(preview)
             page.screenshot(path=str(ARTEFACTS / f"{chapter}.png"))
             if chapter == "06_bvh":
@@ -257,6 +263,7 @@ def _check_cost_view(page, preview, result) -> None:
     assert "nodes visited" in colorbar.first.text_content()
     times = [_move(page, preview, "leaf size", v) for v in (8, 16, 2, 1, 4)]
     result["latency"]["cost view leaf size"] = _latency(times)
+    result.setdefault("status", []).append(preview.locator(".rt-status").first.text_content())
     _show(preview)
     page.screenshot(path=str(ARTEFACTS / "06_bvh-cost-view.png"))
     preview.locator("button", has_text="shaded").first.click()
