@@ -105,7 +105,7 @@ class LivePreview(widgets.VBox):
         self.times_ms: list[float] = []
         self.sizes: list[tuple[int, int]] = []
         self._full_ms: float | None = None       # the last frame's time at full resolution
-        self._calm = 0                            # frames within budget since the last one over
+        self._calm = 0                            # frames within budget since the last one over (-1: one over)
         self._seen: dict[float, float] = {}       # scale -> the last frame's ms at that scale
         self.image = widgets.Image(format="png", width=self.width, height=self.height)
         self.colorbar = widgets.HTML()
@@ -173,8 +173,9 @@ class LivePreview(widgets.VBox):
         return fixed + per_px * scale * scale
 
     def _adapt(self, ms: float) -> None:
-        """Pick the scale of the next frame: the largest predicted to fit the kernel's share
-        of the budget (one step up at most, after a few calm frames). If none fits, the
+        """Pick the scale of the next frame. Over the kernel's share of the budget twice in a
+        row (or once by half as much again): the largest scale predicted to fit; within it for
+        a few frames: one step up, if that is predicted to fit. If none fits, the
         largest that is not much slower than the smallest: with a big fixed cost per frame,
         fewer pixels would not help."""
         if self.scale == 1.0:
@@ -182,7 +183,10 @@ class LivePreview(widgets.VBox):
         self._seen[self.scale] = ms
         limit = KERNEL_SHARE * self.budget_ms
         i = SCALES.index(self.scale)
-        if ms > limit:
+        over = ms > limit and (self._calm < 0 or ms > 1.5 * limit)   # twice in a row, or far over
+        if ms > limit and not over:
+            self._calm = -1                      # one slow frame (a hiccup?): wait for the next
+        elif over:
             self._calm = 0
             fits = [s for s in SCALES[i + 1:] if self.predict(s) <= limit]
             if fits:
@@ -191,7 +195,7 @@ class LivePreview(widgets.VBox):
                 floor = self.predict(SCALES[-1])
                 self.scale = next(s for s in SCALES[i:] if self.predict(s) <= 1.25 * floor)
         else:
-            self._calm += 1
+            self._calm = max(self._calm, 0) + 1
             if self._calm % (3 * CALM_FRAMES) == 0:      # long calm: forget old frames of other sizes
                 self._seen = {self.scale: ms}
             if i > 0 and self._calm >= CALM_FRAMES and self.predict(SCALES[i - 1]) <= 0.9 * limit:
