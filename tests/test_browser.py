@@ -159,11 +159,22 @@ _STATE = """() => {
 }"""
 
 
+def _run_all(page) -> None:
+    page.locator(".lm-MenuBar-item", has_text="Run").first.click()
+    page.locator(".lm-Menu-item", has_text="Run All Cells").first.click()
+
+
 def _wait_for_run_all(page, timeout_s: float) -> dict:
-    """Wait until Run All has finished (every code cell numbered, or it stopped at an error)."""
-    deadline, calm, state = time.time() + timeout_s, 0, {}
+    """Wait until Run All has finished (every code cell numbered, or it stopped at an error).
+    If nothing has started after 30 s (the menu click was lost), ask once more."""
+    start = time.time()
+    deadline, calm, state, asked_again = start + timeout_s, 0, {}, False
     while time.time() < deadline:
         state = page.evaluate(_STATE)
+        if not asked_again and time.time() - start > 30 and state["done"] == 0 and state["running"] == 0:
+            asked_again = True
+            page.locator(".jp-Notebook").first.click()
+            _run_all(page)
         finished = state["done"] > 0 and state["running"] == 0 and (state["blank"] == 0 or state["errors"] > 0)
         calm = calm + 1 if finished else 0
         if calm >= 3:
@@ -202,10 +213,11 @@ def test_chapter_runs_and_previews_respond_in_the_browser(lab, browser, report, 
             dialog.click()
         except Exception:
             result["kernel_dialog"] = False
+        # Run All before the kernel is connected runs nothing: wait for it to be idle first.
+        page.locator(".jp-StatusBar-Item", has_text="Idle").first.wait_for(timeout=120_000)
         page.locator(".jp-Notebook").first.click()
         t0 = time.perf_counter()
-        page.locator(".lm-MenuBar-item", has_text="Run").first.click()
-        page.locator(".lm-Menu-item", has_text="Run All Cells").first.click()
+        _run_all(page)
         state = _wait_for_run_all(page, timeout_s=float(os.environ.get("RT_RUN_ALL_TIMEOUT", 300)))
         result["run_all_s"] = round(time.perf_counter() - t0, 1)
         assert state["blank"] == 0, f"Run All stopped with {state['blank']} code cells not run: {state}"
