@@ -30,17 +30,13 @@ import numpy as np
 
 from . import cases as C
 from . import sandbox, wire
-from .compare import OutputError, compare_case, normalise
+from .compare import OutputError, compare_case, hidden_feedback, normalise, weighted
 from .config import CHAPTERS, EXERCISES, LIMITS, REFERENCE_DIR, ROOT, SCENES_DIR, Limits, chapter_key
 from .extract import Cell, extract, graded_cells
 from .runcase import build_args, call_case
 from .session import NoSandbox, Reply, Session
 
 SOLUTIONS_DIR = str(ROOT / "solutions")
-GENERIC_HIDDEN_HINT = ("hidden cases are of the same kinds as the public ones, with other rays, sizes and dtypes: "
-                       "your function is wrong on some inputs that the public cases do not show")
-
-
 def atomic_write(path: str | Path, data: bytes | str) -> None:
     """Write ``data`` to ``path`` via a temp file and a rename, so readers never see half a file."""
     path = Path(path)
@@ -460,11 +456,6 @@ def _points(chapter: str, exercise: str, hidden: list[dict]) -> tuple[float, flo
     return p * (1 - share), p * share
 
 
-def _weighted(results: list[dict], cases: list[dict], pts: float) -> float:
-    w = sum(c["weight"] for c in cases)
-    return pts * sum(r["score"] * c["weight"] for r, c in zip(results, cases)) / w if w else 0.0
-
-
 def isolation_mode(isolate: bool | str) -> str:
     """``True`` -> the full sandbox, ``False`` -> none, or a mode of :data:`autograder.sandbox.MODES`."""
     return "namespaces" if isolate is True else "none" if isolate is False else isolate
@@ -588,7 +579,7 @@ def grade_public(cells: list[Cell], ex: str, chapter: str, hidden_seed: int | No
                    feedback=[f"`{ex}`: not implemented yet (the cell still raises NotImplementedError)"])
         return res
     pres = run["results"]
-    res["score"] = round(_weighted(pres, pub_cases, pub_pts), 4)
+    res["score"] = round(weighted(pres, pub_cases, pub_pts), 4)
     res["public"] = [{"name": c["name"], "score": r["score"], "ok": r["ok"], "messages": r["messages"],
                       "hint": c["hint"], "info": r["info"], "output": r.get("output", "")} for c, r in zip(pub_cases, pres)]
     res["problems"] = run["problems"]
@@ -610,8 +601,9 @@ def finish_exercise(res: dict, hidden: Session | None, limits: Limits) -> dict:
         return res
     hid_cases, hid_pts = pending
     secret = run_cases(hidden, res["name"], hid_cases, limits, visible=False)
-    res["score"] = round(res["score"] + _weighted(secret["results"], hid_cases, hid_pts), 4)
+    res["score"] = round(res["score"] + weighted(secret["results"], hid_cases, hid_pts), 4)
     res["hidden_passed"] = sum(r["ok"] for r in secret["results"])
+    res["hidden_text"] = hidden_feedback(hid_cases, secret["results"])
     if secret["problems"]:
         res["problems"].append("a hidden case crashed or ran out of time")
     return res
@@ -637,8 +629,8 @@ def exercise_text(e: dict) -> str:
                     lines.append(f"· {c['name']}: {i}")
         for p in e.get("problems", []):
             lines.append(f"! {p}")
-        if e["hidden_total"] and e["hidden_passed"] < e["hidden_total"]:
-            lines.append(f"hidden: {e['hidden_total'] - e['hidden_passed']} case(s) fail. {GENERIC_HIDDEN_HINT}")
+        if e["hidden_total"] and e["hidden_passed"] < e["hidden_total"] and e.get("hidden_text"):
+            lines.append(e["hidden_text"])
     return "\n".join(lines)
 
 
