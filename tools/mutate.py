@@ -371,6 +371,10 @@ def run_tests(tests: Path, cwd: Path, timeout: float, module_name: str | None = 
             for p in (cwd, extra_path):
                 if p is not None and str(p) not in sys.path:
                     sys.path.insert(0, str(p))
+            # The tree this tool lives in, not the one an editable install points to (a copy
+            # of the repository then measures its own tests).
+            sys.meta_path[:] = [f for f in sys.meta_path
+                                if not getattr(f, "__module__", "").startswith("__editable__")]
             if code is not None:
                 sys.meta_path.insert(0, _Finder(module_name, module_path, code))
             import pytest
