@@ -200,3 +200,91 @@ def test_bad_method_and_shapes_for_nearest():
         nearest_sphere([0, 0, 0], [0, 0, 1], [[0, 0, 5]], [1, 2])
     with pytest.raises(ValueError, match="normals|points"):
         sphere_normals([[0, 0, np.nan]], [0, 0, 0], 1)
+
+
+# ---------------------------------------------------------------- exact windows, any radius
+# A sphere of radius 2.5 with its centre at negative coordinates, a ray of length 4 along +z
+# offset 1.5 from the centre: the chord is 2 * sqrt(2.5^2 - 1.5^2) = 4 long, so the roots are
+# t = (10 -+ 2) / 4 = 2 and 3. Every step of both methods is exact in float32 and float64.
+
+CENTRE, RADIUS, OFFSET, DIRECTION = np.array([-3.0, -4, -20]), 2.5, np.array([1.5, 0, -10]), np.array([0, 0, 4.0])
+
+
+@pytest.mark.parametrize("dtype", DTYPES)
+@pytest.mark.parametrize("fn", BOTH)
+@pytest.mark.parametrize("t_min, t_max, expected", [
+    (None, None, 2), (0, np.inf, 2), (1.5, np.inf, 2), (1.999, np.inf, 2),
+    (2, np.inf, 3),          # t = t_min exactly: not in the open window, the far root is
+    (2.5, np.inf, 3), (2.999, np.inf, 3),
+    (3, np.inf, np.inf),     # the far root exactly on t_min
+    (0, 2, np.inf),          # the near root exactly on t_max, the far one beyond
+    (0, 2.001, 2),
+    (2, 3, np.inf),          # both roots exactly on the window's ends
+    (2, 3.001, 3), (2.5, 3, np.inf), (1, 1.5, np.inf)])
+def test_exact_roots_on_every_end_of_the_window(fn, dtype, t_min, t_max, expected):
+    o = (CENTRE + OFFSET).astype(dtype)
+    limits = {} if t_min is None else {"t_min": t_min, "t_max": t_max}
+    t = fn(o, DIRECTION.astype(dtype), CENTRE.astype(dtype), dtype(RADIUS), **limits)
+    assert t.dtype == dtype and t == expected
+    # the same through nearest_sphere, with t_max per ray, among a sphere that is never hit
+    method = "robust" if fn is intersect_sphere else "naive"
+    tt, i = nearest_sphere(o[None], DIRECTION[None].astype(dtype), np.stack([CENTRE, -CENTRE]).astype(dtype),
+                           np.array([RADIUS, 1.0], dtype), method=method,
+                           **({} if t_min is None else {"t_min": t_min, "t_max": np.array([t_max])}))
+    assert tt[0] == expected and i[0] == (0 if np.isfinite(expected) else -1)
+
+
+@pytest.mark.parametrize("fn", BOTH + [nearest_sphere])
+def test_default_t_min_is_one_thousandth(fn):
+    """Roots at t = 0.005 (kept: > 1e-3) and t = 0.0005 (skipped: < 1e-3); rtol covers rounding."""
+    for near, expected in [(0.005, 0.005), (0.0005, 1.0005)]:
+        o = CENTRE + [1.5, 0, -2 - 4 * near]
+        if fn is nearest_sphere:
+            t, _ = fn(o[None], DIRECTION[None], CENTRE[None], np.array([RADIUS]))
+        else:
+            t = fn(o, DIRECTION, CENTRE, RADIUS)
+        np.testing.assert_allclose(t, expected, rtol=1e-9)
+
+
+@pytest.mark.parametrize("dtype", DTYPES)
+@pytest.mark.parametrize("fn", BOTH)
+@pytest.mark.parametrize("radius, length", [(0.5, 0.25), (3.0, 7.0), (40.0, 1.0)])
+def test_non_unit_radius_and_direction_closed_form(fn, dtype, radius, length):
+    """Ray at distance 0.6 r from the centre (chord 2 * 0.8 r), from 5 r away: t = (5 -+ 0.8) r / |d|."""
+    c = np.array([-7.0, 2.0, -1.0])
+    axis = np.array([2.0, -3.0, 6.0]) / 7                       # unit, exactly 7 long before scaling
+    side = np.array([3.0, 6.0, 2.0]) / 7                        # unit and orthogonal to axis
+    o = c - 5 * radius * axis + 0.6 * radius * side
+    t = fn(o.astype(dtype), (length * axis).astype(dtype), c.astype(dtype), dtype(radius))
+    np.testing.assert_allclose(t, 4.2 * radius / length, rtol=1e-5 if dtype == np.float32 else 1e-12)
+    t = fn(o.astype(dtype), (length * axis).astype(dtype), c.astype(dtype), dtype(radius),
+           t_min=4.3 * radius / length)
+    np.testing.assert_allclose(t, 5.8 * radius / length, rtol=1e-5 if dtype == np.float32 else 1e-12)
+
+
+@pytest.mark.parametrize("radius", [1e-25, 1e-3, 1e25])
+def test_sphere_normals_of_tiny_and_huge_spheres_in_float32(radius):
+    """|p - c|^2 under- or overflows float32 at these radii: the normal must still be unit."""
+    c = np.array([-2.0, 3.0, -5.0]) * radius
+    u = np.array([[0.6, 0.8, 0.0], [0.0, -0.6, 0.8], [-0.8, 0.0, -0.6]])
+    p = (c + radius * u).astype(np.float32)
+    n = sphere_normals(p, c.astype(np.float32), np.float32(radius))
+    np.testing.assert_allclose(n, u, atol=1e-5)
+
+
+def test_sphere_normals_several_spheres_and_radii():
+    c = np.array([[1.0, -2, 3], [-4, -5, -6]])
+    r = np.array([2.0, 0.5])
+    u = np.array([[0.0, 0.6, -0.8], [-0.48, 0.6, 0.64]])
+    np.testing.assert_allclose(sphere_normals(c + r[:, None] * u, c, r), u, atol=1e-15)
+
+
+def test_nearest_sphere_rejects_one_centre_not_in_a_list():
+    with pytest.raises(ValueError, match="centers"):
+        nearest_sphere([0, 0, 0], [0, 0, 1], [0, 0, 5], [1])
+    with pytest.raises(ValueError, match="centers"):
+        nearest_sphere([0, 0, 0], [0, 0, 1], [[[0, 0, 5]]], [1])
+    t, i = nearest_sphere([[0, 0, 0]], [[0, 0, 1]], [[0, 0, 5]], 1.0)   # one radius for all: fine
+    assert t[0] == 4 and i[0] == 0
+    with pytest.raises(ValueError, match="t_max"):
+        nearest_sphere([[0, 0, 0]], [[0, 0, 1]], [[0, 0, 5]], [1.0], t_max=np.nan)
