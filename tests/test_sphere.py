@@ -288,3 +288,5 @@ def test_nearest_sphere_rejects_one_centre_not_in_a_list():
     assert t[0] == 4 and i[0] == 0
     with pytest.raises(ValueError, match="t_max"):
         nearest_sphere([[0, 0, 0]], [[0, 0, 1]], [[0, 0, 5]], [1.0], t_max=np.nan)
+    with pytest.raises(ValueError, match="t_max"):   # one NaN among the rays' limits
+        nearest_sphere(np.zeros((2, 3)), [[0, 0, 1]] * 2, [[0, 0, 5]], [1.0], t_max=np.array([9, np.nan]))
