@@ -443,3 +443,155 @@ def test_exercise_source_is_self_contained(fn):
     mine, ref = pasted(*args), fn(*args)
     for a, b in zip(mine if isinstance(mine, tuple) else [mine], ref if isinstance(ref, tuple) else [ref]):
         np.testing.assert_array_equal(a, b)
+
+
+# --- exact by construction: any size, orientation and place ----------------------------------
+# Triangles with integer and half-integer vertices far from the origin, in both windings, hit
+# by axis-aligned rays of lengths 1/2, 2 and 4 along every axis and sign, at barycentric
+# points on a 1/8 grid (many exactly on an edge or a vertex) and at t on a 1/8 grid. The
+# projected double area (the determinant, up to the ray's length) is a power of two from 2
+# to 32, so in float64 every operation of both kernels is exact: the expected t, u, v are
+# the ones the case was built from.
+
+def exact_cases(n=120, seed=7):
+    rng = np.random.default_rng(seed)
+    cases = []
+    while len(cases) < n:
+        offset = rng.integers(-30, 31, 3).astype(float)
+        v0, v1, v2 = (offset + rng.integers(-8, 9, 3) / 2 for _ in range(3))
+        k, sign, length = rng.integers(3), rng.choice([-1.0, 1.0]), rng.choice([0.5, 2.0, 4.0])
+        area2 = np.cross(v1 - v0, v2 - v0)[k]
+        if abs(area2) not in (2, 4, 8, 16, 32):
+            continue
+        u, v = rng.integers(0, 9, 2) / 8
+        if u + v > 1:
+            u, v = 1 - u, 1 - v
+        t = rng.integers(1, 40) / 8
+        d = np.zeros(3)
+        d[k] = sign * length
+        point = (1 - u - v) * v0 + u * v1 + v * v2
+        cases.append((point - t * d, d, v0, v1, v2, t, u, v))
+    return [np.array(a) for a in zip(*cases)]
+
+
+@pytest.fixture(scope="module")
+def exact():
+    o, d, v0, v1, v2, t, u, v = exact_cases()
+    orientation = np.sign(np.sum(np.cross(v1 - v0, v2 - v0) * d, axis=1))
+    on_edge = (u == 0) | (v == 0) | (u + v == 1)
+    # the cases cover both orientations, all three axes, and edges seen from both sides
+    assert min(np.sum(orientation > 0), np.sum(orientation < 0)) > 30
+    assert all(np.sum(on_edge & (orientation == s)) > 10 for s in (-1, 1))
+    assert all(np.sum(d[:, k] != 0) > 20 for k in range(3))
+    return o, d, v0, v1, v2, t, u, v
+
+
+@pytest.mark.parametrize("kernel", KERNELS)
+def test_exact_cases_float64(kernel, exact):
+    o, d, v0, v1, v2, t, u, v = exact
+    tt, uu, vv = kernel(o, d, v0, v1, v2, t_min=0.0)
+    np.testing.assert_array_equal(tt, t)
+    np.testing.assert_array_equal(uu, u)
+    np.testing.assert_array_equal(vv, v)
+    tt, uu, vv = kernel(o, d, v0, v2, v1, t_min=0.0)          # other winding: u and v swap
+    np.testing.assert_array_equal(tt, t)
+    np.testing.assert_array_equal(uu, v)
+    np.testing.assert_array_equal(vv, u)
+
+
+@pytest.mark.parametrize("kernel", KERNELS)
+def test_exact_cases_float32(kernel, exact):
+    o, d, v0, v1, v2, t, u, v = exact
+    inside = (u > 0) & (v > 0) & (u + v < 1)   # on an edge float32 rounding may go either way
+    tt, uu, vv = kernel(*(a.astype(np.float32) for a in (o, d, v0, v1, v2)), t_min=0.0)
+    assert np.all(np.isfinite(tt[inside]))
+    np.testing.assert_allclose(tt[inside], t[inside], rtol=1e-5)
+    np.testing.assert_allclose(uu[inside], u[inside], atol=1e-5)
+    np.testing.assert_allclose(vv[inside], v[inside], atol=1e-5)
+
+
+@pytest.mark.parametrize("kernel", KERNELS)
+def test_exact_cases_on_and_near_every_end_of_the_window(kernel, exact):
+    o, d, v0, v1, v2, t, u, v = exact
+    inf = np.full_like(t, np.inf)
+    for t_min, t_max, expected in [
+            (t, np.inf, inf),                  # the hit exactly on t_min: not in the open window
+            (t * (1 - 2 ** -10), np.inf, t),
+            (t * (1 + 2 ** -10), np.inf, inf),
+            (0.0, t, inf),                     # exactly on t_max
+            (0.0, t * (1 + 2 ** -10), t),
+            (0.0, t * (1 - 2 ** -10), inf),
+            (t * (1 - 2 ** -10), t * (1 + 2 ** -10), t)]:
+        # per-ray limits (arrays), and one ray at a time with scalar limits
+        got, _, _ = kernel(o, d, v0, v1, v2, t_min=t_min, t_max=np.broadcast_to(t_max, t.shape))
+        np.testing.assert_array_equal(got, expected)
+        for i in range(0, len(t), 7):
+            got, _, _ = kernel(o[i], d[i], v0[i], v1[i], v2[i], t_min=float(np.broadcast_to(t_min, t.shape)[i]),
+                               t_max=float(np.broadcast_to(t_max, t.shape)[i]))
+            assert got == expected[i]
+
+
+@pytest.mark.parametrize("kernel", KERNELS)
+def test_exact_cases_in_float32_near_the_window(kernel, exact):
+    o, d, v0, v1, v2, t, u, v = (a.astype(np.float32) for a in exact)
+    inside = (u > 0) & (v > 0) & (u + v < 1)
+    for i in np.flatnonzero(inside)[:40]:
+        args = (o[i], d[i], v0[i], v1[i], v2[i])
+        assert np.isfinite(kernel(*args, t_min=t[i] * 0.99, t_max=t[i] * 1.01)[0])
+        assert np.isinf(kernel(*args, t_min=t[i] * 1.01)[0])
+        assert np.isinf(kernel(*args, t_min=0.0, t_max=t[i] * 0.99)[0])
+
+
+@pytest.mark.parametrize("permutation", [(0, 1, 2), (1, 2, 0), (2, 0, 1), (0, 2, 1), (2, 1, 0), (1, 0, 2)])
+def test_watertight_float32_redo_on_every_edge(permutation):
+    """The case of test_watertight_float32_redoes_zero_edge_functions_in_float64 with the
+    vertices in every order, so the edge function that is 0 in float32 is U, V or W."""
+    e = 2.0 ** -23
+    v1, v2 = [1, 1 + e, 1], [-(1 + e), -(1 + 2 * e), 1]
+    o, d = np.zeros(3, np.float32), np.array([0, 0, 1], np.float32)
+    for first, expected in [([-1, 1, 1], np.inf), ([1, -1, 1], 1.0)]:
+        verts = [np.array(p, np.float32) for p in (first, v1, v2)]
+        assert intersect_triangle(o, d, *(verts[j] for j in permutation))[0] == expected
+        # several rays at once: the redo touches only the rays that need it
+        t, _, _ = intersect_triangle(np.zeros((3, 3), np.float32), np.array([[0, 0, 1], [0, 0, 1], [0, 0, 2]], np.float32),
+                                     *(verts[j] for j in permutation))
+        np.testing.assert_array_equal(t, [expected, expected, expected / 2])
+
+
+def test_moller_trumbore_eps_is_on_the_determinant():
+    """A triangle whose determinant with a unit ray is 5e-7 hits (eps = 1e-7); 5e-8 does not."""
+    for det, hit in [(5e-7, True), (5e-8, False), (5e-6, True)]:
+        leg = np.sqrt(det)
+        v0, v1, v2 = np.array([0, 0, 3.0]), np.array([leg, 0, 3.0]), np.array([0, leg, 3.0])
+        t, u, v = intersect_triangle_mt(np.array([leg / 4, leg / 4, 0]), np.array([0, 0, 1.0]), v0, v1, v2)
+        assert np.isfinite(t) == hit, det
+        if hit:
+            np.testing.assert_allclose([t, u, v], [3, 0.25, 0.25], rtol=1e-6)
+
+
+def test_moller_trumbore_default_t_min_is_one_thousandth():
+    v0, v1, v2 = tri(np.float64)
+    d = np.array([0, 0, 1.0])
+    np.testing.assert_allclose(intersect_triangle_mt(np.array([0.25, 0.25, -5e-3]), d, v0, v1, v2)[0], 5e-3)
+    assert intersect_triangle_mt(np.array([0.25, 0.25, -5e-4]), d, v0, v1, v2)[0] == np.inf
+
+
+@pytest.mark.parametrize("dtype", DTYPES)
+def test_triangle_normals_away_from_the_origin(dtype):
+    v0 = np.array([[10, -20, 30], [-3, -3, -3], [5, 5, 5]], dtype)
+    e1 = np.array([[3, 0, 0], [0, 0, -2], [1, 2, 2]], dtype)
+    e2 = np.array([[0, 4, 0], [0, 5, 0], [2, 1, -2]], dtype)
+    expected = np.cross(e1.astype(float), e2.astype(float))
+    expected /= np.linalg.norm(expected, axis=1, keepdims=True)
+    n = triangle_normals(v0, v0 + e1, v0 + e2)
+    np.testing.assert_allclose(n, expected, atol=1e-6 if dtype == np.float32 else 1e-15)
+
+
+@pytest.mark.parametrize("dtype", DTYPES)
+def test_interpolate_normals_weights_each_corner(dtype):
+    """Unequal, non-unit corner normals and weights: (1 - u - v) n0 + u n1 + v n2, normalised."""
+    n0, n1, n2 = (np.array(n, dtype) for n in ([2, 0, 0], [0, 3, 0], [0, 0, 4]))
+    u, v = np.array([0.25, 0.5, 0.125], dtype), np.array([0.125, 0.25, 0.5], dtype)
+    m = (1 - u - v)[:, None].astype(float) * [2, 0, 0] + u[:, None] * [0, 3, 0] + v[:, None] * [0, 0, 4]
+    np.testing.assert_allclose(interpolate_normals(n0, n1, n2, u, v), m / np.linalg.norm(m, axis=1, keepdims=True),
+                               atol=1e-6 if dtype == np.float32 else 1e-15)
