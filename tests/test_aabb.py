@@ -149,3 +149,86 @@ def test_grazing_rays_never_missed():
     # asking for a quarter of that leaves room for other rounding. The robust test hits
     # all of them (asserted above).
     assert (exact & ~naive).sum() >= 3
+
+
+# --- windows closed at both ends, and "not too wide" ----------------------------------------
+
+@pytest.mark.parametrize("dtype", [np.float32, np.float64])
+def test_interval_of_one_point_is_a_hit(dtype):
+    """t_enter == t_exit exactly: a box entered exactly at t_max, a ray starting on an edge and
+    leaving (interval [0, 0]), and a ray that only touches an edge. Boxes are closed."""
+    lo, hi = np.array([1.0, -2.0, -4.0], dtype), np.array([3.0, 2.0, 4.0], dtype)
+    o = np.array([[-1.0, 0.0, 0.0], [3.0, -2.0, 0.5], [2.0, -3.0, 0.5]], dtype)
+    d = np.array([[2.0, 0.0, 0.0], [1.0, -1.0, 0.0], [1.0, 1.0, 0.0]], dtype)
+    t_max = np.array([1.0, np.inf, np.inf], dtype)
+    hit, t_enter, _ = intersect_aabb(o, safe_inverse(d), lo, hi, 0.0, t_max)
+    assert hit.all() and t_enter.tolist() == [1.0, 0.0, 1.0]
+    hit, t_enter, t_exit = intersect_aabb_naive(o, d, lo, hi, 0.0, t_max)
+    assert hit[[0, 2]].all() and t_enter[[0, 2]].tolist() == t_exit[[0, 2]].tolist() == [1.0, 1.0]
+    # the same rays starting after the point, or stopping before it, miss
+    assert not intersect_aabb(o[:1], safe_inverse(d[:1]), lo, hi, 0.0, 0.999)[0][0]
+    assert not intersect_aabb(o[2:], safe_inverse(d[2:]), lo, hi, 1.001)[0][0]
+    assert not intersect_aabb_naive(o[:1], d[:1], lo, hi, 0.0, 0.999)[0][0]
+
+
+def _near_edge_rays(dtype, n, seed):
+    """Rays through points just outside an edge of a box (offsets of a few ulps to a few
+    thousand), with the exact relative gap (t_enter - t_exit) / t_exit of each."""
+    rng = np.random.default_rng(seed)
+    lo, hi = np.array([-1.5, 0.25, 2.0]), np.array([0.75, 1.5, 3.5])
+    edge = rng.integers(0, 3, n)
+    point = rng.uniform(lo, hi, (n, 3))
+    side = rng.integers(0, 2, (n, 3))
+    ulps = np.finfo(dtype).eps * 10 ** rng.uniform(0, 3, (n, 3)) * 4
+    for i in range(n):
+        for a in range(3):
+            if a != edge[i]:
+                point[i, a] = hi[a] * (1 + ulps[i, a]) + ulps[i, a] if side[i, a] else lo[a] - ulps[i, a] * (1 + abs(lo[a]))
+    d = rng.normal(size=(n, 3))
+    o = (point - rng.uniform(1, 20, (n, 1)) * d).astype(dtype)
+    d = d.astype(dtype)
+    gap = np.full(n, -np.inf)
+    for i in range(n):
+        hit, e, x = exact_slab(o[i], d[i], lo.astype(dtype), hi.astype(dtype))
+        if not hit and x is not None and x > 0:
+            gap[i] = float((e - x) / x)
+    return o, d, lo.astype(dtype), hi.astype(dtype), gap
+
+
+@pytest.mark.parametrize("dtype", [np.float32, np.float64])
+def test_near_misses_stay_misses(dtype):
+    """The exit is widened by 1 + 2 gamma(3), about 4 eps: a ray whose exact interval is empty
+    by more than 12 eps (relative) is a miss, and one that touches the box is a hit. A wider
+    widening (x4) calls near misses hits; a narrower one misses touching rays."""
+    eps = np.finfo(dtype).eps
+    o, d, lo, hi, gap = _near_edge_rays(dtype, 3000, seed=4)
+    near = (gap > 12 * eps) & (gap < 40 * eps)
+    far = gap >= 40 * eps
+    assert near.sum() > 100 and far.sum() > 100
+    hit, _, _ = intersect_aabb(o, safe_inverse(d), lo, hi)
+    assert not hit[near | far].any()
+
+
+@pytest.mark.parametrize("dtype", [np.float32, np.float64])
+def test_touching_rays_never_missed_many(dtype):
+    """Rays through random points of the edges of a box (so the exact interval is a point or
+    more): every one is a hit, in float32 and float64 (the textbook test misses some)."""
+    rng = np.random.default_rng(8)
+    lo, hi = np.array([-0.7, 0.1, 1.9]), np.array([0.3, 1.7, 2.6])
+    n = 4000
+    edge = rng.integers(0, 3, n)
+    point = rng.uniform(lo, hi, (n, 3))
+    pick = rng.integers(0, 2, (n, 3)).astype(bool)
+    for a in range(3):
+        on = edge != a
+        point[on, a] = np.where(pick[on, a], hi[a], lo[a])
+    d = rng.normal(size=(n, 3))
+    o = (point - rng.uniform(0.5, 30, (n, 1)) * d).astype(dtype)
+    d = d.astype(dtype)
+    lo, hi = lo.astype(dtype), hi.astype(dtype)
+    hit, _, _ = intersect_aabb(o, safe_inverse(d), lo, hi)
+    exact = np.array([exact_slab(o[i], d[i], lo, hi)[0] for i in range(n)])
+    assert exact.sum() > n // 4
+    assert np.all(hit[exact])
+    naive, _, _ = intersect_aabb_naive(o, d, lo, hi)
+    assert (exact & ~naive).sum() > 0
