@@ -354,11 +354,24 @@ class _Finder:
         exec(compile(self.code, str(self.path), "exec"), module.__dict__)
 
 
+class _KillersFirst:
+    """pytest plugin: run first the tests that killed the most mutants so far (with ``-x`` a
+    mutant then usually dies in its first test or two); otherwise keep the file's order."""
+
+    def __init__(self, kills: dict[str, int]) -> None:
+        self.kills = kills
+
+    def pytest_collection_modifyitems(self, session, config, items):
+        order = {id(item): i for i, item in enumerate(items)}
+        items.sort(key=lambda item: (-self.kills.get(item.nodeid, 0), order[id(item)]))
+
+
 def run_tests(tests: Path, cwd: Path, timeout: float, module_name: str | None = None,
               module_path: Path | None = None, code: str | None = None,
-              extra_path: Path | None = None) -> tuple[str, str, float]:
+              extra_path: Path | None = None, kills: dict[str, int] | None = None) -> tuple[str, str, float]:
     """Run pytest on ``tests`` in a forked child, with ``module_name`` replaced by ``code``.
-    Returns ``(status, detail, seconds)``: status ``passed``, ``failed`` or ``timeout``."""
+    Returns ``(status, detail, seconds)``: status ``passed``, ``failed`` or ``timeout``;
+    ``detail`` names the first failing test. ``kills`` (test id: mutants killed) orders the tests."""
     log = tempfile.NamedTemporaryFile(prefix="mutant-", suffix=".log", delete=False)
     start = time.monotonic()
     pid = os.fork()
@@ -378,7 +391,7 @@ def run_tests(tests: Path, cwd: Path, timeout: float, module_name: str | None = 
             if code is not None:
                 sys.meta_path.insert(0, _Finder(module_name, module_path, code))
             import pytest
-            status = int(pytest.main([str(tests), *PYTEST_ARGS]))
+            status = int(pytest.main([str(tests), *PYTEST_ARGS], plugins=[_KillersFirst(kills or {})]))
             sys.stdout.flush()
             sys.stderr.flush()
         finally:
@@ -430,6 +443,7 @@ def run_module(module: str, quick: bool = False, rerun: bool = False, only: str 
         step = len(chosen) / QUICK_MAX
         chosen = [chosen[int(i * step)] for i in range(QUICK_MAX)]
     chosen_keys = {m.key for m in chosen}
+    kills: dict[str, int] = {}
     out(f"{module}: {len(mutants)} mutants, {len(known)} equivalent, running {len(chosen)} "
         f"(baseline {baseline:.1f} s, timeout {timeout:.0f} s)")
     for m in mutants:
@@ -442,9 +456,11 @@ def run_module(module: str, quick: bool = False, rerun: bool = False, only: str 
             continue
         else:
             status, detail, seconds = run_tests(tests, ROOT, timeout, f"solutions.{module}", path,
-                                                mutated_source(path, m.index))
+                                                mutated_source(path, m.index), kills=kills)
             m.status = {"passed": "survived", "failed": "killed", "timeout": "timeout"}[status]
             m.detail, m.seconds = detail, seconds
+            if m.status == "killed":
+                kills[detail] = kills.get(detail, 0) + 1
             if m.status != "killed":
                 out(f"  {m.status}: L{m.line} {m.key}")
     if not (quick or only):
