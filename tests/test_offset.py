@@ -163,3 +163,19 @@ def test_robust_offset_inward_rays_cross_the_sphere(dtype, S):
 def test_bad_input_names_the_argument(call, name):
     with pytest.raises(ValueError, match=rf"^{name}:"):
         call()
+
+
+@pytest.mark.parametrize("dtype", DTYPES)
+def test_offset_robust_negative_coordinates(dtype):
+    """The size is the largest |coordinate|: for points at negative coordinates too, and along
+    non-axis normals, the offset is 16 eps max|p| to the side the direction leaves on."""
+    p = np.array([[-1000, -3, 2], [-5, -2000, -1], [4, 3, -500], [-1e-3, 0, 0]], dtype)
+    n = np.array([[0, 0, 1], [0.6, 0.8, 0], [0, -0.8, 0.6], [1, 0, 0]], dtype)
+    d = np.array([[0, 0.6, 0.8], [-0.8, -0.6, 0], [0, -1, 0], [0, 1, 0]], dtype)  # out, in, out, tangent
+    size = np.array([1000, 2000, 500, 1e-3])
+    side = np.array([1, -1, 1, 1])
+    eps = np.finfo(dtype).eps
+    expected = p.astype(np.float64) + (side * 16 * eps * size)[:, None] * n.astype(np.float64)
+    np.testing.assert_allclose(offset_robust(p, n, d), expected, rtol=0, atol=4 * eps * 2000)
+    moved = np.linalg.norm(offset_robust(p, n, d).astype(np.float64) - p, axis=1)
+    np.testing.assert_allclose(moved, 16 * eps * size, rtol=0.3)
