@@ -350,7 +350,11 @@ class _Finder:
         return None
 
     def exec_module(self, module):
+        import linecache
         module.__file__ = str(self.path)
+        # inspect.getsource (the notebooks paste exercise sources) must see the mutant's text
+        lines = self.code.splitlines(keepends=True)
+        linecache.cache[str(self.path)] = (len(self.code), None, lines, str(self.path))
         exec(compile(self.code, str(self.path), "exec"), module.__dict__)
 
 
