@@ -252,3 +252,21 @@ def test_float32_stays_float32():
 def test_bad_input_names_the_argument(call, name):
     with pytest.raises(ValueError, match=rf"^{name}:"):
         call()
+
+
+@pytest.mark.parametrize("dtype, tol", [(np.float64, 1e-12), (np.float32, 2e-6)])
+@pytest.mark.parametrize("n_scale, d_scale", [(0.25, 1.0), (3.0, 1.0), (1.0, 0.2), (7.0, 5.0)])
+def test_refract_normalises_d_and_n(dtype, tol, n_scale, d_scale):
+    """Closed form in the plane of incidence: for d at angle theta to n, the transmitted
+    direction is (eta sin theta, -sqrt(1 - eta^2 sin^2 theta)) for any lengths of d and n."""
+    theta = np.array([0.0, 0.3, 0.7, 1.2])
+    eta = np.array([1 / 1.5, 1 / 1.5, 1.2, 1.05])[:, None]
+    d = incoming(theta)
+    t, tir = refract((d_scale * d).astype(dtype), (n_scale * UP).astype(dtype), eta[:, 0])
+    sin_t = eta[:, 0] * np.sin(theta)
+    expected = np.stack([sin_t, -np.sqrt(1 - sin_t ** 2), np.zeros_like(theta)], -1)
+    assert not tir.any() and t.dtype == dtype
+    np.testing.assert_allclose(t, expected, atol=tol)
+    # under total internal reflection the mirror direction of the unit d
+    t, tir = refract((d_scale * incoming(1.2)).astype(dtype), (n_scale * UP).astype(dtype), 1.5)
+    assert tir and np.allclose(t, incoming(1.2) * [1, -1, 1], atol=tol)
