@@ -173,3 +173,69 @@ def test_jittered_sampling_breaks_the_moire_of_a_grid():
     assert jit_blur < 0.7 * grid_blur, errors     # ...and jitter removes most of it
     # per pixel jitter is noisier, not better: the gain is in the structure of the error
     assert jit_rms > 0.5 * grid_rms and grid_blur / grid_rms > 1.4 * jit_blur / jit_rms, errors
+
+
+# --- defaults and independence of the sample coordinates -------------------------------------
+
+@pytest.mark.parametrize("pattern, spp", [("jittered", 16), ("random", 16), ("jittered", 1), ("random", 3)])
+def test_sample_x_and_y_are_independent(pattern, spp):
+    """Within its cell (jittered) or pixel (random) a sample's x and y offsets are independent
+    uniforms: about a quarter of them differ by more than 1/2 (none would, were x and y the
+    same draw), and their correlation is near 0."""
+    n = int(round(np.sqrt(spp))) if pattern == "jittered" else 1
+    w, h = 9, 7
+    xy = pixel_samples(w, h, spp=spp, pattern=pattern, seed=4).reshape(h, w, spp, 2)
+    frac = (xy - np.stack(np.meshgrid(np.arange(w), np.arange(h)), -1)[:, :, None, :]) * n % 1
+    jx, jy = frac[..., 0].ravel(), frac[..., 1].ravel()
+    assert 0.15 < np.mean(np.abs(jx - jy) > 0.5) < 0.35
+    assert abs(np.corrcoef(jx, jy)[0, 1]) < 0.15
+    assert 0.4 < jx.mean() < 0.6 and 0.4 < jy.mean() < 0.6
+    assert jx.min() < 0.1 and jx.max() > 0.9 and jy.min() < 0.1 and jy.max() > 0.9
+
+
+def test_defaults():
+    """look_at: up +y, a 60 degree field of view, aspect from the image; pixel_samples: one
+    sample per pixel at its centre, seed 0; primary_rays: float64."""
+    cam = look_at((1, 2, 3), (1, 2, -4))
+    np.testing.assert_allclose(cam.forward, [0, 0, -1], atol=1e-15)
+    np.testing.assert_allclose(cam.right, [1, 0, 0], atol=1e-15)
+    np.testing.assert_allclose(cam.up, [0, 1, 0], atol=1e-15)
+    assert cam.tan_half_fov == pytest.approx(1 / math.sqrt(3), rel=1e-15) and cam.aspect is None
+    np.testing.assert_array_equal(pixel_samples(3, 2), [[0.5, 0.5], [1.5, 0.5], [2.5, 0.5],
+                                                        [0.5, 1.5], [1.5, 1.5], [2.5, 1.5]])
+    np.testing.assert_array_equal(pixel_samples(3, 2, spp=4, pattern="jittered"),
+                                  pixel_samples(3, 2, spp=4, pattern="jittered", seed=0))
+    o, d = primary_rays(cam, 4, 2)
+    assert o.dtype == d.dtype == np.float64
+    np.testing.assert_array_equal(d, primary_rays(cam, 4, 2, spp=1, pattern="grid", seed=0)[1])
+    # aspect None: from the image, 4 / 2; the right-most pixel centre is at s_x = 0.75 * tan * 2
+    sx = 0.75 * (1 / math.sqrt(3)) * 2
+    sy = 0.5 * (1 / math.sqrt(3))
+    np.testing.assert_allclose(d[3], np.array([sx, sy, -1]) / math.sqrt(sx * sx + sy * sy + 1), atol=1e-15)
+
+
+def test_look_at_closed_form_frame_and_field_of_view():
+    """Looking along -x with up +z, a 90 degree field of view and a given aspect."""
+    cam = look_at((5, -1, 2), (-5, -1, 2), up=(0, 0, 3), vfov_deg=90, aspect=2.0)
+    np.testing.assert_allclose(cam.forward, [-1, 0, 0], atol=1e-15)
+    np.testing.assert_allclose(cam.right, [0, 1, 0], atol=1e-15)   # forward x up
+    np.testing.assert_allclose(cam.up, [0, 0, 1], atol=1e-15)
+    assert cam.tan_half_fov == pytest.approx(1.0, rel=1e-15) and cam.aspect == 2.0
+    o, d = primary_rays(cam, 2, 2)
+    np.testing.assert_array_equal(o, np.broadcast_to([5.0, -1, 2], (4, 3)))
+    # pixel (0, 0): s = (-0.5 * 1 * 2, 0.5 * 1) = (-1, 0.5)
+    np.testing.assert_allclose(d[0], np.array([-1, -1, 0.5]) / 1.5, atol=1e-15)
+    np.testing.assert_allclose(d[3], np.array([-1, 1, -0.5]) / 1.5, atol=1e-15)
+
+
+def test_from_basis_keeps_right_and_up_and_normalises_forward():
+    cam = from_basis((0, 0, 0), (0, 0, -4), (2, 0, 0), (0, 0.5, 0), 0.5, aspect=1.5)
+    np.testing.assert_array_equal(cam.forward, [0, 0, -1])
+    np.testing.assert_array_equal(cam.right, [2, 0, 0])
+    np.testing.assert_array_equal(cam.up, [0, 0.5, 0])
+    assert cam.tan_half_fov == 0.5 and cam.aspect == 1.5
+    _, d = primary_rays(cam, 3, 1)
+    # s_x = (2 x / 3 - 1) * 0.5 * 1.5 at x = 0.5, 1.5, 2.5; s_y = 0
+    sx = (2 * np.array([0.5, 1.5, 2.5]) / 3 - 1) * 0.75
+    expected = np.stack([2 * sx, np.zeros(3), -np.ones(3)], -1)
+    np.testing.assert_allclose(d, expected / np.linalg.norm(expected, axis=1, keepdims=True), atol=1e-15)
