@@ -270,3 +270,13 @@ def test_refract_normalises_d_and_n(dtype, tol, n_scale, d_scale):
     # under total internal reflection the mirror direction of the unit d
     t, tir = refract((d_scale * incoming(1.2)).astype(dtype), (n_scale * UP).astype(dtype), 1.5)
     assert tir and np.allclose(t, incoming(1.2) * [1, -1, 1], atol=tol)
+
+
+@pytest.mark.parametrize("fn", [fresnel_dielectric, schlick, schlick_naive])
+@pytest.mark.parametrize("n1, n2", [(1.0, 1.5), (1.5, 1.0)])
+def test_cosines_past_0_and_1_are_clipped(fn, n1, n2):
+    """Dot products round past 1 (and a grazing one below 0): cos_i is clipped to [0, 1], so
+    1.5 gives the normal-incidence reflectance ((n1 - n2) / (n1 + n2))^2 and -0.3 grazing, 1."""
+    r0 = ((n1 - n2) / (n1 + n2)) ** 2
+    np.testing.assert_allclose(fn(np.array([1.5, 1 + 1e-7, 1.0, -0.3, -0.0]), n1, n2), [r0, r0, r0, 1, 1],
+                               rtol=1e-12)
