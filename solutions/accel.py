@@ -130,8 +130,10 @@ class MeshIntersector:
                 j = np.argmin(tt, axis=1)
                 k = np.arange(len(j))
                 t[rays] = tt[k, j]
-                face[rays] = np.where(np.isfinite(tt[k, j]), j, -1)
-                u[rays], v[rays] = uu[k, j], vv[k, j]
+                hit = np.isfinite(tt[k, j])
+                face[rays] = np.where(hit, j, -1)
+                # a hit beyond t_max is a miss: u = v = 0, as from the BVH
+                u[rays], v[rays] = np.where(hit, uu[k, j], 0), np.where(hit, vv[k, j], 0)
         stats = TraversalStats(np.zeros(n_rays, dtype=np.int64), np.full(n_rays, n_faces, dtype=np.int64))
         return t, face, u, v, stats
 

@@ -113,3 +113,59 @@ def test_ray_counts_must_match_or_share_one_origin(accel_kind):
 def test_bad_ray_limits_are_named(limits, words):
     with pytest.raises(ValueError, match=words):
         _one_triangle().closest([[0.2, 0.2, 1]] * 3, [[0, 0, -1]] * 3, **limits)
+
+
+def reference_uv(mesh, o, d, fn=intersect_triangle, t_min=0.0, t_max=np.inf):
+    """(t, face, u, v) of the nearest hit over all faces, from the kernel alone."""
+    v = mesh.vertices[mesh.faces]
+    t, uu, vv = fn(o[:, None], d[:, None], v[None, :, 0], v[None, :, 1], v[None, :, 2], t_min=t_min)
+    t = np.where(t < np.broadcast_to(np.asarray(t_max), (len(o),))[:, None], t, np.inf)
+    j = np.argmin(t, axis=1)
+    rows = np.arange(len(o))
+    best = t[rows, j]
+    hit = np.isfinite(best)
+    return best, np.where(hit, j, -1), np.where(hit, uu[rows, j], 0), np.where(hit, vv[rows, j], 0)
+
+
+@pytest.mark.parametrize("method,fn", [("watertight", intersect_triangle), ("mt", intersect_triangle_mt)])
+@pytest.mark.parametrize("kind", ["brute", "bvh"])
+def test_faces_u_v_and_counters_match_reference(kind, method, fn, monkeypatch):
+    """Face, u and v of every hit, in several chunks of rays (brute force) and one or two
+    threads (BVH); the brute force tests every face for every ray and opens no box."""
+    monkeypatch.setattr(accel, "_PAIRS_PER_CHUNK", 80 * 37)        # 37 rays a chunk: several chunks
+    monkeypatch.setattr(accel, "THREADED_MIN_RAYS", 100)
+    mesh = make_mesh("icosphere", subdivisions=1)                  # 80 faces
+    o, d = rays(301, seed=5)
+    d *= np.random.default_rng(6).uniform(0.2, 4, (len(d), 1))
+    t_max = np.random.default_rng(7).uniform(0.5, 3, len(o))
+    for threads in (1, 2):
+        mi = MeshIntersector(mesh, accel=kind, method=method, threads=threads)
+        for limits in ({"t_min": 1e-3}, {"t_min": 0.05, "t_max": t_max}):
+            t_ref, f_ref, u_ref, v_ref = reference_uv(mesh, o, d, fn, **limits)
+            t, face, u, v = mi.closest(o, d, **limits)
+            np.testing.assert_array_equal(t, t_ref)
+            np.testing.assert_array_equal(face, f_ref)
+            np.testing.assert_array_equal(u, u_ref)
+            np.testing.assert_array_equal(v, v_ref)
+            assert 0.2 < np.mean(face >= 0) < 0.95
+            stats = mi.last_stats
+            if kind == "brute":
+                assert np.all(stats.prims_tested == 80) and np.all(stats.nodes_visited == 0)
+            else:
+                assert np.all(stats.nodes_visited % 2 == 1) and np.all(stats.prims_tested <= 80)
+                assert stats.prims_tested.sum() < 0.3 * 80 * len(o)
+            np.testing.assert_array_equal(mi.occluded(o, d, **limits), np.isfinite(t_ref))
+            assert len(mi.last_stats.prims_tested) == len(o)
+
+
+def test_bvh_options_reach_the_build():
+    mesh = make_mesh("icosphere", subdivisions=2)
+    mi = MeshIntersector(mesh, accel="bvh", bvh_method="median", leaf_size=2)
+    assert mi.bvh.method == "median" and mi.bvh.leaf_size == 2 and mi.bvh.count.max() <= 2
+    default = MeshIntersector(mesh, accel="bvh")
+    assert default.bvh.method == "sah" and default.bvh.leaf_size == 4 and default.method == "watertight"
+    assert MeshIntersector(mesh).accel == "bvh"        # 320 faces: above the crossover
+    boxes = accel.triangle_boxes(mesh)
+    v = mesh.vertices[mesh.faces]
+    np.testing.assert_array_equal(boxes[0], v.min(axis=1))
+    np.testing.assert_array_equal(boxes[1], v.max(axis=1))
