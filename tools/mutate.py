@@ -384,6 +384,9 @@ def run_tests(tests: Path, cwd: Path, timeout: float, module_name: str | None = 
         try:
             os.dup2(log.fileno(), 1)
             os.dup2(log.fileno(), 2)
+            # (a parent that is itself a pytest run has replaced sys.stdout: write to the log)
+            sys.stdout = sys.__stdout__ = open(1, "w", closefd=False)
+            sys.stderr = sys.__stderr__ = open(2, "w", closefd=False)
             os.chdir(cwd)
             for p in (cwd, extra_path):
                 if p is not None and str(p) not in sys.path:
@@ -392,6 +395,12 @@ def run_tests(tests: Path, cwd: Path, timeout: float, module_name: str | None = 
             # of the repository then measures its own tests).
             sys.meta_path[:] = [f for f in sys.meta_path
                                 if not getattr(f, "__module__", "").startswith("__editable__")]
+            # Modules of the tree already imported (when the parent is itself a test run)
+            # would hold the unmutated functions: import them afresh.
+            for name, module in list(sys.modules.items()):
+                where = getattr(module, "__file__", None) or ""
+                if where.startswith(str(cwd)) and name != __name__ and not name.startswith("tools"):
+                    del sys.modules[name]
             if code is not None:
                 sys.meta_path.insert(0, _Finder(module_name, module_path, code))
             import pytest
