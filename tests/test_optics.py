@@ -280,3 +280,9 @@ def test_cosines_past_0_and_1_are_clipped(fn, n1, n2):
     r0 = ((n1 - n2) / (n1 + n2)) ** 2
     np.testing.assert_allclose(fn(np.array([1.5, 1 + 1e-7, 1.0, -0.3, -0.0]), n1, n2), [r0, r0, r0, 1, 1],
                                rtol=1e-12)
+
+
+def test_fresnel_never_nan_at_grazing_incidence_between_equal_media():
+    """n1 = n2 and cos_i = 0 (or clipped to 0): k = 0, the formula is 0/0; TIR's 1 is returned."""
+    np.testing.assert_array_equal(fresnel_dielectric(np.array([0.0, -0.2]), 1.5, 1.5), [1, 1])
+    np.testing.assert_array_equal(schlick(np.array([0.0, -0.2]), 1.5, 1.5), [1, 1])
