@@ -154,6 +154,7 @@ def test_degenerate_inputs(case, method):
 def test_zero_primitives():
     bvh = build_bvh(np.zeros((0, 3)), np.zeros((0, 3)))
     assert len(bvh.order) == 0
+    assert np.all(bvh.bounds_min[0] > bvh.bounds_max[0])   # the union of no boxes is empty
     o, d = rays(10)
     t, prim, u, v, stats = closest_hit(bvh, o, d, lambda r, p: (np.full(len(r), np.inf),) * 3)
     assert np.all(np.isinf(t)) and np.all(prim == -1) and np.all(stats.prims_tested == 0)

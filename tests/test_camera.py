@@ -239,3 +239,45 @@ def test_from_basis_keeps_right_and_up_and_normalises_forward():
     sx = (2 * np.array([0.5, 1.5, 2.5]) / 3 - 1) * 0.75
     expected = np.stack([2 * sx, np.zeros(3), -np.ones(3)], -1)
     np.testing.assert_allclose(d, expected / np.linalg.norm(expected, axis=1, keepdims=True), atol=1e-15)
+
+
+def test_limits_of_the_arguments():
+    """Each check at its boundary: up parallel to the view to within 1e-12 (the cross product's
+    length, here exactly |a|), a field of view of 0, a 1x1 image, a 0-pixel side, non-integers."""
+    for a, ok in [(5e-12, True), (1e-12, True), (5e-13, False), (0.0, False)]:
+        if ok:
+            cam = look_at((0, 0, 0), (0, 0, -1), up=(a, 0, -1))
+            np.testing.assert_allclose(cam.right, [0, -1, 0], atol=1e-15)
+        else:
+            with pytest.raises(ValueError, match="up"):
+                look_at((0, 0, 0), (0, 0, -1), up=(a, 0, -1))
+    for vfov in (0.0, 180.0, -1.0):
+        with pytest.raises(ValueError, match="vfov_deg"):
+            look_at((0, 0, 0), (0, 0, -1), vfov_deg=vfov)
+    assert look_at((0, 0, 0), (0, 0, -1), vfov_deg=1e-3).tan_half_fov > 0
+    for tan in (0.0, np.inf, np.nan):
+        with pytest.raises(ValueError, match="tan_half_fov"):
+            from_basis((0, 0, 0), (0, 0, -1), (1, 0, 0), (0, 1, 0), tan)
+    np.testing.assert_array_equal(pixel_samples(1, 1), [[0.5, 0.5]])
+    for w, h in [(0, 1), (1, 0), (1, -2), (2.0, 1), (1, 2.0), (2, 1.5)]:
+        with pytest.raises(ValueError, match="width, height"):
+            pixel_samples(w, h)
+    for spp in (0, -1, 1.0):
+        with pytest.raises(ValueError, match="spp"):
+            pixel_samples(2, 2, spp=spp)
+
+
+def test_random_with_one_sample_is_jittered_with_one_cell():
+    """One stratum is the whole pixel: the same seeded draws give the same samples."""
+    np.testing.assert_array_equal(pixel_samples(5, 3, pattern="random", seed=9),
+                                  pixel_samples(5, 3, pattern="jittered", seed=9))
+
+
+def test_a_zero_direction_stays_zero_not_nan():
+    """from_basis lets up cancel forward: at the centre of the top row of a 1x2 image with
+    up = (0, 0, 2) and tan = 1, s_y up + forward = 0. That ray's direction is 0, not NaN."""
+    cam = from_basis((0, 0, 0), (0, 0, -1), (1, 0, 0), (0, 0, 2), 1.0)
+    with np.errstate(all="raise"):
+        _, d = primary_rays(cam, 1, 2)
+    np.testing.assert_array_equal(d[0], [0, 0, 0])
+    np.testing.assert_allclose(d[1], [0, 0, -1], atol=1e-15)    # s_y = -0.5: 2 * -0.5 - 1 = -2

@@ -85,3 +85,15 @@ def test_phong_broadcasts_per_point_materials():
 def test_bad_input_names_the_argument(call, name):
     with pytest.raises(ValueError, match=rf"^{name}:"):
         call()
+
+
+def test_shininess_zero_is_allowed_and_negative_is_not():
+    """x ** 0 = 1: with shininess 0 the specular term is ks * light wherever R.V >= 0 (0 ** 0 = 1
+    too). One negative shininess among several is refused."""
+    normals = np.array([[0.0, 1, 0]] * 2)
+    view = np.array([[0.0, 1, 0], [1.0, 0, 0]])            # on R, and 90 degrees from it
+    to_light = np.array([[0.0, 1, 0]] * 2)
+    out = phong(normals, view, to_light, [1.0, 1, 1], [[0.5, 0.5, 0.5]] * 2, 0.0, 0.25, [0.0, 0.0])
+    np.testing.assert_array_equal(out, [[0.25] * 3, [0.25] * 3])
+    with pytest.raises(ValueError, match="shininess"):
+        phong(normals, view, to_light, [1.0, 1, 1], [[0.5, 0.5, 0.5]] * 2, 0.5, 0.25, [10.0, -1.0])
