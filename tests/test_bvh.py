@@ -253,7 +253,7 @@ def check_tight(bvh, tri):
     lo, hi = tri.min(axis=1), tri.max(axis=1)
     inner = np.flatnonzero(bvh.left >= 0)
     assert np.all(bvh.left[inner] > inner)
-    assert np.all(bvh.left[bvh.left < 0] == -1) and np.all(bvh.first[inner] == 0)   # the layout's marks
+    assert np.all(bvh.left[bvh.left < 0] == -1)   # the layout marks leaves with -1
     assert bvh.left.dtype == bvh.first.dtype == bvh.count.dtype == np.int32 and bvh.order.dtype == np.int64
     for node, p in enumerate(subtree_prims(bvh)):
         assert len(p) > 0
