@@ -373,6 +373,14 @@ def test_results_and_counters_in_batches(scene, method, batch_size):
     assert np.all(nodes_lo <= stats.nodes_visited) and np.all(stats.nodes_visited <= nodes_hi)
     assert np.all(prims_lo <= stats.prims_tested) and np.all(stats.prims_tested <= prims_hi)
     assert np.all(stats.nodes_visited % 2 == 1)
+    # any-hit in the same batches: the same rays are hit, each stopping at its first hit
+    counter_any = np.zeros(len(o), dtype=np.int64)
+    _, prim_any, _, _, stats_any = closest_hit(bvh, o, d, pair_intersector(tri, o, d, counter_any),
+                                               stop_at_first=True, batch_size=batch_size)
+    np.testing.assert_array_equal(prim_any >= 0, i_ref >= 0)
+    np.testing.assert_array_equal(stats_any.prims_tested, counter_any)
+    assert np.all(stats_any.prims_tested <= stats.prims_tested)
+    assert np.all(stats_any.nodes_visited <= stats.nodes_visited) and np.all(stats_any.nodes_visited % 2 == 1)
 
 
 def test_ordered_traversal_does_little_more_than_it_must(scene):
@@ -468,9 +476,19 @@ def test_hand_built_tree_exact_counts(batch_size):
     # t_min between the two triangles of leaf 1 (t = 5.5 and 6): the second one is hit, the
     # far leaf (entered at 9.5) skipped; t_min past leaf 1's box (t <= 6): only the far leaf
     o2, d2 = np.array([[-5, 0, 0.0]]), np.array([[1, 0, 0.0]])
-    for t_min, hit, t_hit, prims in [(5.75, 1, 6.0, 2), (6.5, 2, 9.5, 1)]:
+    # (the intersector ignores t_min: closest_hit itself must leave out a hit exactly at t_min)
+    for t_min, hit, t_hit, prims in [(5.5, 1, 6.0, 2), (5.75, 1, 6.0, 2), (6.5, 2, 9.5, 1)]:
         t, prim, _, _, stats = closest_hit(bvh, o2, d2, pair_intersector(tri, o2, d2), t_min=t_min)
         assert (prim[0], t[0], stats.nodes_visited[0], stats.prims_tested[0]) == (hit, t_hit, 3, prims)
+    # a hit exactly at t_max is left out too; any-hit sees triangle 0 (index 0 counts as a hit)
+    t, prim, _, _, _ = closest_hit(bvh, o2, d2, pair_intersector(tri, o2, d2), t_max=5.5)
+    assert prim[0] == -1 and t[0] == np.inf
+    t, prim, _, _, _ = closest_hit(bvh, o2, d2, pair_intersector(tri, o2, d2), t_max=np.array([6.0]))
+    assert prim[0] == 0 and t[0] == 5.5
+    occluded, stats = any_hit(bvh, o2, d2, pair_intersector(tri, o2, d2), t_max=5.75)
+    assert occluded[0] and stats.prims_tested[0] == 2 and stats.nodes_visited[0] == 3
+    occluded, _ = any_hit(bvh, o2, d2, pair_intersector(tri, o2, d2), t_max=5.5)
+    assert not occluded[0]
 
 
 def test_hand_built_tree_deeper_exact_counts():
