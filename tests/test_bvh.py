@@ -591,7 +591,9 @@ def test_build_work_is_bounded():
     rng = np.random.default_rng(30)
     cases = [np.zeros((300, 3, 3)), np.repeat(soup(2, seed=31), 200, axis=0),
              np.concatenate([soup(200, seed=32), [[[-50, -50, -50], [50, 50, 50], [50, -50, 0]]]]),
-             np.stack([np.array([[x, 0, 0], [x + 1e-3, 0, 0], [x, 1e-3, 0]]) for x in rng.uniform(0, 1, 500)])]
+             np.stack([np.array([[x, 0, 0], [x + 1e-3, 0, 0], [x, 1e-3, 0]]) for x in rng.uniform(0, 1, 500)]),
+             # points: the last centroid lies on the box's far face (the last bin, not one past it)
+             np.repeat(rng.uniform(-1, 1, (400, 1, 3)) * [5, 1, 0.5], 3, axis=1)]
     for tri in cases:
         with deadline(5):
             for method in ("sah", "median"):
