@@ -523,6 +523,7 @@ def test_tree_is_tight_and_sah_cost_is_the_trees(method, leaf_size):
     assert len(bvh.left) <= 2 * len(tri) - 1
     for costs in [(1.0, 1.0), (1.5, 0.25), (0.1, 2.0)]:
         np.testing.assert_allclose(sah_cost(bvh, *costs), sah_brute(bvh, tri, *costs), rtol=1e-12)
+    np.testing.assert_allclose(sah_cost(bvh), sah_brute(bvh, tri, 1.0, 1.0), rtol=1e-12)   # the defaults
 
 
 def test_sah_cost_of_a_flat_or_point_tree():
