@@ -399,7 +399,8 @@ def run_tests(tests: Path, cwd: Path, timeout: float, module_name: str | None = 
             # would hold the unmutated functions: import them afresh.
             for name, module in list(sys.modules.items()):
                 where = getattr(module, "__file__", None) or ""
-                if where.startswith(str(cwd)) and name != __name__ and not name.startswith("tools"):
+                if (where.startswith(str(cwd)) and "site-packages" not in where
+                        and name != __name__ and not name.startswith("tools")):
                     del sys.modules[name]
             if code is not None:
                 sys.meta_path.insert(0, _Finder(module_name, module_path, code))
@@ -443,9 +444,9 @@ def run_module(module: str, quick: bool = False, rerun: bool = False, only: str 
     previous = {}
     if rerun and (RESULTS_DIR / f"{module}.json").exists():
         previous = {m["key"]: m for m in json.loads((RESULTS_DIR / f"{module}.json").read_text())}
-    status, _, baseline = run_tests(tests, ROOT, timeout=600)
+    status, detail, baseline = run_tests(tests, ROOT, timeout=600)
     if status != "passed":
-        raise SystemExit(f"{tests.name} fails on the unmutated library: fix that first")
+        raise SystemExit(f"{tests.name} fails on the unmutated library ({detail}): fix that first")
     timeout = 10 + 4 * baseline
     chosen = [m for m in mutants if m.key not in known]
     if only:
@@ -501,12 +502,25 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--rerun", action="store_true", help="only the last run's survivors and time-outs")
     parser.add_argument("--only", help="only mutants whose key contains this text")
     parser.add_argument("--list", action="store_true", help="list the mutants, run nothing")
+    parser.add_argument("--table", metavar="DIR", type=Path,
+                        help="print the table of results saved in DIR (e.g. build/mutants), run nothing")
     args = parser.parse_args(argv)
     modules = args.modules or list(MODULES)
     for module in modules:
         if not source_path(module).exists() or not test_path(module).exists():
             parser.error(f"{module}: needs solutions/{module}.py and tests/test_{module}.py")
     equivalent = read_equivalent()
+    if args.table:
+        results = {}
+        for module in modules:
+            saved = args.table / f"{module}.json"
+            if saved.exists():
+                results[module] = [Mutant(**m) for m in json.loads(saved.read_text())]
+                for m in results[module]:   # today's list of equivalent mutants applies
+                    if m.key in equivalent:
+                        m.status, m.detail = "equivalent", equivalent[m.key]
+        print(table(results))
+        return 0
     if args.list:
         for module in modules:
             for m in enumerate_mutants(module):
