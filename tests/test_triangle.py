@@ -595,3 +595,38 @@ def test_interpolate_normals_weights_each_corner(dtype):
     m = (1 - u - v)[:, None].astype(float) * [2, 0, 0] + u[:, None] * [0, 3, 0] + v[:, None] * [0, 0, 4]
     np.testing.assert_allclose(interpolate_normals(n0, n1, n2, u, v), m / np.linalg.norm(m, axis=1, keepdims=True),
                                atol=1e-6 if dtype == np.float32 else 1e-15)
+
+
+def test_moller_trumbore_eps_boundary_exactly():
+    """|det| exactly eps (1e-7 = 1e-7 * 1) is not parallel: the test is |det| < eps."""
+    v0, v1, v2 = np.array([0, 0, 3.0]), np.array([1e-7, 0, 3.0]), np.array([0, 1.0, 3.0])
+    t, u, v = intersect_triangle_mt(np.array([2.5e-8, 0.25, 0]), np.array([0, 0, 1.0]), v0, v1, v2)
+    assert t == 3.0
+    np.testing.assert_allclose([u, v], [0.25, 0.25], rtol=1e-9)
+
+
+@pytest.mark.parametrize("kernel", KERNELS)
+@pytest.mark.parametrize("v1, v2", [([-1.0, 1, 0], [1.0, 1, 0]), ([1.0, 1, 0], [-1.0, 1, 0])])
+def test_triangles_whose_vertex_sums_are_parallel_to_an_edge(kernel, v1, v2):
+    """(v1 + v0) x (v2 - v0) = 0, or (v1 - v0) x (v2 + v0) = 0, though the triangle is not
+    degenerate: a zero-area test written with a wrong edge would lose these hits (t = 2,
+    u = v = 1/4)."""
+    v0 = np.array([1.0, 0, 0])
+    t, u, v = kernel(np.array([0.5, 0.5, -2]), np.array([0, 0, 1.0]), v0, np.array(v1), np.array(v2))
+    assert (t, u, v) == (2.0, 0.25, 0.25)
+
+
+def test_watertight_float32_redo_only_where_needed():
+    """A batch where one ray needs the float64 redo and one does not: both are decided right
+    (the float64 kernel on the same float32 inputs is exact here and is the reference)."""
+    e = 2.0 ** -23
+    v1, v2 = [1, 1 + e, 1], [-(1 + e), -(1 + 2 * e), 1]
+    for first in ([-1, 1, 1], [1, -1, 1]):
+        verts = [np.array(p, np.float32) for p in (first, v1, v2)]
+        o = np.array([[0, 0, 0], [0.25, -0.125, 0]], np.float32)
+        d = np.array([[0, 0, 1], [0, 0, 1]], np.float32)
+        t32, _, _ = intersect_triangle(o, d, *verts)
+        t64, _, _ = intersect_triangle(o.astype(np.float64), d.astype(np.float64), *(p.astype(np.float64) for p in verts))
+        np.testing.assert_array_equal(np.isfinite(t32), np.isfinite(t64))
+        np.testing.assert_allclose(t32[np.isfinite(t32)], t64[np.isfinite(t64)], rtol=1e-6)
+        assert np.isinf(t64[0]) == (first[0] == -1)   # the case as designed: outside, inside
