@@ -169,3 +169,36 @@ def test_bvh_options_reach_the_build():
     v = mesh.vertices[mesh.faces]
     np.testing.assert_array_equal(boxes[0], v.min(axis=1))
     np.testing.assert_array_equal(boxes[1], v.max(axis=1))
+
+
+@pytest.mark.parametrize("kind", ["brute", "bvh"])
+def test_no_rays(kind):
+    mi = MeshIntersector(make_mesh("icosphere", subdivisions=1), accel=kind)
+    t, face, u, v = mi.closest(np.zeros((0, 3)), np.zeros((0, 3)) + 1)
+    assert t.shape == face.shape == u.shape == v.shape == (0,)
+    assert mi.occluded(np.zeros((0, 3)), np.ones((0, 3))).shape == (0,)
+
+
+def test_threads_default_and_use(monkeypatch):
+    """threads defaults to os.cpu_count() (1 if unknown); with 2 threads a batch of at least
+    two slices of THREADED_MIN_RAYS rays is split over a pool of 2, a smaller one is not."""
+    mesh = make_mesh("icosphere", subdivisions=1)
+    monkeypatch.setattr(accel.os, "cpu_count", lambda: None)
+    assert MeshIntersector(mesh).threads == 1
+    monkeypatch.setattr(accel.os, "cpu_count", lambda: 3)
+    assert MeshIntersector(mesh).threads == 3
+    pools = []
+
+    class Pool(accel.ThreadPoolExecutor):
+        def __init__(self, n):
+            pools.append(n)
+            super().__init__(n)
+    monkeypatch.setattr(accel, "ThreadPoolExecutor", Pool)
+    monkeypatch.setattr(accel, "THREADED_MIN_RAYS", 100)
+    mi = MeshIntersector(mesh, accel="bvh", threads=2)
+    o, d = rays(250, seed=8)
+    t, *_ = mi.closest(o, d)
+    assert pools == [2]
+    np.testing.assert_array_equal(t, reference(mesh, o, d)[0])
+    mi.closest(o[:150], d[:150])        # one slice's worth: no pool
+    assert pools == [2]
