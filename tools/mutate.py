@@ -319,6 +319,12 @@ def mutated_source(path: Path, index: int) -> str:
     return ast.unparse(ast.fix_missing_locations(tree))
 
 
+def equivalent_reason(m: Mutant, equivalent: dict[str, str]) -> str | None:
+    """Why ``m`` is equivalent, if it is listed (alone, or its whole function as ``*``)."""
+    function = m.key.split(" :: ")[1].split(" #")[0]
+    return equivalent.get(m.key) or equivalent.get(f"{m.module} :: {function} :: *")
+
+
 def read_equivalent(path: Path = EQUIVALENT_FILE) -> dict[str, str]:
     """``key :: reason`` lines of the equivalent-mutants file (``#`` starts a comment line)."""
     found = {}
@@ -328,7 +334,7 @@ def read_equivalent(path: Path = EQUIVALENT_FILE) -> dict[str, str]:
         if not raw.strip() or raw.lstrip().startswith("#"):
             continue
         parts = raw.rsplit(" :: ", 1)
-        if len(parts) != 2 or parts[0].count(" :: ") != 2:
+        if len(parts) != 2 or parts[0].count(" :: ") != 2 or not (" => " in parts[0] or parts[0].endswith(" :: *")):
             raise ValueError(f"{path}: expected 'module :: function :: before => after :: reason': {raw!r}")
         found[parts[0].strip()] = parts[1].strip()
     return found
@@ -437,9 +443,10 @@ def run_module(module: str, quick: bool = False, rerun: bool = False, only: str 
     equivalent = read_equivalent() if equivalent is None else equivalent
     path, tests = source_path(module), test_path(module)
     mutants = enumerate_mutants(module, path)
-    known = {k: v for k, v in equivalent.items() if k.startswith(module + " :: ")}
-    keys = {m.key for m in mutants}
-    for stale in sorted(set(known) - keys):
+    known = {m.key: equivalent_reason(m, equivalent) for m in mutants if equivalent_reason(m, equivalent)}
+    listed = {k for k in equivalent if k.startswith(module + " :: ")}
+    functions = {f"{module} :: {m.key.split(' :: ')[1].split(' #')[0]} :: *" for m in mutants}
+    for stale in sorted(listed - set(known) - functions):
         out(f"warning: equivalent mutant not found (stale entry?): {stale}")
     previous = {}
     if rerun and (RESULTS_DIR / f"{module}.json").exists():
@@ -517,14 +524,14 @@ def main(argv: list[str] | None = None) -> int:
             if saved.exists():
                 results[module] = [Mutant(**m) for m in json.loads(saved.read_text())]
                 for m in results[module]:   # today's list of equivalent mutants applies
-                    if m.key in equivalent:
-                        m.status, m.detail = "equivalent", equivalent[m.key]
+                    if equivalent_reason(m, equivalent):
+                        m.status, m.detail = "equivalent", equivalent_reason(m, equivalent)
         print(table(results))
         return 0
     if args.list:
         for module in modules:
             for m in enumerate_mutants(module):
-                mark = "  (equivalent)" if m.key in equivalent else ""
+                mark = "  (equivalent)" if equivalent_reason(m, equivalent) else ""
                 print(f"L{m.line:<4} {m.kind:16} {m.key}{mark}")
         return 0
     os.environ.setdefault("OMP_NUM_THREADS", "1")
