@@ -615,3 +615,44 @@ def test_bad_leaf_size_and_bins():
     with pytest.raises(ValueError, match="directions"):
         bvh = build_bvh(np.zeros((2, 3)), np.ones((2, 3)))
         closest_hit(bvh, np.zeros((3, 3)), np.ones((2, 3)), lambda r, p: (np.full(len(r), np.inf),) * 3)
+
+
+def test_deep_unbalanced_tree_needs_a_deep_stack():
+    """A right spine of 12 interior nodes, each with a leaf on its left; the leaves stand
+    across the x axis at x = 12, 11, ..., 0, so a ray along +x enters each node's right child
+    first and pushes the left leaf: 12 entries on its stack. Any correct traversal opens every
+    interior node (1 + 2 * 12 box tests), hits the last leaf's triangle at x = 0 and skips
+    every pushed leaf (one primitive test)."""
+    k = 12
+    xs = np.arange(k, -1, -1.0)                                   # leaf j at x = k - j, last leaf at 0
+    tri = np.array([[[x, -1, -1], [x, 1, -1], [x, 0, 1]] for x in xs])
+    lo, hi = tri.min(axis=1), tri.max(axis=1)
+    n_nodes = 2 * k + 1
+    left = np.full(n_nodes, -1, np.int32)
+    first = np.zeros(n_nodes, np.int32)
+    count = np.zeros(n_nodes, np.int32)
+    prims = {}
+    for j in range(k):                                            # interior node 2j: children 2j+1, 2j+2
+        left[2 * j] = 2 * j + 1
+        prims[2 * j + 1] = [j]
+    prims[2 * k] = [k]
+    order = np.arange(k + 1)
+    for node, p in prims.items():
+        first[node], count[node] = p[0], 1
+    under = {}
+    for node in range(n_nodes - 1, -1, -1):
+        under[node] = prims[node] if left[node] < 0 else under[left[node]] + under[left[node] + 1]
+    bvh = BVH(bounds_min=np.array([lo[under[i]].min(0) for i in range(n_nodes)]),
+              bounds_max=np.array([hi[under[i]].max(0) for i in range(n_nodes)]),
+              left=left, first=first, count=count, order=order)
+    o, d = np.array([[-1.0, 0, 0], [-1.0, 0.25, 0.125]]), np.array([[1.0, 0, 0], [2.0, 0, 0]])
+    for batch_size in (1 << 18, 1):
+        t, prim, _, _, stats = closest_hit(bvh, o, d, pair_intersector(tri, o, d), batch_size=batch_size)
+        np.testing.assert_array_equal(prim, [k, k])
+        np.testing.assert_array_equal(t, [1.0, 0.5])
+        np.testing.assert_array_equal(stats.nodes_visited, [1 + 2 * k] * 2)
+        np.testing.assert_array_equal(stats.prims_tested, [1, 1])
+    # from the other side (+x towards -x) the first leaf is nearest: no stack at all
+    o2, d2 = np.array([[20.0, 0, 0]]), np.array([[-1.0, 0, 0]])
+    t, prim, _, _, stats = closest_hit(bvh, o2, d2, pair_intersector(tri, o2, d2))
+    assert prim[0] == 0 and t[0] == 8.0
