@@ -202,3 +202,41 @@ def test_threads_default_and_use(monkeypatch):
     np.testing.assert_array_equal(t, reference(mesh, o, d)[0])
     mi.closest(o[:150], d[:150])        # one slice's worth: no pool
     assert pools == [2]
+
+
+@pytest.mark.parametrize("kind", ["brute", "bvh"])
+def test_edges_of_the_ray_arguments(kind):
+    """A hit exactly at t_max is left out; one origin may serve 0, 1 or 10 directions; t_max per
+    ray may come as a column; a mesh without faces hits nothing (face -1, t inf)."""
+    mi = MeshIntersector(Mesh([[0.0, 0, 0], [1, 0, 0], [0, 1, 0]], [[0, 1, 2]]), accel=kind)
+    o, d = np.array([[0.2, 0.2, 1.0]]), np.array([[0.0, 0, -1]])
+    assert mi.closest(o, d, t_max=1.0)[1][0] == -1 and mi.closest(o, d, t_max=1.0 + 1e-12)[1][0] == 0
+    assert not mi.occluded(o, d, t_max=1.0)[0]
+    for n in (0, 1, 10):
+        t, face, _, _ = mi.closest(o, np.repeat(d, n, axis=0))
+        assert t.shape == (n,) and np.all(face == 0) and np.all(t == 1.0)
+    t, face, _, _ = mi.closest(np.repeat(o, 4, axis=0), np.repeat(d, 4, axis=0), t_max=np.array([[2.0], [0.5], [1.5], [1.0]]))
+    assert face.tolist() == [0, -1, 0, -1]
+    t, face, u, v = mi.closest(np.repeat(o, 3, axis=0), np.repeat(d, 3, axis=0), t_max=np.array([0.5]))
+    assert face.tolist() == [-1] * 3 and np.all(u == 0) and np.all(v == 0)
+
+
+def test_mesh_without_faces_and_one_thread(monkeypatch):
+    empty = Mesh(np.zeros((3, 3)), np.zeros((0, 3), dtype=int))
+    o, d = rays(5, seed=9)
+    for kind in ("brute", "bvh"):
+        t, face, u, v = MeshIntersector(empty, accel=kind).closest(o, d)
+        assert np.all(face == -1) and np.all(np.isinf(t)) and np.all(u == 0) and np.all(v == 0)
+    pools = []
+
+    class Pool(accel.ThreadPoolExecutor):
+        def __init__(self, n):
+            pools.append(n)
+            super().__init__(n)
+    monkeypatch.setattr(accel, "ThreadPoolExecutor", Pool)
+    monkeypatch.setattr(accel, "THREADED_MIN_RAYS", 10)
+    mi = MeshIntersector(make_mesh("icosphere", subdivisions=1), accel="bvh", threads=1)
+    o, d = rays(200, seed=10)
+    t, *_ = mi.closest(o, d)
+    assert pools == []                        # one thread asked for: no pool
+    np.testing.assert_array_equal(t, reference(mi.mesh, o, d)[0])
