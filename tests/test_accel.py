@@ -240,3 +240,12 @@ def test_mesh_without_faces_and_one_thread(monkeypatch):
     t, *_ = mi.closest(o, d)
     assert pools == []                        # one thread asked for: no pool
     np.testing.assert_array_equal(t, reference(mi.mesh, o, d)[0])
+
+
+def test_brute_force_with_fewer_pairs_per_chunk_than_faces(monkeypatch):
+    """A mesh with more faces than pairs per chunk: one ray per chunk, not none."""
+    monkeypatch.setattr(accel, "_PAIRS_PER_CHUNK", 10)
+    mesh = make_mesh("icosphere", subdivisions=1)
+    o, d = rays(7, seed=11)
+    t, *_ = MeshIntersector(mesh, accel="brute").closest(o, d)
+    np.testing.assert_array_equal(t, reference(mesh, o, d)[0])
