@@ -113,3 +113,139 @@ def test_ray_counts_must_match_or_share_one_origin(accel_kind):
 def test_bad_ray_limits_are_named(limits, words):
     with pytest.raises(ValueError, match=words):
         _one_triangle().closest([[0.2, 0.2, 1]] * 3, [[0, 0, -1]] * 3, **limits)
+
+
+def reference_uv(mesh, o, d, fn=intersect_triangle, t_min=0.0, t_max=np.inf):
+    """(t, face, u, v) of the nearest hit over all faces, from the kernel alone."""
+    v = mesh.vertices[mesh.faces]
+    t, uu, vv = fn(o[:, None], d[:, None], v[None, :, 0], v[None, :, 1], v[None, :, 2], t_min=t_min)
+    t = np.where(t < np.broadcast_to(np.asarray(t_max), (len(o),))[:, None], t, np.inf)
+    j = np.argmin(t, axis=1)
+    rows = np.arange(len(o))
+    best = t[rows, j]
+    hit = np.isfinite(best)
+    return best, np.where(hit, j, -1), np.where(hit, uu[rows, j], 0), np.where(hit, vv[rows, j], 0)
+
+
+@pytest.mark.parametrize("method,fn", [("watertight", intersect_triangle), ("mt", intersect_triangle_mt)])
+@pytest.mark.parametrize("kind", ["brute", "bvh"])
+def test_faces_u_v_and_counters_match_reference(kind, method, fn, monkeypatch):
+    """Face, u and v of every hit, in several chunks of rays (brute force) and one or two
+    threads (BVH); the brute force tests every face for every ray and opens no box."""
+    monkeypatch.setattr(accel, "_PAIRS_PER_CHUNK", 80 * 37)        # 37 rays a chunk: several chunks
+    monkeypatch.setattr(accel, "THREADED_MIN_RAYS", 100)
+    mesh = make_mesh("icosphere", subdivisions=1)                  # 80 faces
+    o, d = rays(301, seed=5)
+    d *= np.random.default_rng(6).uniform(0.2, 4, (len(d), 1))
+    t_max = np.random.default_rng(7).uniform(0.5, 3, len(o))
+    for threads in (1, 2):
+        mi = MeshIntersector(mesh, accel=kind, method=method, threads=threads)
+        for limits in ({"t_min": 1e-3}, {"t_min": 0.05, "t_max": t_max}):
+            t_ref, f_ref, u_ref, v_ref = reference_uv(mesh, o, d, fn, **limits)
+            t, face, u, v = mi.closest(o, d, **limits)
+            np.testing.assert_array_equal(t, t_ref)
+            np.testing.assert_array_equal(face, f_ref)
+            np.testing.assert_array_equal(u, u_ref)
+            np.testing.assert_array_equal(v, v_ref)
+            assert 0.2 < np.mean(face >= 0) < 0.95
+            stats = mi.last_stats
+            if kind == "brute":
+                assert np.all(stats.prims_tested == 80) and np.all(stats.nodes_visited == 0)
+            else:
+                assert np.all(stats.nodes_visited % 2 == 1) and np.all(stats.prims_tested <= 80)
+                assert stats.prims_tested.sum() < 0.3 * 80 * len(o)
+            np.testing.assert_array_equal(mi.occluded(o, d, **limits), np.isfinite(t_ref))
+            assert len(mi.last_stats.prims_tested) == len(o)
+
+
+def test_bvh_options_reach_the_build():
+    mesh = make_mesh("icosphere", subdivisions=2)
+    mi = MeshIntersector(mesh, accel="bvh", bvh_method="median", leaf_size=2)
+    assert mi.bvh.method == "median" and mi.bvh.leaf_size == 2 and mi.bvh.count.max() <= 2
+    default = MeshIntersector(mesh, accel="bvh")
+    assert default.bvh.method == "sah" and default.bvh.leaf_size == 4 and default.method == "watertight"
+    assert MeshIntersector(mesh).accel == "bvh"        # 320 faces: above the crossover
+    boxes = accel.triangle_boxes(mesh)
+    v = mesh.vertices[mesh.faces]
+    np.testing.assert_array_equal(boxes[0], v.min(axis=1))
+    np.testing.assert_array_equal(boxes[1], v.max(axis=1))
+
+
+@pytest.mark.parametrize("kind", ["brute", "bvh"])
+def test_no_rays(kind):
+    mi = MeshIntersector(make_mesh("icosphere", subdivisions=1), accel=kind)
+    t, face, u, v = mi.closest(np.zeros((0, 3)), np.zeros((0, 3)) + 1)
+    assert t.shape == face.shape == u.shape == v.shape == (0,)
+    assert mi.occluded(np.zeros((0, 3)), np.ones((0, 3))).shape == (0,)
+
+
+def test_threads_default_and_use(monkeypatch):
+    """threads defaults to os.cpu_count() (1 if unknown); with 2 threads a batch of at least
+    two slices of THREADED_MIN_RAYS rays is split over a pool of 2, a smaller one is not."""
+    mesh = make_mesh("icosphere", subdivisions=1)
+    monkeypatch.setattr(accel.os, "cpu_count", lambda: None)
+    assert MeshIntersector(mesh).threads == 1
+    monkeypatch.setattr(accel.os, "cpu_count", lambda: 3)
+    assert MeshIntersector(mesh).threads == 3
+    pools = []
+
+    class Pool(accel.ThreadPoolExecutor):
+        def __init__(self, n):
+            pools.append(n)
+            super().__init__(n)
+    monkeypatch.setattr(accel, "ThreadPoolExecutor", Pool)
+    monkeypatch.setattr(accel, "THREADED_MIN_RAYS", 100)
+    mi = MeshIntersector(mesh, accel="bvh", threads=2)
+    o, d = rays(250, seed=8)
+    t, *_ = mi.closest(o, d)
+    assert pools == [2]
+    np.testing.assert_array_equal(t, reference(mesh, o, d)[0])
+    mi.closest(o[:150], d[:150])        # one slice's worth: no pool
+    assert pools == [2]
+
+
+@pytest.mark.parametrize("kind", ["brute", "bvh"])
+def test_edges_of_the_ray_arguments(kind):
+    """A hit exactly at t_max is left out; one origin may serve 0, 1 or 10 directions; t_max per
+    ray may come as a column; a mesh without faces hits nothing (face -1, t inf)."""
+    mi = MeshIntersector(Mesh([[0.0, 0, 0], [1, 0, 0], [0, 1, 0]], [[0, 1, 2]]), accel=kind)
+    o, d = np.array([[0.2, 0.2, 1.0]]), np.array([[0.0, 0, -1]])
+    assert mi.closest(o, d, t_max=1.0)[1][0] == -1 and mi.closest(o, d, t_max=1.0 + 1e-12)[1][0] == 0
+    assert not mi.occluded(o, d, t_max=1.0)[0]
+    for n in (0, 1, 10):
+        t, face, _, _ = mi.closest(o, np.repeat(d, n, axis=0))
+        assert t.shape == (n,) and np.all(face == 0) and np.all(t == 1.0)
+    t, face, _, _ = mi.closest(np.repeat(o, 4, axis=0), np.repeat(d, 4, axis=0), t_max=np.array([[2.0], [0.5], [1.5], [1.0]]))
+    assert face.tolist() == [0, -1, 0, -1]
+    t, face, u, v = mi.closest(np.repeat(o, 3, axis=0), np.repeat(d, 3, axis=0), t_max=np.array([0.5]))
+    assert face.tolist() == [-1] * 3 and np.all(u == 0) and np.all(v == 0)
+
+
+def test_mesh_without_faces_and_one_thread(monkeypatch):
+    empty = Mesh(np.zeros((3, 3)), np.zeros((0, 3), dtype=int))
+    o, d = rays(5, seed=9)
+    for kind in ("brute", "bvh"):
+        t, face, u, v = MeshIntersector(empty, accel=kind).closest(o, d)
+        assert np.all(face == -1) and np.all(np.isinf(t)) and np.all(u == 0) and np.all(v == 0)
+    pools = []
+
+    class Pool(accel.ThreadPoolExecutor):
+        def __init__(self, n):
+            pools.append(n)
+            super().__init__(n)
+    monkeypatch.setattr(accel, "ThreadPoolExecutor", Pool)
+    monkeypatch.setattr(accel, "THREADED_MIN_RAYS", 10)
+    mi = MeshIntersector(make_mesh("icosphere", subdivisions=1), accel="bvh", threads=1)
+    o, d = rays(200, seed=10)
+    t, *_ = mi.closest(o, d)
+    assert pools == []                        # one thread asked for: no pool
+    np.testing.assert_array_equal(t, reference(mi.mesh, o, d)[0])
+
+
+def test_brute_force_with_fewer_pairs_per_chunk_than_faces(monkeypatch):
+    """A mesh with more faces than pairs per chunk: one ray per chunk, not none."""
+    monkeypatch.setattr(accel, "_PAIRS_PER_CHUNK", 10)
+    mesh = make_mesh("icosphere", subdivisions=1)
+    o, d = rays(7, seed=11)
+    t, *_ = MeshIntersector(mesh, accel="brute").closest(o, d)
+    np.testing.assert_array_equal(t, reference(mesh, o, d)[0])
