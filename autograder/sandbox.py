@@ -57,6 +57,19 @@ def _own_cgroups() -> dict[str, Path]:
     return found
 
 
+def _cgroup_parents() -> dict[str, Path]:
+    """Where a sandbox's cgroups go: this process's own cgroup, or, where that is not writable
+    (another process manager's), the root of the controller's hierarchy."""
+    out = {}
+    for ctrl, own in _own_cgroups().items():
+        top = CGROUP_ROOT / ctrl if (CGROUP_ROOT / ctrl).is_dir() else CGROUP_ROOT
+        for cand in (own, top):
+            if cand.is_dir() and os.access(cand, os.W_OK):
+                out[ctrl] = cand
+                break
+    return out
+
+
 def _v2(folder: Path) -> bool:
     return (folder / "cgroup.controllers").exists()
 
@@ -66,7 +79,7 @@ class Cgroup:
 
     def __init__(self, name: str, memory_bytes: int, max_tasks: int):
         self.dirs: list[Path] = []
-        for ctrl, parent in sorted(_own_cgroups().items()):
+        for ctrl, parent in sorted(_cgroup_parents().items()):
             d = parent / name
             if d in self.dirs:
                 continue
@@ -357,8 +370,7 @@ def _start_uid(command, stage: str, memory_bytes: int, max_tasks: int, env: dict
 
 
 def _cgroups_ok() -> bool:
-    own = _own_cgroups()
-    return all(c in own and os.access(own[c], os.W_OK) for c in ("memory", "pids"))
+    return {"memory", "pids"} <= set(_cgroup_parents())
 
 
 def uid_problem() -> str | None:

@@ -68,7 +68,7 @@ def _site_packages() -> set[str]:
 def host_state() -> dict:
     return {"tmp": {f for f in os.listdir("/tmp") if f.startswith(("autograder_escape", "autograder-stage", "agleak"))},
             "shm": set(os.listdir("/dev/shm")), "site": _site_packages(), "processes": _sandbox_processes(),
-            "cgroups": sorted(str(p) for d in sandbox._own_cgroups().values() for p in d.glob("autograder-*"))}
+            "cgroups": sorted(str(p) for d in sandbox._cgroup_parents().values() for p in d.glob("autograder-*"))}
 
 
 def assert_nothing_left(before: dict) -> None:
