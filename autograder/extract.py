@@ -13,6 +13,7 @@ import ast
 import json
 import re
 from dataclasses import dataclass
+from functools import lru_cache
 from pathlib import Path
 
 from .config import EXERCISES
@@ -100,14 +101,15 @@ def _normal(src: str) -> str:
     return "\n".join(line.rstrip() for line in src.strip().splitlines())
 
 
-def shipped_sources(chapter: str) -> set[str]:
+@lru_cache(maxsize=None)
+def shipped_sources(chapter: str) -> frozenset[str]:
     """The code cells of the chapter's notebook as the course ships it (whitespace-normalised)."""
     from .config import ROOT
     path = ROOT / "chapters" / chapter / f"{chapter}.ipynb"
     try:
-        return {_normal(c["source"]) for c in _read_notebook(path)[0]}
+        return frozenset(_normal(c["source"]) for c in _read_notebook(path)[0])
     except ValueError:
-        return set()
+        return frozenset()
 
 
 def graded_cells(path: str | Path, chapter: str) -> list[Cell]:

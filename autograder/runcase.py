@@ -5,13 +5,13 @@ case means the same thing in both. Only numpy and :mod:`autograder.truth` are ne
 """
 from __future__ import annotations
 
-import traceback
 from typing import Any, Callable
 
 import numpy as np
 
 from .pairs import triangles_hit_np
 from .compare import OutputError, normalise
+from .worker import short_error
 
 
 def pair_intersector(v0, v1, v2, origins, directions) -> Callable:
@@ -49,19 +49,6 @@ def build_args(case: dict, classes: dict[str, type]) -> tuple[list, dict]:
             return x.copy()  # a function that writes into its inputs must not change the case
         return x
     return [one(a) for a in args], {k: one(v) for k, v in case["kwargs"].items()}
-
-
-def short_error(exc: BaseException, filename_hint: str | None = None) -> str:
-    """``TypeError: ... (line 7: t = b / a)``: the last frame in the learner's code, no traceback."""
-    frames = traceback.extract_tb(exc.__traceback__)
-    mine = [f for f in frames if filename_hint is None or (f.filename or "").startswith(filename_hint)]
-    where = ""
-    if mine:
-        f = mine[-1]
-        label = f.filename.strip("<>") + ", " if f.filename.startswith("<cell") else ""
-        where = f" ({label}line {f.lineno}" + (f": {f.line.strip()}" if f.line else "") + ")"
-    text = str(exc).strip().splitlines()[0][:300] if str(exc).strip() else ""
-    return f"{type(exc).__name__}{': ' + text if text else ''}{where}"
 
 
 def call_case(fn: Callable, case: dict, classes: dict[str, type], filename_hint: str | None = None

@@ -188,7 +188,8 @@ def _masked(mounted: list[str], hidden: list[str]) -> list[str]:
     return out
 
 
-def installed_copies() -> list[str]:
+@lru_cache(maxsize=None)
+def installed_copies() -> tuple[str, ...]:
     """Copies of this course's packages in the mounted prefixes (a non-editable install)."""
     out = []
     for p in _prefixes() + ["/usr"]:
@@ -196,7 +197,7 @@ def installed_copies() -> list[str]:
             for pkg in ("solutions", "autograder"):
                 if (sp / pkg).is_dir():
                     out.append(str(sp / pkg))
-    return out
+    return tuple(out)
 
 
 def bwrap_args(stage: str, tmp_bytes: int, uid: int, hide: list[str], env: dict[str, str]) -> list[str]:
@@ -309,6 +310,8 @@ class Sandboxed:
 
 
 MODES = ("namespaces", "uid", "none")
+# The shell that starts a sandbox joins its cgroups first, so nothing runs outside them.
+JOIN_CGROUPS = 'for f in $AG_CGROUP_PROCS; do echo $$ > "$f" || exit 125; done; unset AG_CGROUP_PROCS; exec "$@"'
 
 
 def start(command, stage: str, memory_bytes: int, tmp_bytes: int, max_tasks: int,
@@ -336,8 +339,7 @@ def start(command, stage: str, memory_bytes: int, tmp_bytes: int, max_tasks: int
     except BaseException:
         _free_slot(slot)
         raise
-    wrapper = ['for f in $AG_CGROUP_PROCS; do echo $$ > "$f" || exit 125; done; exec "$@"']
-    argv = ["/bin/sh", "-c", *wrapper, "sh"] + bwrap_args(stage, tmp_bytes, UID_BASE + slot, hide, env) + command(STAGE_MOUNT)
+    argv = ["/bin/sh", "-c", JOIN_CGROUPS, "sh"] + bwrap_args(stage, tmp_bytes, UID_BASE + slot, hide, env) + command(STAGE_MOUNT)
     try:
         proc = subprocess.Popen(argv, stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL,
                                 env={"PATH": "/usr/bin:/bin", "AG_CGROUP_PROCS": " ".join(cg.procs)},
@@ -359,8 +361,7 @@ def _start_uid(command, stage: str, memory_bytes: int, max_tasks: int, env: dict
         cg = Cgroup(f"autograder-{os.getpid()}-{slot}", memory_bytes, max_tasks) if _cgroups_ok() else None
     except OSError:
         cg = None
-    wrapper = ['for f in $AG_CGROUP_PROCS; do echo $$ > "$f" || exit 125; done; unset AG_CGROUP_PROCS; exec "$@"']
-    argv = ["/bin/sh", "-c", *wrapper, "sh", "setpriv", f"--reuid={uid}", f"--regid={uid}", "--clear-groups",
+    argv = ["/bin/sh", "-c", JOIN_CGROUPS, "sh", "setpriv", f"--reuid={uid}", f"--regid={uid}", "--clear-groups",
             "--inh-caps=-all", "--bounding-set=-all", "--no-new-privs", "--"] + command(stage)
     proc = subprocess.Popen(argv, stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, cwd=work,
                             env={**env, "HOME": work, "TMPDIR": work,

@@ -21,6 +21,7 @@ import tempfile
 import threading
 import time
 from dataclasses import dataclass, field
+from functools import lru_cache
 from pathlib import Path
 
 from . import sandbox, wire
@@ -91,6 +92,7 @@ def stage(chapter: str) -> str:
         return str(d)
 
 
+@lru_cache(maxsize=None)
 def dataclass_source(chapter: str) -> str:
     """The source of the dataclasses the chapter's exercises take or return, without any function
     of their modules (so nothing in the sandbox holds a reference implementation)."""
@@ -155,7 +157,7 @@ class Session:
         lim = self.limits
         self.starts += 1
         self._sb = sandbox.start(self._command, stage(self.chapter), lim.memory_mb * 2**20, lim.disk_bytes,
-                                 lim.max_tasks, child_env(), [str(ROOT)] + sandbox.installed_copies(),
+                                 lim.max_tasks, child_env(), [str(ROOT), *sandbox.installed_copies()],
                                  mode=self.mode)
 
     def _fds(self) -> tuple[int, int]:

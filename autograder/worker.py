@@ -65,13 +65,16 @@ def _alarm(_sig, _frame):
     raise _Timeout()
 
 
-def short_error(exc: BaseException) -> str:
-    """``TypeError: ... (<cell phong>, line 7: t = b / a)``: the last frame in the learner's cells."""
-    frames = [f for f in traceback.extract_tb(exc.__traceback__) if (f.filename or "").startswith("<cell")]
+def short_error(exc: BaseException, filename_hint: str | None = "<cell") -> str:
+    """``TypeError: ... (cell phong, line 7: t = b / a)``: the last frame in the learner's code
+    (frames whose file name starts with ``filename_hint``; any frame with ``None``), no traceback."""
+    frames = [f for f in traceback.extract_tb(exc.__traceback__)
+              if filename_hint is None or (f.filename or "").startswith(filename_hint)]
     where = ""
     if frames:
         f = frames[-1]
-        where = f" ({f.filename.strip('<>')}, line {f.lineno}" + (f": {f.line.strip()}" if f.line else "") + ")"
+        label = f.filename.strip("<>") + ", " if f.filename.startswith("<cell") else ""
+        where = f" ({label}line {f.lineno}" + (f": {f.line.strip()}" if f.line else "") + ")"
     text = str(exc).strip().splitlines()[0][:300] if str(exc).strip() else ""
     return f"{type(exc).__name__}{': ' + text if text else ''}{where}"
 
