@@ -8,6 +8,12 @@ says what it is; a line ``hint: <words>`` names the diagnosis it must be shown (
 be shown none). Each is run in-process (our own code: no sandbox) with the exercise prelude of
 CONTRIBUTING.md, the exercises in its ``uses`` bound to the reference, on the public cases and
 the hidden cases of seeds 1, 2 and 3, and scored by :func:`autograder.compare.exercise_score`.
+
+A diagnosis is the text after " — " in a message: the grader's guess at the cause, shown only
+where the answer has that mistake's signature. The words of a ``hint:`` line must be in every
+diagnosis the fixture is shown, or (for a crash) in the error the learner reads; at least
+:data:`MIN_NAMED` of the mistakes must declare one (the issue's target: 90 % of caught mistakes
+told their cause, none told a wrong one).
 """
 from __future__ import annotations
 
@@ -28,6 +34,7 @@ from autograder.runcase import call_case
 FIX = Path(__file__).parent / "fixtures" / "learners"
 SEEDS = (1, 2, 3)
 MIN_MISTAKES, MIN_CORRECT = 8, 3
+MIN_NAMED = 0.9
 
 
 def _fixtures():
@@ -86,7 +93,7 @@ def run(ex: str, fn, seed: int | None) -> list[dict]:
         warnings.simplefilter("ignore")
         for case in cases(ex, seed):
             fields, notes, err, _ = call_case(fn, case, _classes(ex))
-            out.append(compare_case(case, fields, err, notes))
+            out.append({**compare_case(case, fields, err, notes), "error": err})
     return out
 
 
@@ -147,17 +154,34 @@ def test_hint_shown_is_the_fixtures_own(f):
     mistake, or nothing: never another mistake's cause."""
     ex, _, name, path = f
     _, declared = _doc(path)
+    shown, errors = told(ex, path)
+    if declared is None:
+        assert not shown, f"{name}: no hint fits this mistake, but it was told: {shown}"
+    else:
+        d = declared.lower()
+        assert all(d in s.lower() for s in shown), f"{name}: expected a hint with {declared!r}, was told: {shown}"
+        assert shown or any(d in e.lower() for e in errors), \
+            f"{name}: expected a hint with {declared!r}, was told nothing (errors: {sorted(errors)[:2]})"
+
+
+def told(ex: str, path: Path) -> tuple[set[str], set[str]]:
+    """The diagnoses a learner reads (public messages, the hidden-case summary) and the errors
+    of the public cases."""
     g = graded(ex, path)
     shown = set()
     for r in g["public"]:
         shown |= diagnoses(r["messages"])
     for seed in SEEDS:
         shown |= diagnoses([hidden_feedback(list(cases(ex, seed)), g["hidden"][seed])])
-    if declared is None:
-        assert not shown, f"{name}: no hint fits this mistake, but it was told: {shown}"
-    else:
-        assert shown and all(declared.lower() in s.lower() for s in shown), \
-            f"{name}: expected a hint with {declared!r}, was told: {shown or 'nothing'}"
+    return shown, {r["error"] for r in g["public"] if r["error"]}
+
+
+def test_most_mistakes_are_told_their_cause():
+    """At least MIN_NAMED of the mistakes declare the hint they are shown (each one checked by
+    test_hint_shown_is_the_fixtures_own)."""
+    named = [f for f in MISTAKES if _doc(f[3])[1]]
+    per_ex = {ex: f"{sum(f[0] == ex for f in named)}/{sum(f[0] == ex for f in MISTAKES)}" for ex in EXERCISES}
+    assert len(named) >= MIN_NAMED * len(MISTAKES), f"{len(named)} of {len(MISTAKES)} named: {per_ex}"
 
 
 def test_every_named_hint_is_tested():
