@@ -48,7 +48,7 @@ from functools import lru_cache
 
 import numpy as np
 
-from . import truth
+from . import compare, truth
 from .codec import decode, encode
 from .config import CASES_DIR, CHAPTERS, EXERCISES, LIMITS, PUBLIC_SEED
 
@@ -211,6 +211,36 @@ def arr(x, dtype=F64):
 
 # ---------------------------------------------------------------- 01 rays
 
+_GRID_SAYS = {
+    "column_major": "the pixels are ordered column by column: order them row by row, x varying fastest "
+                    "(pixel k is at x = k % W, y = k // W)",
+    "bottom_up": "the rows are ordered from the bottom of the image up: row 0 is the top row (y grows downwards)",
+    "corner": "the samples sit at the corners of their cells, not at the centres: add 0.5, pixel (x, y) has its "
+              "centre at (x + 0.5, y + 0.5) and sub-grid point (i, j) is at (x + (i + 0.5)/n, y + (j + 0.5)/n)",
+    "by_spp": "the sub-grid cells are 1/spp wide instead of 1/n: divide by n = sqrt(spp), (x + (i + 0.5)/n, ...)",
+    "xy_swapped": "the two columns are swapped: each sample is (x, y), x (to the right) first and y (down) second",
+    "sample_major": "the samples are ordered sample by sample over the image: order them pixel by pixel, a "
+                    "pixel's spp samples one after another",
+}
+
+
+def _grid_mistakes(w, h, spp):
+    """Grid samples as typical mistakes give them (see :data:`_GRID_SAYS`)."""
+    n = int(round(spp ** 0.5))
+
+    def grid(order="rows", at=0.5, cell=None, flip=False):
+        cell = cell or n
+        pix = [(x, y) for y in range(h) for x in range(w)] if order == "rows" else [(x, y) for x in range(w) for y in range(h)]
+        return np.array([(x + (i + at) / cell, (h - 1 - y if flip else y) + (j + at) / cell)
+                         for x, y in pix for j in range(n) for i in range(n)], F64)
+
+    exp = grid()
+    return [(grid(order="columns"), _GRID_SAYS["column_major"]), (grid(flip=True), _GRID_SAYS["bottom_up"]),
+            (grid(at=0.0), _GRID_SAYS["corner"]), (grid(cell=spp), _GRID_SAYS["by_spp"]),
+            (exp[:, ::-1].copy(), _GRID_SAYS["xy_swapped"]),
+            (exp.reshape(h * w, spp, 2).transpose(1, 0, 2).reshape(-1, 2).copy(), _GRID_SAYS["sample_major"])]
+
+
 def _pixel_samples(rng, public):
     ex = "pixel_samples"
     out = []
@@ -218,7 +248,13 @@ def _pixel_samples(rng, public):
         (int(rng.integers(5, 8)), int(rng.integers(2, 6)), spp) for spp in (1, int(rng.choice([4, 9])))]  # wider than public
     for w, h, spp in sizes:
         exp = truth.pixel_centre_grid(w, h, spp)
-        f = close("samples", exp, 0, 1e-9) if spp == 1 else prop("samples", "per_pixel_set", value=exp, spp=spp)
+        mis = _grid_mistakes(w, h, spp) if public else []
+        if spp > 1:  # named only where its pixels' sets tell it apart from the answer and the other mistakes
+            same = lambda a, b: compare.same_pixel_sets(a, b, spp)
+            mis = [(v, t) for v, t in mis if not same(v, exp) and not any(same(v, w) and t != u for w, u in mis)]
+        f = (close("samples", exp, 0, 1e-9, mistakes=mis) if spp == 1 else
+             prop("samples", "per_pixel_set", value=exp, spp=spp,
+                  mistakes=[{"value": v, "says": t} for v, t in mis]))
         out.append(_case(ex, f"grid {w}x{h}, spp={spp}", [w, h, spp, "grid"], [f],
                          "Pixel (x, y) has its centre at (x + 0.5, y + 0.5); rows top to bottom, "
                          "x varies fastest, and a pixel's spp samples sit on an n x n sub-grid."))

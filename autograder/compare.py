@@ -298,24 +298,39 @@ def check_equal(spec, got, fields, expected_all) -> tuple[bool, str]:
 
 # ---------------------------------------------------------------- property checks
 
+def _pixel_sets(a, spp):
+    """Each pixel's samples (rows of ``a``, ``spp`` per pixel) in sorted order."""
+    g = np.asarray(a, float).reshape(-1, spp, np.shape(a)[-1])
+    return np.array([p[np.lexsort(p.T[::-1])] for p in g])
+
+
+def same_pixel_sets(a, b, spp) -> bool:
+    """Every pixel has the same set of samples in ``a`` and ``b`` (in any order within it)."""
+    return np.shape(a) == np.shape(b) and np.allclose(_pixel_sets(a, spp), _pixel_sets(b, spp), rtol=0, atol=1e-6)
+
+
 def prop_per_pixel_set(got, p, fields, case):
     exp, spp = np.asarray(p["value"], float), int(p["spp"])
     if got.shape != exp.shape:
         return False, f"shape {got.shape}, expected {exp.shape}"
-    g = got.astype(float).reshape(-1, spp, exp.shape[-1])
-    e = exp.reshape(-1, spp, exp.shape[-1])
-    for k in range(len(g)):
-        gs = g[k][np.lexsort(g[k].T[::-1])]
-        es = e[k][np.lexsort(e[k].T[::-1])]
-        if not np.allclose(gs, es, rtol=0, atol=1e-6):
-            return False, f"pixel {k}: expected the samples {fmt(es)}, got {fmt(gs)}"
+    gs, es = _pixel_sets(got, spp), _pixel_sets(exp, spp)
+    for k in range(len(gs)):
+        if not np.allclose(gs[k], es[k], rtol=0, atol=1e-6):
+            said = next((m["says"] for m in p.get("mistakes", ()) if same_pixel_sets(got, m["value"], spp)), "")
+            return False, f"pixel {k}: expected the samples {fmt(es[k])}, got {fmt(gs[k])}" + _said(said)
     return True, ""
 
 
 def _samples_common(got, p, fields):
     w, h, spp = int(p["width"]), int(p["height"]), int(p["spp"])
     if got.shape != (w * h * spp, 2):
-        return None, f"shape {got.shape}, expected {(w * h * spp, 2)}"
+        n = int(round(spp ** 0.5))
+        grid = (np.array([(x + (i + 0.5) / n, y + (j + 0.5) / n) for y in range(h) for x in range(w)
+                          for j in range(n) for i in range(n)]) if n * n != spp else None)
+        said = (f"that is the {n}x{n} grid ({n * n} samples per pixel); the random pattern draws spp = {spp} "
+                "samples uniformly over each pixel" if grid is not None and got.shape == grid.shape
+                and np.allclose(got, grid, rtol=0, atol=1e-9) else "")
+        return None, f"shape {got.shape}, expected {(w * h * spp, 2)}" + _said(said)
     pix = np.arange(w * h * spp) // spp
     base = np.stack([pix % w, pix // w], -1).astype(float)
     off = got.astype(float) - base
@@ -324,7 +339,8 @@ def _samples_common(got, p, fields):
         return None, f"sample {k} = {fmt(got[k])} is outside its pixel {tuple(int(b) for b in base[k])}"
     again = fields.get("samples#2")
     if again is not None and not (np.shape(again) == got.shape and np.array_equal(again, got)):
-        return None, "two calls with the same seed gave different samples: draw with np.random.default_rng(seed)"
+        return None, ("two calls with the same seed gave different samples" +
+                      _said("make the generator from the seed in every call: rng = np.random.default_rng(seed)"))
     return off, ""
 
 
@@ -338,16 +354,20 @@ def prop_samples_jittered(got, p, fields, case):
     idx = (cells[:, 1] * n + cells[:, 0]).reshape(-1, spp)
     for k, row in enumerate(idx):
         if sorted(row.tolist()) != list(range(spp)):
-            return False, f"pixel {k}: its samples are not one per cell of the {n}x{n} sub-grid (cells {sorted(row.tolist())})"
+            # spread over several cells yet not one per cell: not stratified (all in one cell has other causes)
+            said = ("the samples are not stratified: keep sample (i, j) inside its own cell, at "
+                    "(x + (i + u)/n, y + (j + v)/n) with u, v uniform in [0, 1)" if len(set(row.tolist())) > 1 else "")
+            return False, (f"pixel {k}: its samples are not one per cell of the {n}x{n} sub-grid "
+                           f"(cells {sorted(row.tolist())})" + _said(said))
     centres = (cells + 0.5) / n
     if np.allclose(off, centres):
-        return False, "every sample sits at its cell centre: jitter it randomly inside the cell"
+        return False, "every sample sits at its cell centre" + _said("that is the grid: jitter each sample randomly inside its cell")
     jitter = (off * n - cells).reshape(-1, spp, 2)  # where each sample sits inside its cell
     if spp > 1:
         same = np.flatnonzero(np.all(np.abs(jitter - jitter[:, :1]) < 1e-12, axis=(1, 2)))
         if len(same):
-            return False, (f"pixel {same[0]}: all its samples sit at the same place in their cells: draw a new "
-                           "jitter for every sample")
+            return False, (f"pixel {same[0]}: all its samples sit at the same place in their cells" +
+                           _said("draw a new jitter for every sample, not one per pixel"))
     return _independent_pixels(jitter)
 
 
@@ -358,8 +378,8 @@ def _independent_pixels(offsets):
     if len(offsets) > 1 and np.any(counts > 1):
         k = int(first[np.argmax(counts)])
         twin = int(next(j for j in range(len(flat)) if j != k and np.array_equal(flat[j], flat[k])))
-        return False, (f"pixels {k} and {twin} have exactly the same sample offsets: draw new random numbers "
-                       "for every pixel, not one pattern for all")
+        return False, (f"pixels {k} and {twin} have exactly the same sample offsets" +
+                       _said("draw new random numbers for every pixel, not one pattern for all"))
     return True, ""
 
 
@@ -367,9 +387,13 @@ def prop_samples_random(got, p, fields, case):
     off, msg = _samples_common(got, p, fields)
     if off is None:
         return False, msg
-    if len(np.unique(np.round(off, 9), axis=0)) < max(2, len(off) // 2):
-        return False, "samples repeat the same offsets in every pixel: draw each one at random"
-    return _independent_pixels(off.reshape(-1, int(p["spp"]), 2))
+    ok, msg = _independent_pixels(off.reshape(-1, int(p["spp"]), 2))
+    if not ok:
+        return ok, msg
+    distinct = len(np.unique(np.round(off, 9), axis=0))
+    if distinct < max(2, len(off) // 2):
+        return False, f"only {distinct} distinct sample offsets among {len(off)} samples"
+    return True, ""
 
 
 def prop_no_nan(fields, p, case):
