@@ -74,8 +74,9 @@ def _named(f, mistakes, says):
         consts = [exp, np.full(exp.shape, INF), np.zeros(exp.shape), np.full(exp.shape, -1.0)]
         if exp.dtype.kind == "b":
             consts += [~exp, np.ones(exp.shape)]  # what an inverted test or a constant answer gives
-        mistakes = [(v, t) for v, t in mistakes if not any(same(v, c) for c in consts)
-                    and not any(same(v, w) and t != u for w, u in mistakes)]
+        # a mistake given as (value, says, True) is itself a constant answer (origins all zero): kept
+        mistakes = [(v, t) for v, t, *keep in mistakes if (keep or not any(same(v, c) for c in consts))
+                    and not same(v, exp) and not any(same(v, w) and t != u for w, u, *_ in mistakes)]
         f["mistakes"] = [{"value": np.asarray(v, F64 if f["kind"] == "close" else None), "says": t} for v, t in mistakes]
     f.update({k: v for k, v in says.items() if v})
     return f
@@ -275,6 +276,26 @@ def _camera(pos, fwd, right, up, thf, aspect=None):
             "up": list(map(float, up)), "tan_half_fov": float(thf), "aspect": aspect}
 
 
+_RAYS_SAYS = {
+    "flip": "the image is upside down: pixel rows go top to bottom (y grows downwards), so s_y = (1 - 2y/H) tan(fov/2)",
+    "no_aspect": "the image is stretched sideways: multiply s_x by the aspect ratio (camera.aspect, or W / H when "
+                 "it is None)",
+    "aspect_on_y": "the aspect ratio multiplies s_y instead of s_x: s_x = (2x/W - 1) tan(fov/2) aspect, "
+                   "s_y = (1 - 2y/H) tan(fov/2)",
+    "aspect_inverted": "the aspect ratio is H / W: it is width / height, W / H (when camera.aspect is None)",
+    "full_fov": "the field of view is twice too wide: tan_half_fov is already the half-width of the screen at "
+                "distance 1, s = (2x/W - 1) tan(fov/2), not 2 tan(fov/2)",
+    "half_fov": "the field of view is half as wide as it should be: the screen spans [-tan(fov/2), tan(fov/2)], so "
+                "s_x = (2x/W - 1) tan(fov/2) aspect, with the factor 2",
+    "no_forward": "the rays lie in the screen plane: add the forward vector, normalize(s_x right + s_y up + forward)",
+    "corners": "the rays go through the pixels' corners (integer x, y), not their centres: use pixel_samples, the "
+               "centre of pixel (x, y) is (x + 0.5, y + 0.5)",
+    "mirror_x": "the image is mirrored left to right: x grows to the right, so s_x = (2x/W - 1) tan(fov/2) aspect",
+    "origins": "every ray starts at the world origin: the rays start at the camera, origins = camera.position for each ray",
+    "dtype": "return the requested dtype: cast origins and directions with .astype(dtype)",
+}
+
+
 def _primary_rays(rng, public):
     ex = "primary_rays"
     out = []
@@ -293,18 +314,25 @@ def _primary_rays(rng, public):
                          int(rng.integers(2, 7)), int(rng.integers(2, 6)), ["float64", "float32"][i]))
     for name, cam, w, h, dt in cams:
         xy = truth.pixel_centre_grid(w, h, 1)
-        dirs = np.array([truth.camera_direction(cam, w, h, x, y) for x, y in xy])
-        flipped = np.array([truth.camera_direction(cam, w, h, x, h - y) for x, y in xy])
-        square = np.array([truth.camera_direction({**cam, "aspect": 1.0}, w, h, x, y) for x, y in xy])
+        ray = lambda c, f=lambda x, y: (x, y): np.array([truth.camera_direction(c, w, h, *f(x, y)) for x, y in xy])
+        dirs = ray(cam)
         org = np.broadcast_to(cam["position"], dirs.shape)
         tol = 1e-6 if dt == "float64" else 2e-6
-        mis = [(flipped, "the image is upside down: pixel rows go top to bottom (y grows downwards), so "
-                         "s_y = (1 - 2y/H) tan(fov/2)"),
-               (square, "the image is stretched sideways: multiply s_x by the aspect ratio (camera.aspect, "
-                        "or W / H when it is None)")]
+        aspect, th = cam["aspect"] or w / h, cam["tan_half_fov"]
+        mis = [(ray(cam, lambda x, y: (x, h - y)), _RAYS_SAYS["flip"]),
+               (ray({**cam, "aspect": 1.0}), _RAYS_SAYS["no_aspect"]),
+               (ray({**cam, "tan_half_fov": th * aspect, "aspect": 1 / aspect}), _RAYS_SAYS["aspect_on_y"]),
+               (ray({**cam, "tan_half_fov": 2 * th}), _RAYS_SAYS["full_fov"]),
+               (ray({**cam, "tan_half_fov": th / 2}), _RAYS_SAYS["half_fov"]),
+               (ray({**cam, "forward": [0.0, 0.0, 0.0]}), _RAYS_SAYS["no_forward"]),
+               (ray(cam, lambda x, y: (x - 0.5, y - 0.5)), _RAYS_SAYS["corners"]),
+               (ray(cam, lambda x, y: (w - x, y)), _RAYS_SAYS["mirror_x"])]
+        if cam["aspect"] is None:
+            mis.append((ray({**cam, "aspect": h / w}), _RAYS_SAYS["aspect_inverted"]))
         out.append(_case(ex, name, [{"__camera__": cam}, w, h], [
-            close("origins", org, 0, tol, dtype=dt),
-            close("directions", dirs, 0, tol, dtype=dt, decisive=True, mistakes=[m for m in mis if not np.allclose(m[0], dirs)],
+            close("origins", org, 0, tol, dtype=dt, mistakes=[(np.zeros(org.shape), _RAYS_SAYS["origins"], True)],
+                  dtype_says=_RAYS_SAYS["dtype"]),
+            close("directions", dirs, 0, tol, dtype=dt, decisive=True, mistakes=mis, dtype_says=_RAYS_SAYS["dtype"],
                   unnormalised="return normalize(s_x right + s_y up + forward)")],
             "s_x = (2x/W - 1) tan(fov/2) aspect, s_y = (1 - 2y/H) tan(fov/2) at pixel centres "
             "(x + 0.5, y + 0.5); direction = normalize(s_x right + s_y up + forward); "
