@@ -74,10 +74,14 @@ def _named(f, mistakes, says):
         consts = [exp, np.full(exp.shape, INF), np.zeros(exp.shape), np.full(exp.shape, -1.0)]
         if exp.dtype.kind == "b":
             consts += [~exp, np.ones(exp.shape)]  # what an inverted test or a constant answer gives
-        # a mistake given as (value, says, True) is itself a constant answer (origins all zero): kept
-        mistakes = [(v, t) for v, t, *keep in mistakes if (keep or not any(same(v, c) for c in consts))
-                    and not same(v, exp) and not any(same(v, w) and t != u for w, u, *_ in mistakes)]
-        f["mistakes"] = [{"value": np.asarray(v, F64 if f["kind"] == "close" else None), "says": t} for v, t in mistakes]
+        # (value, says, extra): extra {"constant": True} keeps a mistake that is itself a constant
+        # answer (origins all zero); {"given": {"field", "value", "rtol", "atol"}} names it only
+        # when that other field of the answer is this (see compare.check_equal)
+        extra = lambda m: m[2] if len(m) > 2 else {}
+        mistakes = [(m[0], m[1], {k: v for k, v in extra(m).items() if k != "constant"}) for m in mistakes
+                    if (extra(m).get("constant") or not any(same(m[0], c) for c in consts)) and not same(m[0], exp)
+                    and not any(same(m[0], w[0]) and m[1] != w[1] for w in mistakes)]
+        f["mistakes"] = [{"value": np.asarray(v, F64 if f["kind"] == "close" else None), "says": t, **x} for v, t, x in mistakes]
     f.update({k: v for k, v in says.items() if v})
     return f
 
@@ -330,7 +334,7 @@ def _primary_rays(rng, public):
         if cam["aspect"] is None:
             mis.append((ray({**cam, "aspect": h / w}), _RAYS_SAYS["aspect_inverted"]))
         out.append(_case(ex, name, [{"__camera__": cam}, w, h], [
-            close("origins", org, 0, tol, dtype=dt, mistakes=[(np.zeros(org.shape), _RAYS_SAYS["origins"], True)],
+            close("origins", org, 0, tol, dtype=dt, mistakes=[(np.zeros(org.shape), _RAYS_SAYS["origins"], {"constant": True})],
                   dtype_says=_RAYS_SAYS["dtype"]),
             close("directions", dirs, 0, tol, dtype=dt, decisive=True, mistakes=mis, dtype_says=_RAYS_SAYS["dtype"],
                   unnormalised="return normalize(s_x right + s_y up + forward)")],
@@ -422,7 +426,53 @@ def _sphere_mistakes(o, d, c, r, t_min, t_max, robust):
     b_zero = np.array([truth.sphere_half_b(ob[i], db[i], cb[i]) == 0 for i in range(len(ob))])
     if robust and b_zero.any():
         out.append((np.where(b_zero, INF, flat).reshape(shape), _SIGN_ZERO))
+    for variant in _SPHERE_VARIANTS[robust]:
+        out.append((np.array([truth.sphere_variant(ob[i], db[i], cb[i], rb[i], t_min, tmax[i], variant)
+                              for i in range(len(ob))]).reshape(shape), _SPHERE_SAYS[variant]))
     return out
+
+
+_SPHERE_SAYS = {
+    "oc_reversed": "the roots have their signs flipped: oc = o - c (from the centre to the ray's origin); "
+                   "with c - o the sign of b changes",
+    "unit_a": "t is wrong for directions that are not unit length: keep a = d.d (the directions are not normalised)",
+    "r_linear": "the radius is not squared: c = oc.oc - r^2",
+    "r_times_two": "c = oc.oc - 2r: the radius must be squared, c = oc.oc - r^2 (r ** 2 or r * r, not r * 2)",
+    "double": "every t is twice too large: the roots are (-b +- sqrt(b^2 - 4ac)) / 2a, with b = 2 oc.d",
+    "half": "every t is half what it should be: with b' = oc.d the roots are (-b' +- sqrt(b'^2 - a c)) / a, not / 2a",
+    "abs_near": "a root behind the ray counts as a hit: |t| turns a negative root positive; keep its sign, only "
+                "t > t_min is a hit",
+    "t_ge_0": "a root at or just after the ray's origin counts as a hit: only t > t_min is a hit (t_min, not 0)",
+    "no_t_max": "a hit beyond t_max was returned: only roots with t < t_max are hits",
+    "copysign_swapped": "np.copysign's arguments are swapped: np.copysign(sqrt(D), b') has the size of sqrt(D) and "
+                        "the sign of b'; np.copysign(b', sqrt(D)) is |b'|",
+    "perp_no_a": "the discriminant is missing its factor a: b'^2 - a c = a (r^2 - |perp|^2), right without a only "
+                 "for unit directions",
+    "c_r_linear": "t1 = c / q uses c = oc.oc - r: the radius must be squared, c = oc.oc - r^2",
+}
+_SPHERE_SAYS["t_gt_0"] = _SPHERE_SAYS["t_ge_0"]
+_SPHERE_SAYS["unit_a_perp"] = _SPHERE_SAYS["unit_a"]
+_SPHERE_VARIANTS = {
+    False: ("oc_reversed", "unit_a", "r_linear", "r_times_two", "double", "half", "abs_near", "t_ge_0", "t_gt_0", "no_t_max"),
+    True: ("oc_reversed", "unit_a", "unit_a_perp", "perp_no_a", "c_r_linear", "copysign_swapped", "abs_near",
+           "t_ge_0", "t_gt_0", "no_t_max"),
+}
+
+
+_NAIVE_DISC = ("b'^2 and a c cancel for this far, small sphere in float32 (the discriminant comes out 0): take it "
+               "from the perpendicular distance, a (r^2 - |oc - (b'/a) d|^2)")
+
+
+def _naive_disc_f32(o, d, c, r):
+    """t with the discriminant b'^2 - a c in float32 (elementwise, correctly rounded: the same on any CPU)."""
+    dot = lambda x, y: x[..., 0] * y[..., 0] + x[..., 1] * y[..., 1] + x[..., 2] * y[..., 2]
+    oc = o - c
+    a, b, cc = dot(d, d), dot(oc, d), dot(oc, oc) - r * r
+    disc = b * b - a * cc
+    q = -(b + np.copysign(np.sqrt(np.maximum(disc, F32(0))), b))
+    near, far = np.minimum(q / a, cc / q), np.maximum(q / a, cc / q)
+    t = np.where(near > 1e-3, near, np.where(far > 1e-3, far, INF))
+    return np.where(disc >= 0, t, INF).astype(F64)
 
 
 def _spheres_common(ex, rng, public, robust):
@@ -451,7 +501,10 @@ def _spheres_common(ex, rng, public, robust):
         if robust:
             o, d, c, r = arr([(0.8, 0, 0)], F32), arr([(0, 0, -1)], F32), arr([(0, 0, -1e4)], F32), arr([1.0], F32)
             out.append(_case(ex, "far small sphere, float32", [o, d, c, r],
-                             [close("t", [truth.sphere_hit(o[0], d[0], c[0], r[0], 1e-3, INF)[0]], 1e-5, 1e-6, dtype="float32")],
+                             [close("t", [truth.sphere_hit(o[0], d[0], c[0], r[0], 1e-3, INF)[0]], 1e-5, 1e-6, dtype="float32",
+                                    mistakes=[(_naive_disc_f32(o, d, c, r), _NAIVE_DISC)],
+                                    dtype_says="float32 inputs give a float32 t: compute in the input dtype, without "
+                                               "converting the inputs (or the result) to float64")],
                              "b^2 and 4ac cancel for a far sphere: take the discriminant from the "
                              "perpendicular distance and use the stable root pair; compute in float32.",
                              weight=2))
@@ -482,6 +535,37 @@ def _intersect_sphere(rng, public):
     return _spheres_common("intersect_sphere", rng, public, robust=True)
 
 
+_NEAREST_SAYS = {
+    "first": "that is the first sphere in index order that the ray hits, not the nearest one: take the "
+             "smallest t over all spheres (np.min / np.argmin along the sphere axis)",
+    "last": "that is the last sphere in index order that the ray hits, not the nearest one: keep a hit only when it "
+            "is nearer than the best so far (t < best)",
+    "farthest": "that is the farthest sphere the ray hits, not the nearest: take the smallest t (np.min / np.argmin)",
+    "no_t_max": "hits beyond t_max are kept: t_max[i] is ray i's limit (or one for all rays): compare t[i, :] "
+                "with it (t_max[:, None]) or pass it to intersect_sphere",
+    "no_t_min": "a hit closer than t_min counts: pass t_min on to intersect_sphere (its default is not your t_min)",
+    "over_rays": "every ray got the same t, the smallest over all rays and spheres: give rays and spheres their "
+                 "own axes ((N, 1, 3) against (1, M, 3)) and take the minimum along the sphere axis only (axis=1)",
+    "miss_zero": "a ray that hits nothing has index -1: np.argmin gives 0 where every t is inf, so set -1 where t is inf",
+    "zero_is_miss": "index 0 (the first sphere) is marked as a miss: mark misses by t = inf (np.isfinite(t)), not "
+                    "by index > 0",
+}
+
+
+def _nearest_of(tt, pick):
+    """(t, index) per ray of the hits ``tt`` (rays x spheres) by a rule: the nearest, or the
+    first, last or farthest hit (what typical mistakes take); (inf, -1) where none."""
+    n, m = tt.shape
+    fin = np.isfinite(tt)
+    if m == 0:
+        return np.full(n, INF), np.full(n, -1)
+    j = {"nearest": np.argmin(tt, axis=1), "first": np.argmax(fin, axis=1),
+         "last": m - 1 - np.argmax(fin[:, ::-1], axis=1),
+         "farthest": np.argmax(np.where(fin, tt, -1.0), axis=1)}[pick]
+    t = tt[np.arange(n), j]
+    return t, np.where(np.isfinite(t), j, -1)
+
+
 def _nearest_sphere(rng, public):
     ex = "nearest_sphere"
     out = []
@@ -490,15 +574,24 @@ def _nearest_sphere(rng, public):
     def mk(name, o, d, c, r, kw=None, weight=1.0):
         tm = (kw or {}).get("t_max", INF)
         tmax = np.broadcast_to(arr(tm), (len(o),))
-        tt = np.array([[truth.sphere_hit(o[i], d[i], c[j], r[j], 1e-3, tmax[i])[0] for j in range(len(c))] for i in range(len(o))])
-        t = tt.min(axis=1) if len(c) else np.full(len(o), INF)
-        idx = np.where(np.isfinite(t), np.argmin(tt, axis=1), -1) if len(c) else np.full(len(o), -1)
-        first = np.argmax(np.isfinite(tt), axis=1) if len(c) else np.zeros(len(o), int)
-        t_first = tt[np.arange(len(o)), first] if len(c) else t
-        says = ("that is the first sphere in index order that the ray hits, not the nearest one: take the "
-                "smallest t over all spheres (np.min / np.argmin along the sphere axis)")
-        return _case(ex, name, [o, d, c, r], [close("t", t, mistakes=[(t_first, says)], decisive=True),
-                                              equal("index", idx, mistakes=[(np.where(np.isfinite(t_first), first, -1), says)])],
+        hits = lambda t_min, limit: np.array([[truth.sphere_hit(o[i], d[i], c[j], r[j], t_min, limit(i, j))[0]
+                                               for j in range(len(c))] for i in range(len(o))]).reshape(len(o), len(c))
+        tt = hits(1e-3, lambda i, j: tmax[i])
+        t, idx = _nearest_of(tt, "nearest")
+        tmis, imis = [], []
+        for pick, tt_, key in [("first", tt, "first"), ("last", tt, "last"), ("farthest", tt, "farthest"),
+                               ("nearest", hits(1e-3, lambda i, j: INF), "no_t_max"),
+                               ("nearest", hits(0.0, lambda i, j: tmax[i]), "no_t_min")] + (
+                [("nearest", hits(1e-3, lambda i, j: tmax[j]), "no_t_max")] if len(c) <= len(o) else []):
+            tv, iv = _nearest_of(tt_, pick)
+            tmis.append((tv, _NEAREST_SAYS[key]))
+            imis.append((iv, _NEAREST_SAYS[key]))
+        if len(c):
+            tmis.append((np.full(len(o), tt.min()), _NEAREST_SAYS["over_rays"]))
+        given = {"given": {"field": "t", "value": t, "rtol": 1e-5, "atol": 1e-6}}  # index mistakes with t right
+        imis += [(np.where(np.isfinite(t), idx, 0), _NEAREST_SAYS["miss_zero"], given),
+                 (np.where(idx == 0, -1, idx), _NEAREST_SAYS["zero_is_miss"], given)]
+        return _case(ex, name, [o, d, c, r], [close("t", t, mistakes=tmis, decisive=True), equal("index", idx, mistakes=imis)],
                      hint, kwargs=kw, weight=weight)
 
     # the deterministic scenes, public as written and hidden moved by an exact transform
@@ -524,10 +617,16 @@ def _nearest_sphere(rng, public):
     return out
 
 
-def _normals_field(exp, p, r, rtol=1e-5, atol=1e-6):
-    r = np.asarray(r, F64)[..., None]
+def _normals_field(exp, p, c, r, rtol=1e-5, atol=1e-6):
+    p, c = np.broadcast_arrays(np.asarray(p, F64), np.asarray(c, F64))
+    r = np.broadcast_to(np.asarray(r, F64), p.shape[:-1])[..., None]
+    pc = p - c  # correctly rounded elementwise: the same on any CPU
     return close("normals", exp, rtol, atol,
-                 mistakes=[(p / r, "the centre was not subtracted: the normal is (p - c) / r, not p / r")],
+                 mistakes=[(p / r, "the centre was not subtracted: the normal is (p - c) / r, not p / r"),
+                           (truth.unit_rows(p), "the centre was not subtracted: the normal is (p - c) / r, not normalize(p)"),
+                           ((p + c) / r, "the centre was added: the normal is (p - c) / r, not (p + c) / r"),
+                           (truth.unit_rows(pc, axis=0), "each component was divided by the length of that column over "
+                                                         "all points (axis 0): divide each p - c by its own length, r")],
                  negated="the normals point inward: the outward normal is (p - c) / r, not (c - p) / r",
                  unnormalised="divide by the radius once, |p - c| = r so (p - c) / r has unit length")
 
@@ -545,11 +644,11 @@ def _sphere_normals(rng, public):
         c, r = c.astype(dt), r.astype(dt)
         exp = np.array([truth.sphere_normal(p[i], c[i], r[i]) for i in range(n)])
         out.append(_case(ex, f"points on {n} spheres, {np.dtype(dt).name}", [p, c, r],
-                         [_normals_field(exp, p, r, 1e-5, 1e-5)], hint))
+                         [_normals_field(exp, p, c, r, 1e-5, 1e-5)], hint))
     if public:
         c = arr((1, 2, 3)); p = arr([(1, 2, 5), (1, 0, 3), (3, 2, 3)])
         out.append(_case(ex, "one sphere of radius 2, many points", [p, c, arr(2.0)],
-                         [_normals_field([(0, 0, 1), (0, -1, 0), (1, 0, 0)], p, arr(2.0))],
+                         [_normals_field([(0, 0, 1), (0, -1, 0), (1, 0, 0)], p, c, arr(2.0))],
                          hint + " Broadcast (3,) and () against (N, 3).", weight=2))
     return out
 

@@ -293,7 +293,21 @@ def check_equal(spec, got, fields, expected_all) -> tuple[bool, str]:
     idx = tuple(np.argwhere(bad)[0])
     n, m = int(bad.sum()), bad.size
     lead = f"{name}: {n} of {m} values wrong" if m > 1 else f"{name}: wrong"
+    if any("given" in m for m in spec.get("mistakes", ())):
+        spec = {**spec, "mistakes": [m for m in spec["mistakes"] if _given_holds(m.get("given"), fields)]}
     return False, f"{lead}{_where(idx)}: expected {fmt(exp[idx])}, got {fmt(g[idx])}" + _said(diagnose_equal(spec, g, exp, bad))
+
+
+def _given_holds(given, fields) -> bool:
+    """A mistake's condition on another field of the answer (``{"field", "value", "rtol", "atol"}``):
+    that field's answer is this value (an index mistake is named only when t is right, say)."""
+    if not given:
+        return True
+    got = fields.get(given["field"]) if fields else None
+    if got is None or isinstance(got, dict) or np.shape(got) != np.shape(given["value"]):
+        return False
+    with np.errstate(invalid="ignore"):
+        return bool(np.all(_close_to(np.asarray(got, np.float64), given["value"], given)))
 
 
 # ---------------------------------------------------------------- property checks

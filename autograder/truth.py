@@ -111,9 +111,60 @@ def sphere_hit(o, d, c, r, t_min, t_max):
     return INF, min(margin, float(min(gaps) / (1 + abs(roots[1]))))
 
 
+def sphere_variant(o, d, c, r, t_min, t_max, variant):
+    """The t that a typical mistake gives (exactly), for the mistake models of the cases.
+
+    Variants: ``oc_reversed`` (oc = c - o), ``unit_a`` (a = 1), ``unit_a_perp`` (a = 1 in the
+    perpendicular-distance discriminant), ``perp_no_a`` (that discriminant without its factor
+    a), ``r_linear`` (c = oc.oc - r), ``r_times_two`` (c = oc.oc - 2r), ``c_r_linear`` (only the
+    c of t1 = c/q unsquared), ``copysign_swapped`` (q = -(b' + |b'|)), ``double`` / ``half``
+    (roots times 2 or 1/2), ``abs_near`` (|near root|), ``t_ge_0`` / ``t_gt_0`` (t >= 0 or t > 0
+    instead of t > t_min), ``no_t_max``."""
+    o, d, c, r = _v(o), _v(d), _v(c), _m(r)
+    oc = _sub(c, o) if variant == "oc_reversed" else _sub(o, c)
+    a = mp.mpf(1) if variant in ("unit_a", "unit_a_perp") else _dot(d, d)
+    b = _dot(oc, d)
+    rr = {"r_linear": r, "r_times_two": 2 * r}.get(variant, r * r)
+    cc = _dot(oc, oc) - rr
+    if variant in ("unit_a_perp", "perp_no_a"):
+        perp = [oc[i] - b / a * d[i] for i in range(3)]
+        disc = r * r - _dot(perp, perp)
+    else:
+        disc = b * b - a * cc
+    if variant == "c_r_linear":
+        cc = _dot(oc, oc) - r
+    if disc < 0:
+        return INF
+    s = mp.sqrt(disc)
+    q = -(b + abs(b)) if variant == "copysign_swapped" else -(b + (s if b >= 0 else -s))
+    if q == 0:
+        return INF  # t0 = 0 and t1 = c/0: neither is a hit in (t_min, t_max)
+    near, far = sorted((q / a, cc / q))
+    k = {"double": 2, "half": mp.mpf(1) / 2}.get(variant, 1)
+    near, far = near * k, far * k
+    if variant == "abs_near":
+        near = abs(near)
+    lo = {"t_ge_0": lambda t: t >= 0, "t_gt_0": lambda t: t > 0}.get(variant, lambda t: t > _m(t_min))
+    hi = INF if variant == "no_t_max" else t_max
+    for t in (near, far):
+        if lo(t) and t < _m(hi):
+            return float(t)
+    return INF
+
+
 def sphere_normal(p, c, r):
     p, c, r = _v(p), _v(c), _m(r)
     return _f([(p[i] - c[i]) / r for i in range(3)])
+
+
+def unit_rows(rows, axis=-1):
+    """Rows of 3-vectors divided by their lengths (``axis=-1``), or each component divided by
+    the length of its column over all rows (``axis=0``: a norm over the wrong axis), exactly."""
+    m = [_v(r) for r in np.asarray(rows, np.float64).reshape(-1, 3)]
+    if axis == 0:
+        cols = [mp.sqrt(sum(r[k] * r[k] for r in m)) for k in range(3)]
+        return np.array([[float(r[k] / cols[k]) if cols[k] != 0 else float("nan") for k in range(3)] for r in m])
+    return np.array([_f(_unit(r)) for r in m])
 
 
 # ---------------------------------------------------------------- triangles
