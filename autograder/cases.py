@@ -803,6 +803,32 @@ def _intersect_triangle(rng, public):
 
 
 _TRI_FLIPPED = "the normals point the other way: take the cross product in that order, (v1 - v0) x (v2 - v0)"
+_TRI_UNNORM = "normalize the cross product (its length is twice the triangle's area)"
+_TRI_NAN = ("a degenerate triangle has a zero cross product: dividing by its zero length gives NaN; give it a zero "
+            "normal (divide only where the length is > 0)")
+
+
+def _cross_rows(a, b, y_sign=1.0):
+    """a x b per row in elementwise float64 (correctly rounded); ``y_sign=-1`` flips the y component
+    (a typical slip when writing the cross product out)."""
+    a, b = np.asarray(a, F64), np.asarray(b, F64)
+    return np.stack([a[:, 1] * b[:, 2] - a[:, 2] * b[:, 1], y_sign * (a[:, 2] * b[:, 0] - a[:, 0] * b[:, 2]),
+                     a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]], -1)
+
+
+def _tri_normals_field(exp, v0, v1, v2, rtol, atol):
+    e1, e2 = np.asarray(v1, F64) - v0, np.asarray(v2, F64) - v0
+    mis = [(truth.unit_rows(e1), "that is the direction of the edge v1 - v0, not the normal: take the cross product "
+                                 "of the two edges, normalize((v1 - v0) x (v2 - v0))"),
+           (np.array([truth.triangle_normal((0, 0, 0), a, b) for a, b in zip(v1, v2)]),
+            "the vertices were crossed, not the edges: subtract v0 first, (v1 - v0) x (v2 - v0)"),
+           (truth.unit_rows(_cross_rows(e1, e2), axis=0), "each component was divided by the length of that column "
+                                                           "over all triangles (axis 0): normalise each normal by its own "
+                                                           "length (axis=-1)"),
+           (truth.unit_rows(_cross_rows(e1, e2, -1.0)), "the y component of the cross product has its sign flipped: "
+                                                        "(a x b)_y = a_z b_x - a_x b_z")]
+    return close("normals", exp, rtol, atol, mistakes=mis, negated=_TRI_FLIPPED, unnormalised=_TRI_UNNORM,
+                 nan_where_zero=_TRI_NAN)
 
 
 def _triangle_normals(rng, public):
@@ -813,25 +839,42 @@ def _triangle_normals(rng, public):
         dt = [F64, F32][k % 2]
         v = (rng.normal(size=(3, 10, 3)) * pow2(rng, -3, 6)).astype(dt)
         exp = np.array([truth.triangle_normal(v[0, i], v[1, i], v[2, i]) for i in range(10)])
-        out.append(_case(ex, f"10 triangles, {np.dtype(dt).name}", list(v), [close(
-            "normals", exp, 1e-4, 1e-5, negated=_TRI_FLIPPED,
-            unnormalised="normalize the cross product (its length is twice the triangle's area)")], hint))
+        out.append(_case(ex, f"10 triangles, {np.dtype(dt).name}", list(v), [_tri_normals_field(exp, *v, 1e-4, 1e-5)], hint))
     if public:
         v0 = arr([(0, 0, 0), (0, 0, 0), (1, 1, 1)]); v1 = arr([(1, 0, 0), (2, 0, 0), (1, 1, 1)]); v2 = arr([(0, 1, 0), (4, 0, 0), (1, 1, 1)])
         out.append(_case(ex, "xy triangle and two degenerate ones", [v0, v1, v2],
-                         [close("normals", [(0, 0, 1), (0, 0, 0), (0, 0, 0)], negated=_TRI_FLIPPED,
-                                unnormalised="normalize the cross product (its length is twice the triangle's area)"),
-                          prop("*", "no_nan")],
+                         [_tri_normals_field([(0, 0, 1), (0, 0, 0), (0, 0, 0)], v0, v1, v2, 1e-5, 1e-6), prop("*", "no_nan")],
                          "Degenerate triangles (collinear or repeated vertices) get a zero normal, not NaN.", weight=2))
     return out
 
 
+_INTERP_SAYS = {
+    "perm": "the weights sit on the wrong normals: 1 - u - v weighs n0, u weighs n1, v weighs n2",
+    "equal": "the three normals got equal weights: weigh them by the barycentrics, (1 - u - v) n0 + u n1 + v n2",
+    "forgets_v": "the weight of n0 is 1 - u - v, not 1 - u: the three weights sum to 1",
+    "nearest": "that is the normal of the vertex with the largest weight: blend all three, "
+               "normalize((1 - u - v) n0 + u n1 + v n2)",
+    "axis0": "each component was divided by the length of that column over all hits (axis 0): normalise each blend "
+             "by its own length (axis=-1)",
+}
+
+
 def _interp_field(exp, n0, n1, n2, u, v, rtol=1e-5, atol=1e-6):
-    """Wrong weights: u on n0 (and 1 - u - v on n1), or u, v on n0, n1 and the rest on n2."""
-    mis = [np.array([truth.interpolate_normal(a[i], b[i], c[i], u[i], v[i]) for i in range(len(u))])
-           for a, b, c in ((n1, n0, n2), (n2, n0, n1))]
-    says = "the weights sit on the wrong normals: 1 - u - v weighs n0, u weighs n1, v weighs n2"
-    return close("normals", exp, rtol, atol, mistakes=[(m, says) for m in mis],
+    """Typical mistakes: the weights on the wrong normals (any other order), equal weights, n0
+    weighed 1 - u, the nearest vertex's normal, the norm over axis 0."""
+    n0, n1, n2, u, v = (np.asarray(x, F64) for x in (n0, n1, n2, u, v))
+    rows = range(len(u))
+    blend = lambda a, b, c, uu, vv: np.array([truth.interpolate_normal(a[i], b[i], c[i], uu[i], vv[i]) for i in rows])
+    mis = [(blend(a, b, c, u, v), _INTERP_SAYS["perm"])
+           for a, b, c in ((n1, n0, n2), (n2, n0, n1), (n0, n2, n1), (n1, n2, n0), (n2, n1, n0))]
+    third = np.full(len(u), 1 / 3)
+    mis.append((blend(n0, n1, n2, third, third), _INTERP_SAYS["equal"]))
+    w = 1 - u - v
+    mis.append((truth.unit_rows((1 - u)[:, None] * n0 + u[:, None] * n1 + v[:, None] * n2), _INTERP_SAYS["forgets_v"]))
+    k = np.argmax(np.stack([w, u, v], -1), axis=-1)
+    mis.append((np.stack([n0, n1, n2])[k, np.arange(len(k))], _INTERP_SAYS["nearest"]))
+    mis.append((truth.unit_rows(w[:, None] * n0 + u[:, None] * n1 + v[:, None] * n2, axis=0), _INTERP_SAYS["axis0"]))
+    return close("normals", exp, rtol, atol, mistakes=mis,
                  unnormalised="normalise the blend: a mix of unit vectors is shorter than 1")
 
 

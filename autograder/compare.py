@@ -142,7 +142,7 @@ def check_close(spec, got, fields, expected_all) -> tuple[bool, str]:
         mask &= ~wn.reshape(wn.shape + (1,) * (exp.ndim - wn.ndim))
     if np.any(np.isnan(g) & mask):
         idx = np.argwhere(np.isnan(g) & mask)[0]
-        return False, f"{name}: NaN{_where(tuple(idx))}, expected {fmt(exp[tuple(idx)])}"
+        return False, f"{name}: NaN{_where(tuple(idx))}, expected {fmt(exp[tuple(idx)])}" + _said(_nan_where_zero(spec, g, exp, mask))
     cands = [exp] + [np.asarray(a, np.float64) for a in spec.get("any_of", [])]
     ok = np.zeros(exp.shape, bool)
     for e in cands:
@@ -179,6 +179,17 @@ def hidden_feedback(hidden_cases: list[dict], hidden_results: list[dict]) -> str
     kinds = sorted({re.sub(r"(?<!float)(?<![\d.])\d[\d.e+-]*", "N", c["name"]) for c in bad})
     return (f"hidden cases: {len(bad)} of {len(hidden_cases)} fail ({'; '.join(kinds)}); they are like the "
             "public cases, with other inputs")
+
+
+def _nan_where_zero(spec, g, exp, mask) -> str:
+    """The field's ``nan_where_zero`` words when every row with a NaN is one whose expected
+    vector is zero (a degenerate input) and every other row is right."""
+    said = spec.get("nan_where_zero", "")
+    if not said or exp.ndim < 2:
+        return ""
+    nan_rows = np.any(np.isnan(g) & mask, axis=-1)
+    ok_rows = np.all(_close_to(g, exp, spec) | ~mask, axis=-1)
+    return said if np.all(exp[nan_rows] == 0) and np.all(ok_rows[~nan_rows]) else ""
 
 
 def _close_to(g, e, spec) -> np.ndarray:
