@@ -675,12 +675,48 @@ def _tri_batch(rng, n, scale=1.0, dtype=F64, t_min=1e-3):
     return args, arr(cols[5]), arr(cols[6]), arr(cols[7])
 
 
-def _tri_fields(t, u, v, either=None, rtol=1e-5, atol=1e-6, dtype=None):
-    return [close("t", t, rtol, atol, either=either, dtype=dtype, decisive=True),
-            close("u", u, 1e-4, 1e-5, where="t",
+_TRI_SAYS = {
+    "abs_t": "a triangle behind the ray counts as a hit: |t| turns a negative t positive; keep its sign, only "
+             "t > t_min is a hit",
+    "no_t_max": "a hit beyond t_max was returned: only t < t_max is a hit",
+    "t_gt_0": "a hit closer than t_min counts (the surface the ray starts on): only t > t_min is a hit (t_min, not 0)",
+    "no_u_plus_v": "hits beyond the edge v1-v2 count: a hit also needs u + v <= 1",
+    "front_only": "only one side of the triangle is hit: the test is two-sided, a hit from behind (the other sign of "
+                  "det) counts too",
+    "s_reversed": "s = v0 - o reverses u, v and t: s = o - v0 (from v0 to the ray's origin)",
+    "wrong_edge": "u comes out as u + v: both edges start at v0, e1 = v1 - v0 and e2 = v2 - v0",
+    "u_is_w": "that u is the weight of v0 (1 - u - v): u weighs v1 and v weighs v2 (hit = (1-u-v) v0 + u v1 + v v2)",
+    "no_sz": "t is off by the factor d_z: scale the z components by S_z = 1 / d_z (t = S_z T / det)",
+    "eps": "the small and thin triangles are missed: their det is tiny but not zero, and an epsilon that large on "
+           "det deletes them; treat only |det| < 1e-7 (or det = 0) as parallel",
+}
+_TRI_SAYS.update(t_ge_0=_TRI_SAYS["t_gt_0"], back_only=_TRI_SAYS["front_only"])
+_TRI_VARIANTS = {False: ("abs_t", "no_t_max", "t_gt_0", "t_ge_0", "no_u_plus_v", "front_only", "back_only",
+                         "s_reversed", "wrong_edge", "eps"),
+                 True: ("abs_t", "no_t_max", "t_gt_0", "t_ge_0", "no_u_plus_v", "front_only", "back_only",
+                        "u_is_w", "no_sz", "eps")}
+_TRI_UV_NAN = {k: ("u and v must be numbers where there is no hit: a degenerate triangle has det = 0, so dividing by "
+                "it gives NaN; a zero-area triangle is a miss, return u = v = 0 there") for k in ("u", "v")}
+
+
+def _tri_mistakes(args, t_min, t_max, watertight):
+    """(t, u, v) of each typical mistake (:data:`_TRI_VARIANTS`) for broadcast rays and triangles."""
+    shape = np.broadcast_shapes(*(np.shape(a) for a in args))[:-1]
+    flat = [np.broadcast_to(a, shape + (3,)).reshape(-1, 3) for a in args]
+    out = []
+    for variant in _TRI_VARIANTS[watertight]:
+        tuv = np.array([truth.triangle_variant(*(x[i] for x in flat), t_min, t_max, variant)
+                        for i in range(len(flat[0]))]).reshape(shape + (3,))
+        out.append((tuv[..., 0], tuv[..., 1], tuv[..., 2], _TRI_SAYS[variant]))
+    return out
+
+
+def _tri_fields(t, u, v, either=None, rtol=1e-5, atol=1e-6, dtype=None, mistakes=()):
+    return [close("t", t, rtol, atol, either=either, dtype=dtype, decisive=True, mistakes=[(m[0], m[3]) for m in mistakes]),
+            close("u", u, 1e-4, 1e-5, where="t", mistakes=[(m[1], m[3]) for m in mistakes],
                   swapped="u and v are swapped: u is the weight of v1 and v the weight of v2 "
                           "(hit = (1-u-v) v0 + u v1 + v v2)"),
-            close("v", v, 1e-4, 1e-5, where="t")]
+            close("v", v, 1e-4, 1e-5, where="t", mistakes=[(m[2], m[3]) for m in mistakes])]
 
 
 TRI = arr([(0, 0, -5), (1, 0, -5), (0, 1, -5)])
@@ -723,7 +759,8 @@ def _triangles_common(ex, rng, public, watertight):
         tri = lambda i: [x[i if len(x) > 1 else 0] for x in (v0, v1, v2)]
         tuv = np.array([truth.triangle_hit(o[i], d[i], *tri(i), t_min, t_max)[:3] for i in range(len(o))])
         tuv[np.isinf(tuv[:, 0]), 1:] = 0  # u = v = 0 on a miss (not compared there)
-        return _case(ex, name, [o, d, v0, v1, v2], _tri_fields(tuv[:, 0], tuv[:, 1], tuv[:, 2], either), hint,
+        mis = _tri_mistakes([o, d, v0, v1, v2], t_min, t_max, watertight) if public else ()
+        return _case(ex, name, [o, d, v0, v1, v2], _tri_fields(tuv[:, 0], tuv[:, 1], tuv[:, 2], either, mistakes=mis), hint,
                      kwargs=kw, weight=weight)
 
     for name, o, d, kw, _, either, hint in TRI_EDGES:
@@ -735,7 +772,7 @@ def _triangles_common(ex, rng, public, watertight):
     dv = [(0, 0, -5), (1, 1, -5), (2, 2, -5)]
     out.append(tri_case("degenerate triangle", [((0.5, 0.5, 0), (0, 0, -1)), ((0.2, 0.3, 0), (0, 0, -1)), ((1, 1, 0), (0, 0, -1))],
                         [dv, TRI, TRI], {}, None, "A zero-area triangle never hits and must not give NaN.", T, 2 if public else 1))
-    out[-1]["expect"].append(prop("*", "no_nan"))
+    out[-1]["expect"].append(prop("*", "no_nan", says=_TRI_UV_NAN))
     # small and thin triangles (|det| a few times 1e-7 for unit directions): an epsilon on the
     # determinant much larger than the default deletes them
     # (no offset: the slivers stay representable in float32; no scaling: their det stays as small)
@@ -751,14 +788,17 @@ def _triangles_common(ex, rng, public, watertight):
         args, t, u, v = _tri_batch(rng, 5)
         o, d, v0, v1, v2 = args
         tt = np.array([[truth.triangle_hit(o[i], d[i], v0[j], v1[j], v2[j], 1e-3, INF)[:3] for j in range(4)] for i in range(5)])
-        out.append(_case(ex, "5 rays x 4 triangles (broadcast)", [o[:, None], d[:, None], v0[None, :4], v1[None, :4], v2[None, :4]],
-                         _tri_fields(tt[..., 0], tt[..., 1], tt[..., 2]), "Broadcast (N,1,3) rays against (1,M,3) vertices."))
+        bargs = [o[:, None], d[:, None], v0[None, :4], v1[None, :4], v2[None, :4]]
+        out.append(_case(ex, "5 rays x 4 triangles (broadcast)", bargs,
+                         _tri_fields(tt[..., 0], tt[..., 1], tt[..., 2], mistakes=_tri_mistakes(bargs, default_t_min, INF, watertight)),
+                         "Broadcast (N,1,3) rays against (1,M,3) vertices."))
         out.append(_shared_edge_case(ex, rng, watertight, F32))
     batches = [(1.0, F64), (1.0, F32)] if public else [(pow2(rng, -6, 10), [F64, F32][i % 2]) for i in range(LIMITS.hidden_cases)]
     for scale, dt in batches:
         args, t, u, v = _tri_batch(rng, 24, scale, dt)
         out.append(_case(ex, f"random rays, scale {scale:.3g}, {np.dtype(dt).name}", args,
-                         _tri_fields(t, u, v, rtol=1e-4 if dt == F32 else 1e-5, atol=1e-6 * scale),
+                         _tri_fields(t, u, v, rtol=1e-4 if dt == F32 else 1e-5, atol=1e-6 * scale,
+                                     mistakes=_tri_mistakes(args, default_t_min, INF, watertight) if public else ()),
                          "Random rays and triangles; t = inf on a miss."))
     if not public:
         out.append(_shared_edge_case(ex, rng, watertight, F64, n=128))

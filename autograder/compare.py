@@ -424,7 +424,7 @@ def prop_samples_random(got, p, fields, case):
 def prop_no_nan(fields, p, case):
     for k, v in flatten(fields).items():
         if np.asarray(v).dtype.kind == "f" and np.any(np.isnan(v)):
-            return False, f"{k} contains NaN"
+            return False, f"{k} contains NaN" + _said(p.get("says", {}).get(k, ""))  # says: words per field
     return True, ""
 
 
@@ -442,7 +442,11 @@ def prop_shared_edge(got, p, fields, case):
         return False, f"ray {i}, triangle {j}: expected t {te[i]:.7g} at the edge, got {g[i, j]:.7g}"
     leaks = int(np.sum(~fin.any(axis=1)))
     if p["watertight"] and leaks:
-        return False, f"{leaks} of {len(te)} rays through the shared edge miss both triangles (a crack)"
+        return False, (f"{leaks} of {len(te)} rays through the shared edge miss both triangles (a crack)" +
+                       _said("" if leaks > len(te) // 4 else  # far more than rounding leaks: another cause
+                             "a watertight test needs the shear into ray space, inclusive edge tests (U, V, W all >= 0 "
+                             "or all <= 0) and, in float32, the float64 fallback where one is exactly 0; "
+                             "Moller-Trumbore is not watertight"))
     if leaks > len(te) // 4:  # far beyond Moller-Trumbore's rounding leak
         return False, f"{leaks} of {len(te)} rays through the shared edge miss both triangles"
     return True, (f"{leaks} of {len(te)} rays leak through the edge (expected of Moller-Trumbore)" if leaks else "")

@@ -195,6 +195,40 @@ def triangle_hit(o, d, v0, v1, v2, t_min, t_max):
     return INF, float(u), float(v), margin
 
 
+def triangle_variant(o, d, v0, v1, v2, t_min, t_max, variant):
+    """(t, u, v) that a typical mistake gives (exactly; t = inf and u = v = 0 on a miss).
+
+    Variants: ``abs_t``, ``no_t_max``, ``t_gt_0`` / ``t_ge_0`` (instead of t > t_min),
+    ``no_u_plus_v``, ``front_only`` / ``back_only`` (one sign of det), ``s_reversed`` (s = v0 - o),
+    ``wrong_edge`` (e2 = v2 - v1), ``u_is_w`` (u returned as 1 - u - v), ``no_sz`` (t times the
+    direction's largest component), ``eps`` (|det| < 1e-5 taken as parallel)."""
+    o, d, v0, v1, v2 = _v(o), _v(d), _v(v0), _v(v1), _v(v2)
+    e1, e2, s = _sub(v1, v0), _sub(v2, v0), _sub(o, v0)
+    p = _cross(d, e2)
+    det = _dot(e1, p)
+    area = _dot(_cross(e1, e2), _cross(e1, e2))
+    miss = (INF, 0.0, 0.0)
+    if area == 0 or det == 0 or (variant == "eps" and abs(det) < mp.mpf("1e-5")):
+        return miss
+    if (variant == "front_only" and det < 0) or (variant == "back_only" and det > 0):
+        return miss
+    u, v, t = _dot(s, p) / det, _dot(d, _cross(s, e1)) / det, _dot(e2, _cross(s, e1)) / det
+    if variant == "s_reversed":
+        u, v, t = -u, -v, -t
+    if variant == "wrong_edge":
+        u = u + v  # o + t d = v0 + u' e1 + v (v2 - v1): u' = u + v
+    if variant == "abs_t":
+        t = abs(t)
+    if variant == "no_sz":
+        k = max(range(3), key=lambda i: (abs(d[i]), -i))
+        t = t * d[k]
+    inside = u >= 0 and v >= 0 and (variant == "no_u_plus_v" or u + v <= 1)
+    lo = {"t_gt_0": t > 0, "t_ge_0": t >= 0}.get(variant, t > _m(t_min))
+    if inside and lo and (variant == "no_t_max" or t < _m(t_max)):
+        return float(t), float(1 - u - v if variant == "u_is_w" else u), float(v)
+    return miss
+
+
 def triangle_normal(v0, v1, v2):
     v0, v1, v2 = _v(v0), _v(v1), _v(v2)
     return _f(_unit(_cross(_sub(v1, v0), _sub(v2, v0))))
