@@ -1,4 +1,5 @@
-"""Command line: ``python -m solutions render SCENE -o OUT.png [--width W --height H --spp N]``.
+"""Command line: ``python -m solutions render SCENE -o OUT.png [--width W --height H --spp N]
+[--[no-]cutoff] [--[no-]skip-back-lights]``.
 
 Prints one line (time and ray counts) and exits with status 0; a bad scene file or option
 prints ``error: ...`` naming the file and key on stderr and exits with status 2.
@@ -31,8 +32,12 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--width", type=_positive_int, help="image width (default: the scene's)")
     r.add_argument("--height", type=_positive_int, help="image height (default: the scene's)")
     r.add_argument("--spp", type=_positive_int, help="samples per pixel (default: the scene's)")
-    r.add_argument("--no-cutoff", action="store_true",
-                   help="trace every path to max_depth (no weight cutoff)")
+    r.add_argument("--cutoff", action=argparse.BooleanOptionalAction, default=None,
+                   help="stop paths that cannot change an 8-bit pixel; --no-cutoff traces every path "
+                        "to max_depth (default: the scene's render.cutoff, on)")
+    r.add_argument("--skip-back-lights", action=argparse.BooleanOptionalAction, default=None,
+                   help="no shadow rays toward lights behind the surface, in phong shading where they "
+                        "give nothing (default: the scene's render.skip_back_lights, on)")
     return parser
 
 
@@ -45,7 +50,8 @@ def main(argv: list[str] | None = None) -> int:
 
     try:
         scene = load_scene(args.scene)
-        image, stats = render(scene, args.width, args.height, args.spp, cutoff=not args.no_cutoff)
+        image, stats = render(scene, args.width, args.height, args.spp, cutoff=args.cutoff,
+                              skip_back_lights=args.skip_back_lights)
         save_png(args.output, image)
     except (ValueError, OSError) as exc:
         print(f"error: {exc}", file=sys.stderr)

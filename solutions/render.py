@@ -99,15 +99,26 @@ def _take(a, i):
     return a.take(i, axis=-1)
 
 
+def _switch(name: str, value, default: bool) -> bool:
+    """A shortcut's switch: ``value`` if given (``True`` or ``False``), else the scene's setting."""
+    if value is None:
+        return bool(default)
+    if not isinstance(value, (bool, np.bool_)):
+        raise ValueError(f"{name}: expected True, False or None (the scene's setting), got {value!r}")
+    return bool(value)
+
+
 class _Prepared:
     """Per-render constants of a scene in the layouts the wavefront wants."""
 
-    def __init__(self, scene: Scene, skip_back_lights: bool):
+    def __init__(self, scene: Scene, skip_back_lights: bool | None = None, cutoff: bool | None = None):
         s = scene.settings
         self.article = s.shading == "article"
         self.fixed = s.offset == "fixed"
         self.eps, self.t_min, self.max_depth, self.fresnel = s.offset_eps, s.t_min, s.max_depth, s.fresnel
-        self.skip_back = skip_back_lights
+        self.cutoff = _switch("cutoff", cutoff, s.cutoff)
+        # exact only where a light behind gives nothing (see _shade)
+        self.skip_back = _switch("skip_back_lights", skip_back_lights, s.skip_back_lights) and not self.article
         self.sky = np.asarray(scene.sky, np.float64)
         self.centers = np.asarray(scene.sphere_centers, np.float64).reshape(-1, 3)
         self.radii = np.asarray(scene.sphere_radii, np.float64)
@@ -252,9 +263,10 @@ def _sphere_hits(P: _Prepared, o, d, o_const, t_max=None):
     """Candidate pairs ``(sph, ray)`` (see :func:`_sphere_candidates`) and the distance ``t``
     of each (``inf``: no root in ``(t_min, t_max)``)."""
     a = _dot(d, d)
-    sph, ray, h, D = _sphere_candidates(P, o, d, a, o_const, slack=not P.article)
+    own_form = P.article and o_const is not None     # from one point h and D are the article's own
+    sph, ray, h, D = _sphere_candidates(P, o, d, a, o_const, slack=not own_form)
     tk = None if t_max is None else t_max.take(ray)
-    if P.article:
+    if own_form:
         return sph, ray, _article_t(h, D, a.take(ray), P.t_min, tk)
     return sph, ray, _pair_t(P, o_const if o_const is not None else o, d, ray, sph,
                              np.inf if tk is None else tk)
@@ -460,9 +472,12 @@ def _shade(P: _Prepared, stats: RenderStats, p, d, sn, ps, so, mat, obj, outside
     """Local colour (3, N): ambient plus every light whose shadow ray is clear.
 
     Shadow rays run from ``so`` (``ps``, see :func:`_shadow_points`, offset) toward the light.
-    A light with ``N.L <= 0`` (shading normal) is behind the surface: no shadow ray is cast (unless
-    ``skip_back_lights`` is off, which only matters for "article" shading, whose un-clamped
-    specular can still be positive there)."""
+    A light with ``N.L <= 0`` (shading normal) is behind the surface. In "phong" shading it
+    gives nothing, so (``P.skip_back``) no shadow ray is cast for it. In "article" shading
+    every light gets its shadow ray: the article's ray, started ``offset_eps`` above the
+    surface, can miss its own sphere for a light behind (within about
+    ``sqrt(2 offset_eps / r)`` of the horizon, or where ``t1 <= t_min`` and the exit lies
+    beyond the light), and its un-clamped specular then adds light."""
     nh = p.shape[1]
     L = len(P.LP)
     if P.article:
@@ -497,15 +512,17 @@ def _shade(P: _Prepared, stats: RenderStats, p, d, sn, ps, so, mat, obj, outside
             sd = np.sqrt(_dot(Sd, Sd))
             Sd *= 1 / sd
         front = ndl > 0
-        if not P.skip_back:
-            lit = ~_occluded(P, so, Sd, sd, (li, offset, np.where(front, own, -1)))
-            stats.shadow_rays += nh
-        else:
+        own_l = np.where(front, own, -1)       # a ray into its own sphere can meet it
+        if P.skip_back:
             n_front = int(np.count_nonzero(front))
             stats.shadow_rays += n_front
             stats.shadow_rays_skipped += nh - n_front
-            lit = ~_occluded(P, so, Sd, sd, (li, offset, own), None if n_front == nh else front)
-            lit &= front
+            lit = ~_occluded(P, so, Sd, sd, (li, offset, own_l), None if n_front == nh else front)
+        else:
+            stats.shadow_rays += nh
+            lit = ~_occluded(P, so, Sd, sd, (li, offset, own_l))
+        if not P.article:
+            lit &= front                       # the course's model: a light behind gives nothing
         if P.article:
             # the article's  max(N.L, 0)  and  max(R.V, 0)^shininess,  R = 2 (N.L) N - L,
             # with R.V = L.d + 2 (N.L)(N.V); pow only where R.V > 0 (pow(0, n) is slow), or
@@ -564,13 +581,13 @@ def _weight(w, factor, m):
     return _take(factor, m) if w is None else _take(w, m) * _take(factor, m)
 
 
-def _wavefront(P: _Prepared, stats: RenderStats, d, acc, o=None, o_const=None, cutoff=True):
+def _wavefront(P: _Prepared, stats: RenderStats, d, acc, o=None, o_const=None):
     """Add to ``acc`` (3, N) the colour of rays ``d`` (3, N) from ``o`` (3, N) or the point
     ``o_const``; ray ``i`` belongs to sample ``i``."""
     n_samples = acc.shape[1]
     pix = np.arange(n_samples)
     w = None                                    # path weights; None: all 1 (primary rays)
-    budget = np.full(n_samples, CUT_BUDGET) if cutoff else None
+    budget = np.full(n_samples, CUT_BUDGET) if P.cutoff else None
     sky = P.sky[:, None]
     for depth in range(P.max_depth):
         n = d.shape[1]
@@ -642,7 +659,7 @@ def _wavefront(P: _Prepared, stats: RenderStats, d, acc, o=None, o_const=None, c
         pix = np.concatenate([c[2] for c in children])
         w = np.concatenate([c[3] for c in children])
         o_const = None
-        if cutoff and depth < P.max_depth - 1:
+        if P.cutoff and depth < P.max_depth - 1:
             keep = _cut(P, stats, budget, pix, w)
             if not keep.all():
                 k = np.flatnonzero(keep)
@@ -651,9 +668,9 @@ def _wavefront(P: _Prepared, stats: RenderStats, d, acc, o=None, o_const=None, c
         _accumulate(acc, pix, np.broadcast_to(sky, (3, len(pix))) if w is None else sky * w)
 
 
-def trace(scene: Scene, origins: NDArray, directions: NDArray, *, cutoff: bool = True,
-          skip_back_lights: bool = True) -> tuple[NDArray, RenderStats]:
-    """Colour (N, 3) float64 seen along each ray."""
+def trace(scene: Scene, origins: NDArray, directions: NDArray, *, cutoff: bool | None = None,
+          skip_back_lights: bool | None = None) -> tuple[NDArray, RenderStats]:
+    """Colour (N, 3) float64 seen along each ray; the switches as in :func:`render`."""
     keep_freed_memory()
     t0 = time.perf_counter()
     o = as_vectors("origins", origins, np.float64).reshape(-1, 3)
@@ -663,14 +680,13 @@ def trace(scene: Scene, origins: NDArray, directions: NDArray, *, cutoff: bool =
         if o.shape != d.shape:
             raise ValueError(f"origins, directions: shapes differ ({o.shape} vs {d.shape})")
     d = d / np.linalg.norm(d, axis=1, keepdims=True)
-    P = _Prepared(scene, skip_back_lights)
+    P = _Prepared(scene, skip_back_lights, cutoff)
     stats = RenderStats(primary_rays=len(d))
     out = np.empty((len(d), 3))
     for s in range(0, len(d), CHUNK_RAYS):
         e = min(s + CHUNK_RAYS, len(d))
         acc = np.zeros((3, e - s))
-        _wavefront(P, stats, np.ascontiguousarray(d[s:e].T), acc, o=np.ascontiguousarray(o[s:e].T),
-                   cutoff=cutoff)
+        _wavefront(P, stats, np.ascontiguousarray(d[s:e].T), acc, o=np.ascontiguousarray(o[s:e].T))
         out[s:e] = acc.T
     stats.accel = {i: m["accel"] for i, m in enumerate(P.meshes)}
     stats.shadow_sphere_tests = P.shadow_sphere_tests
@@ -679,20 +695,23 @@ def trace(scene: Scene, origins: NDArray, directions: NDArray, *, cutoff: bool =
 
 
 def render(scene: Scene, width: int | None = None, height: int | None = None,
-           spp: int | None = None, *, cutoff: bool = True,
-           skip_back_lights: bool = True) -> tuple[NDArray, RenderStats]:
+           spp: int | None = None, *, cutoff: bool | None = None,
+           skip_back_lights: bool | None = None) -> tuple[NDArray, RenderStats]:
     """Render to a float image (H, W, 3) in linear [0, inf); ``None`` takes the scene's setting.
 
-    ``cutoff=False`` traces every path to ``max_depth``; ``skip_back_lights=False`` also casts
-    shadow rays toward lights behind the surface (only "article" shading can use them: its
-    specular term does not vanish there)."""
+    The two shortcuts (``render.cutoff`` and ``render.skip_back_lights`` in the scene file,
+    both on by default) leave the image as the full computation makes it: ``cutoff=False``
+    traces every path to ``max_depth`` (with it, each sample loses less than half an 8-bit
+    level); ``skip_back_lights=False`` also casts shadow rays toward lights behind the
+    surface, which in "phong" shading give nothing (in "article" shading they are always
+    cast: its specular term does not vanish there)."""
     keep_freed_memory()
     t0 = time.perf_counter()
     s = scene.settings
     W = s.width if width is None else width
     H = s.height if height is None else height
     n_spp = s.spp if spp is None else spp
-    P = _Prepared(scene, skip_back_lights)
+    P = _Prepared(scene, skip_back_lights, cutoff)
     _, dirs = primary_rays(scene.camera, W, H, n_spp, s.pattern, s.seed)
     n = len(dirs)
     stats = RenderStats(primary_rays=n)
@@ -700,8 +719,7 @@ def render(scene: Scene, width: int | None = None, height: int | None = None,
     out = np.zeros((3, n))
     for start in range(0, n, CHUNK_RAYS):
         stop = min(start + CHUNK_RAYS, n)
-        _wavefront(P, stats, np.ascontiguousarray(dirs[start:stop].T), out[:, start:stop], o_const=cam,
-                   cutoff=cutoff)
+        _wavefront(P, stats, np.ascontiguousarray(dirs[start:stop].T), out[:, start:stop], o_const=cam)
     image = out.T.reshape(H, W, n_spp, 3)
     image = image[:, :, 0] if n_spp == 1 else image.mean(axis=2)
     stats.accel = {i: m["accel"] for i, m in enumerate(P.meshes)}

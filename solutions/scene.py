@@ -17,8 +17,14 @@ The file format (``assets/scenes/*.json``)::
       "sky": [0.05, 0.08, 0.13],
       "render": {"width": 400, "height": 300, "spp": 1, "pattern": "grid", "seed": 0,
                  "max_depth": 4, "shading": "article" | "phong", "offset": "fixed" | "robust",
-                 "offset_eps": 0.001, "t_min": 0.001, "fresnel": "exact" | "schlick"}
+                 "offset_eps": 0.001, "t_min": 0.001, "fresnel": "exact" | "schlick",
+                 "cutoff": true, "skip_back_lights": true}
     }
+
+``cutoff`` and ``skip_back_lights`` switch the renderer's two shortcuts (both on by default;
+false traces the full computation, see :func:`solutions.render.render`): the weight cutoff
+changes no pixel by half an 8-bit level or more, skipping lights behind the surface changes
+nothing (it applies in "phong" shading only).
 
 Only ``camera`` is required. A sphere or mesh without ``material`` gets the first material
 (or a grey default when there are none). In a ``make`` mesh every key other than the
@@ -89,6 +95,8 @@ class RenderSettings:
     offset_eps: float = 1e-3
     t_min: float = 0.0
     fresnel: str = "exact"   # or "schlick" (the corrected form, solutions.optics.schlick)
+    cutoff: bool = True      # stop paths whose weight cannot change an 8-bit pixel (< 0.5/255 per sample)
+    skip_back_lights: bool = True   # no shadow rays toward lights behind the surface ("phong" only)
 
 
 @dataclass(eq=False)
@@ -251,6 +259,9 @@ def _settings(r: _Reader, s) -> RenderSettings:
         kw["offset_eps"] = r.number(s["offset_eps"], "render.offset_eps", minimum=0, exclusive=True)
     if "t_min" in s:
         kw["t_min"] = r.number(s["t_min"], "render.t_min", minimum=0)
+    for key in ("cutoff", "skip_back_lights"):
+        if key in s:
+            kw[key] = r.boolean(s[key], f"render.{key}")
     settings = RenderSettings(**kw)
     if settings.pattern != "random" and round(math.sqrt(settings.spp)) ** 2 != settings.spp:
         r.fail("render.spp", f"pattern {settings.pattern!r} needs a square number of samples, got {settings.spp}")

@@ -57,3 +57,19 @@ def test_missing_scene_and_bad_options(tmp_path):
     assert r.returncode != 0 and "spp" in r.stderr and "Traceback" not in r.stderr
     r = _run("render", "assets/scenes/article.json")
     assert r.returncode != 0 and "-o" in r.stderr
+
+
+def test_shortcut_switches(tmp_path):
+    # the glass scene at 40x30: the cutoff fires and phong shading skips lights behind
+    counts = {}
+    for flags in ((), ("--no-cutoff",), ("--no-skip-back-lights",), ("--cutoff", "--skip-back-lights")):
+        out = tmp_path / f"{len(counts)}.png"
+        r = _run("render", "assets/scenes/glass.json", "-o", str(out), "--width", "40", "--height", "30", *flags)
+        assert r.returncode == 0, r.stderr
+        counts[flags] = (r.stdout.split(" shadow skipped")[0].rsplit(" ", 1)[1],
+                         r.stdout.split(" paths cut")[0].rsplit(" ", 1)[1])
+    assert counts[()] == counts[("--cutoff", "--skip-back-lights")]
+    assert counts[()][0] != "0" and counts[()][1] != "0"
+    assert counts[("--no-skip-back-lights",)][0] == "0" and counts[("--no-cutoff",)][1] == "0"
+    r = _run("render", "assets/scenes/glass.json", "-o", str(tmp_path / "x.png"), "--cutoff=maybe")
+    assert r.returncode == 2 and "--cutoff" in r.stderr and "Traceback" not in r.stderr

@@ -35,11 +35,13 @@ def test_matches_the_articles_javascript(article):
     assert cmp["max_diff"] <= 1, cmp
 
 
-def test_skipping_lights_behind_changes_no_pixel_of_the_article(article):
+def test_article_shading_casts_a_shadow_ray_toward_every_light(article):
+    # its shadow ray can escape its own sphere toward a light behind, and the un-clamped
+    # specular then adds light: no light is skipped there, whatever the switch says
     scene, image, stats = article
+    assert stats.shadow_rays_skipped == 0 and stats.shadow_rays == stats.hits * len(scene.lights)
     image2, stats2 = rt.render(scene, skip_back_lights=False)
-    assert stats.shadow_rays_skipped > 0 and stats2.shadow_rays_skipped == 0
-    assert stats2.shadow_rays == stats.shadow_rays + stats.shadow_rays_skipped
+    assert (stats2.shadow_rays, stats2.shadow_sphere_tests) == (stats.shadow_rays, stats.shadow_sphere_tests)
     assert np.array_equal(to_uint8(image), to_uint8(image2))
 
 
@@ -503,3 +505,183 @@ def test_smooth_mesh_terminator_is_not_shadowed_by_its_own_facets():
     candidates, dark = _terminator_pixels(rt.render, margin=0.05)
     assert candidates > 500
     assert dark == 0, f"{dark} of {candidates} pixels facing the light are in shadow"
+
+
+# --- the shortcuts against the full computation ----------------------------------------------
+# The renderer's shortcuts must leave the image as it is without them: skipping lights behind
+# the surface ("phong" shading only), the weight cutoff (less than half an 8-bit level per
+# sample), the primary-ray and shadow-ray cones, the shadow reach test and the fused sphere
+# prefilter. Scenes built to break them: back-lit, tiny, near the camera, grazing, lights
+# inside spheres and below the ground, mirrors far from the origin.
+
+VARIATIONS = "assets/reference/variations"
+VARIATION_NAMES = ["near_sphere_161x241", "tiny_backlit_64x64", "grazing_96x48", "lights_inside_80x60",
+                   "mirrors_72x54", "far_mirrors_72x54"]
+
+
+def _xyz(v):
+    return [v["x"], v["y"], v["z"]]
+
+
+def _article_variation(name):
+    """The article's scene with the overrides of ``VARIATIONS/name.json`` (the article JS's field
+    names, as ``article_reference.py --scene`` takes them; see assets/reference/README.md)."""
+    import json
+    with open(ARTICLE) as fh:
+        data = json.load(fh)
+    with open(f"{VARIATIONS}/{name}.json") as fh:
+        var = json.load(fh)
+    data.pop("description")
+    data["render"].update(width=var.get("width", 400), height=var.get("height", 300),
+                          max_depth=var.get("max_depth", 4))
+    if "sky" in var:
+        data["sky"] = _xyz(var["sky"])
+    cam = var.get("camera", {})
+    data["camera"].update({k: _xyz(cam[k]) for k in ("position", "forward", "right", "up") if k in cam})
+    if "tanFov" in cam:
+        data["camera"]["tan_half_fov"] = cam["tanFov"]
+    if "scene" in var:
+        spheres = var["scene"]["spheres"]
+        data["materials"] = {f"m{i}": {"albedo": _xyz(s["mat"]["albedo"]),
+                                       **{k: s["mat"][k] for k in ("ka", "kd", "ks", "shininess", "reflectivity")}}
+                             for i, s in enumerate(spheres)}
+        data["spheres"] = [{"center": _xyz(s["center"]), "radius": s["radius"], "material": f"m{i}"}
+                           for i, s in enumerate(spheres)]
+        data["lights"] = [{"position": _xyz(li["pos"]), "colour": _xyz(li["colour"])} for li in var["scene"]["lights"]]
+    return parse_scene(data, source=f"{name}.json")
+
+
+def _assert_near_oracle(image, oracle):
+    """Within 1/255 on every pixel but at most one in 10,000 (rounding can differ between CPUs
+    at a grazing hit); measured when written: every pixel identical."""
+    cmp = compare_images(to_uint8(image), oracle, tolerance=1)
+    off = int(np.count_nonzero(cmp["diff"].max(axis=-1) > 32))       # pixels more than 1 level off
+    assert off <= image.shape[0] * image.shape[1] // 10_000, cmp | {"pixels_off": off, "diff": None}
+
+
+@pytest.mark.parametrize("name", VARIATION_NAMES)
+def test_article_variations_match_the_articles_javascript(name):
+    # Before lights behind were cast in article shading, four of these differed (up to
+    # 216/255 on 4 % of tiny_backlit's pixels); the fused quadratic for reflected rays broke
+    # far_mirrors (17 pixels, up to 85/255).
+    scene = _article_variation(name)
+    image, stats = rt.render(scene)
+    assert stats.shadow_rays_skipped == 0
+    _assert_near_oracle(image, load_png(f"{VARIATIONS}/{name}.png"))
+
+
+@pytest.mark.parametrize("name", ["near_sphere_161x241", "tiny_backlit_64x64", "grazing_96x48",
+                                  "lights_inside_80x60"])
+@pytest.mark.parametrize("offset", ["fixed", "robust"])
+def test_skipping_lights_behind_changes_nothing_in_phong_shading(name, offset):
+    # the same back-lit, tiny, near and grazing scenes in the course's shading, where a light
+    # behind the surface gives nothing: skipping its shadow ray must change no value
+    scene = _article_variation(name)
+    scene.settings.shading, scene.settings.offset = "phong", offset
+    scene.settings.t_min = 0.0 if offset == "robust" else scene.settings.t_min
+    scene.settings.width, scene.settings.height = 48, 40
+    image, stats = rt.render(scene)
+    full, fstats = rt.render(scene, skip_back_lights=False)
+    assert stats.shadow_rays_skipped > 0 and fstats.shadow_rays_skipped == 0
+    assert fstats.shadow_rays == stats.shadow_rays + stats.shadow_rays_skipped
+    np.testing.assert_array_equal(image, full)
+
+
+def test_skipping_lights_behind_on_a_smooth_mesh():
+    # shading normals that face a light their facet does not (and the other way round)
+    scene = rt.load_scene("assets/scenes/meshes.json")
+    image, stats = rt.render(scene, 40, 30)
+    full, fstats = rt.render(scene, 40, 30, skip_back_lights=False)
+    assert stats.shadow_rays_skipped > 0
+    np.testing.assert_array_equal(image, full)
+
+
+def _cutoff_scene(shading):
+    """Low-reflectivity mirrors facing each other, a clear glass ball between them (many paths
+    per sample share its budget), shininess 0 (full specular wherever lit) and a white sky
+    that is the radiance bound: what is cut comes close to the half level (measured 0.493/255)."""
+    mat = {"albedo": [0.9, 0.8, 0.7], "ka": 0.1, "kd": 0.3, "ks": 0.3, "shininess": 0, "reflectivity": 0.03}
+    return parse_scene({
+        "camera": {"position": [0, 0, 0.5], "look_at": [0, 0, -3], "vfov_deg": 70},
+        "materials": {"m": mat, "glass": {"albedo": [1, 1, 1], "ka": 0, "kd": 0, "ks": 0, "transparency": 1, "ior": 1.7}},
+        "spheres": [{"center": [-1.02, 0, -3], "radius": 1, "material": "m"},
+                    {"center": [1.02, 0, -3], "radius": 1, "material": "m"},
+                    {"center": [0, 0.1, -1.2], "radius": 0.4, "material": "glass"},
+                    {"center": [0, -101, -3], "radius": 100, "material": "m"}],
+        "lights": [{"position": [0, 5, -3], "colour": [0.5, 0.5, 0.5]}, {"position": [0, 0, -2.9], "colour": [0.4, 0.4, 0.4]},
+                   {"position": [3, 0.2, 1], "colour": [0.3, 0.3, 0.3]}],
+        "sky": [1, 1, 1], "render": {"width": 48, "height": 36, "max_depth": 8, "shading": shading,
+                                     "spp": 4, "pattern": "jittered"}})
+
+
+@pytest.mark.parametrize("shading", ["article", "phong"])
+def test_weight_cutoff_drops_less_than_half_a_level_per_sample(shading):
+    scene = _cutoff_scene(shading)
+    o, d = rt.primary_rays(scene.camera, 48, 36, 4, "jittered")
+    cut, stats = rt.trace(scene, o, d)
+    full, fstats = rt.trace(scene, o, d, cutoff=False)
+    assert stats.paths_cut_by_weight > 100 and fstats.paths_cut_by_weight == 0
+    dropped = full - cut                       # every contribution is >= 0: the cutoff only darkens
+    assert dropped.min() >= -1e-12 and 0.4 / 255 < dropped.max() <= 0.5 / 255, (dropped.min(), dropped.max())
+    scene.settings.cutoff = False              # the scene file's switch
+    image, istats = rt.render(scene)
+    assert istats.paths_cut_by_weight == 0
+    np.testing.assert_allclose(image, full.reshape(36, 48, 4, 3).mean(axis=2), rtol=1e-12, atol=1e-15)
+
+
+def test_shortcut_switches_reject_bad_values():
+    scene = rt.load_scene(ARTICLE)
+    with pytest.raises(ValueError, match="cutoff: expected True, False or None"):
+        rt.render(scene, 4, 3, cutoff="no")
+    with pytest.raises(ValueError, match="skip_back_lights: expected True, False or None"):
+        rt.render(scene, 4, 3, skip_back_lights=0)
+
+
+def _article_quadratic(o, d, centers, radii, t_min):
+    """The article's intersectSphere and closestHit written out as its JavaScript does, every
+    ray against every sphere: nearest t (inf on a miss) and the sphere index (-1)."""
+    oc = o[:, None] - centers[None]                                  # (N, M, 3)
+    a = d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1] + d[:, 2] * d[:, 2]
+    b = 2 * (oc[..., 0] * d[:, None, 0] + oc[..., 1] * d[:, None, 1] + oc[..., 2] * d[:, None, 2])
+    c = oc[..., 0] * oc[..., 0] + oc[..., 1] * oc[..., 1] + oc[..., 2] * oc[..., 2] - radii * radii
+    D = b * b - 4 * a[:, None] * c
+    s = np.sqrt(np.maximum(D, 0))
+    t1, t2 = (-b - s) / (2 * a[:, None]), (-b + s) / (2 * a[:, None])
+    t = np.where(t1 > t_min, t1, np.where(t2 > t_min, t2, np.inf))
+    t[D < 0] = np.inf
+    i = np.argmin(t, axis=1)                                         # first sphere wins a tie
+    best = t[np.arange(len(t)), i]
+    return best, np.where(np.isfinite(best), i, -1)
+
+
+@pytest.mark.parametrize("shift", [0.0, 3e6])
+def test_article_nearest_hit_is_the_articles_quadratic(shift):
+    # The fused candidate pass (and, from the camera, the cones) must keep every pair the
+    # article's quadratic hits, and the t must be the article's: near the camera, tiny,
+    # grazing, from inside, and far from the origin (where the fused expansion
+    # |o|^2 - 2 c.o + |c|^2 loses the digits the article's o - c keeps).
+    import sys
+    R = sys.modules["solutions.render"]
+    rng = np.random.default_rng(11)
+    cam = np.array([shift, 1.0, 1.0])
+    centers = cam + np.array([[0.25, -0.1, -0.7], [0, 0, -0.06], [0.3, 0.2, -2], [-1, -1, -4], [0, -101, -5]])
+    radii = np.array([0.65, 0.01, 0.5, 1.5, 100.0])
+    scene = parse_scene({"camera": {"position": list(cam), "look_at": list(cam + [0, 0, -1])},
+                         "spheres": [{"center": list(c), "radius": float(r)} for c, r in zip(centers, radii)],
+                         "render": {"shading": "article", "offset": "fixed", "t_min": 0.001}})
+    P = R._Prepared(scene)
+    n = 6000
+    d = rng.normal(size=(n, 3)) + [0, 0, -2]
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    on = rng.integers(0, 5, n)                                  # origins on and just off the spheres
+    u = rng.normal(size=(n, 3))
+    u /= np.linalg.norm(u, axis=1, keepdims=True)
+    o = centers[on] + radii[on, None] * u * rng.choice([1.0, 1 + 1e-3, 1 - 1e-3, 0.5], n)[:, None]
+    o[: n // 4] = cam                                           # a quarter from the camera, as general rays
+    for origin, o_const in ((o, None), (np.broadcast_to(cam, (n, 3)), cam)):
+        t_ref, i_ref = _article_quadratic(origin, d, centers, radii, 0.001)
+        t, i = R._spheres_nearest(P, None if o_const is not None else np.ascontiguousarray(origin.T),
+                                  np.ascontiguousarray(d.T), o_const)
+        assert (i_ref >= 0).sum() > n // 4
+        assert np.array_equal(i, i_ref), np.flatnonzero(i != i_ref)[:10]
+        np.testing.assert_allclose(t, t_ref, rtol=1e-9, atol=0)

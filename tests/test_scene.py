@@ -76,6 +76,9 @@ def _error(mutate, source="a.json"):
     (lambda d: d["camera"].update(forward=[0, 0, 0]), "a.json: camera.forward: must not be the zero vector"),
     (lambda d: d.update(spheres={}), "a.json: spheres: expected a list [...], got an object"),
     (lambda d: d.update(sky=[0.1, -0.2, 0]), "a.json: sky[1]: must be >= 0, got -0.2"),
+    (lambda d: d["render"].update(cutoff="no"), "a.json: render.cutoff: expected true or false, got a string"),
+    (lambda d: d["render"].update(skip_back_lights=0), "a.json: render.skip_back_lights: expected true or false, got a number"),
+    (lambda d: d["render"].update(skip_backlights=False), "a.json: render.skip_backlights: unknown key (did you mean 'skip_back_lights'?)"),
 ])
 def test_scene_errors_name_file_and_key(mutate, message):
     assert _error(mutate).startswith(message)
@@ -174,3 +177,11 @@ def test_render_size_zero_is_an_error_not_the_default():
         render(scene, 0, 0)
     with pytest.raises(ValueError):
         render(scene, 8, 6, spp=0)
+
+
+def test_shortcut_switches_default_on_and_read_from_the_file():
+    d = _article_dict()
+    assert (load_scene(ARTICLE).settings.cutoff, load_scene(ARTICLE).settings.skip_back_lights) == (True, True)
+    d["render"].update(cutoff=False, skip_back_lights=False)
+    st = parse_scene(d).settings
+    assert (st.cutoff, st.skip_back_lights) == (False, False)
