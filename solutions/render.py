@@ -22,9 +22,10 @@ against those whose shadow cone (apex at the light) contains it, and never again
 sphere it leaves outward. Meshes are tested only for rays that meet their
 bounding box. Two shading modes (``scene.settings.shading``):
 
-- ``"article"``: the article's formulas exactly: its quadratic with ``t > t_min`` roots
-  (fused here, for speed), its normal, its Phong with un-clamped specular, shadow rays that
-  count any hit closer than the light.
+- ``"article"``: the article's formulas exactly: its quadratic on ``o - c`` with
+  ``t > t_min`` roots (for rays from the camera the fused candidate pass computes it in that
+  form; other rays' candidates get it from :func:`_pair_t`), its normal, its Phong with
+  un-clamped specular, shadow rays toward every light that count any hit closer than it.
 - ``"phong"`` (default): the course's functions: ``sphere.intersect_sphere`` (robust) on the
   candidate pairs, ``shading.ambient`` and ``shading.phong``; lights behind the surface
   give nothing.
@@ -34,6 +35,21 @@ Both modes share reflection, refraction and Fresnel (``solutions.optics``), offs
 start lifted toward the curved surface, see :func:`_shadow_points`) and meshes
 (``solutions.accel.MeshIntersector``, built once per scene and cached on it). Transparent
 objects cast full shadows (the classic Whitted simplification).
+
+The shortcuts, and why each leaves the image as the full computation makes it (tested
+against it, and against the article's JavaScript, in ``tests/test_render.py``):
+
+- the weight cutoff (``cutoff``): drops less than half an 8-bit level per sample (above);
+- skipping lights behind the surface (``skip_back_lights``): "phong" shading only, where such
+  a light gives nothing; in "article" shading its ray can escape (see :func:`_shade`);
+- camera cones, the fused candidate pass, shadow cones and reach, mesh bounding boxes: each
+  only drops pairs that cannot hit, with a margin for rounding (see each function);
+- not testing the sphere a shadow ray leaves outward toward a light in front: it is convex;
+- the mesh intersectors cached on the scene: meshes are immutable.
+
+The first two can be switched off (``render(..., cutoff=False, skip_back_lights=False)``,
+``render.cutoff`` / ``render.skip_back_lights`` in the scene file, ``--no-cutoff`` /
+``--no-skip-back-lights`` on the command line) to compare with the full computation.
 """
 from __future__ import annotations
 

@@ -419,21 +419,27 @@ def test_inside_a_sphere_its_own_wall_blocks_the_light(shading):
     assert stats.shadow_rays == 1
 
 
-def test_shadow_cone_and_reach_filters_keep_every_blocker():
+@pytest.mark.parametrize("shading, light_at", [("phong", "above"), ("article", "above"), ("article", "inside")])
+def test_shadow_cone_and_reach_filters_keep_every_blocker(shading, light_at):
     # the shadow-ray prefilters (cone around the light, and "the sphere lies beyond the ray's
-    # start") must find exactly the blockers the unfiltered test finds, at any scale
+    # start") must find exactly the blockers the unfiltered test finds, at any scale, with
+    # tiny spheres (r 0.01) and the light inside a sphere
     import sys
     R = sys.modules["solutions.render"]
     rng = np.random.default_rng(7)
     for scale in (1e-6, 1.0, 1e9):
         centers = rng.normal(size=(8, 3)) * 3 * scale
         radii = rng.uniform(0.3, 1.5, 8) * scale
+        radii[:2] = 0.01 * scale
         centers[-1], radii[-1] = (0, -1000 * scale, 0), 1000 * scale          # a ground sphere
         light = rng.normal(size=3) * 4 * scale + (0, 6 * scale, 0)
+        if light_at == "inside":
+            light = centers[2] + (0.3 * radii[2], 0.5 * radii[2], 0)
         scene = parse_scene({"camera": {"position": [0, 0, 10], "look_at": [0, 0, 0]},
                              "spheres": [{"center": list(c), "radius": float(r)} for c, r in zip(centers, radii)],
-                             "lights": [{"position": list(light)}], "render": {"shading": "phong"}})
-        P = R._Prepared(scene, True)
+                             "lights": [{"position": list(light)}],
+                             "render": {"shading": shading, "t_min": 1e-7 * scale if shading == "article" else 0}})
+        P = R._Prepared(scene)
         n = 6000
         on = rng.integers(0, 8, n)
         u = rng.normal(size=(n, 3))
@@ -685,3 +691,25 @@ def test_article_nearest_hit_is_the_articles_quadratic(shift):
         assert (i_ref >= 0).sum() > n // 4
         assert np.array_equal(i, i_ref), np.flatnonzero(i != i_ref)[:10]
         np.testing.assert_allclose(t, t_ref, rtol=1e-9, atol=0)
+
+
+@pytest.mark.parametrize("shading", ["article", "phong"])
+def test_mesh_bounding_box_test_drops_no_hit(shading, monkeypatch):
+    # Rays that miss a mesh's box are not handed to its intersector. Against handing it every
+    # ray: the meshes scene, plus a flat square (a box 1e-9 high, so its bounding box
+    # is nearly flat) seen and lit at grazing angles, and a tiny box 0.05 from the camera.
+    import json
+    import sys
+    R = sys.modules["solutions.render"]
+    with open("assets/scenes/meshes.json") as fh:
+        data = json.load(fh)
+    data["meshes"] += [{"make": "box", "extents": [3, 1e-9, 3], "translate": [0, 0.02, 0]},
+                       {"make": "box", "extents": [0.01, 0.01, 0.01], "rotate_deg": [30, 40, 0],
+                        "translate": list(np.add(data["camera"]["position"], [0, 0, -0.05]))}]
+    data["lights"].append({"position": [40, 0.03, 1], "colour": [1, 1, 1]})
+    data["render"].update(width=40, height=30, shading=shading)
+    scene = parse_scene(data)
+    image, _ = rt.render(scene)
+    monkeypatch.setattr(R, "_in_box", lambda m, o, d, t_min, t_max: np.arange(d.shape[1]))
+    full, _ = rt.render(scene)
+    np.testing.assert_array_equal(image, full)

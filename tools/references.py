@@ -285,6 +285,8 @@ EXTERNAL = {
     "article_400x300.png": "the article's own JavaScript (section 8, with its shadow-call fix) run "
                            "under Node on assets/scenes/article.json; chapter 05 and tests/test_render.py "
                            "use it as an oracle written by someone else",
+    "variations/*.png": "the same JavaScript on variations of the article's scene (variations/*.json, "
+                        "how in variations/README.md); tests/test_render.py's oracles for the shortcuts",
 }
 
 
