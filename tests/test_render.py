@@ -455,6 +455,11 @@ def test_shadow_cone_and_reach_filters_keep_every_blocker(shading, light_at):
         coned = R._spheres_occluded(P, o, d, t_max, (0, offset, np.full(n, -1)))
         assert plain.any() and not plain.all(), scale
         np.testing.assert_array_equal(coned, plain)
+        # origins lifted outward: a ray toward a light in front cannot meet the sphere it leaves
+        lifted = np.ascontiguousarray((p + offset * u).T)
+        own = np.where(np.einsum("ij,ji->i", u, d) > 0, on, -1)
+        np.testing.assert_array_equal(R._spheres_occluded(P, lifted, d, t_max, (0, offset, own)),
+                                      R._spheres_occluded(P, lifted, d, t_max))
 
 
 def _terminator_pixels(render, margin):
