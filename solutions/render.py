@@ -79,7 +79,7 @@ CUT_BUDGET = 0.5 / 255      # per sample: total radiance the cutoff may drop (< 
 class RenderStats:
     primary_rays: int = 0
     shadow_rays: int = 0
-    shadow_rays_skipped: int = 0     # lights behind the surface: no ray needed
+    shadow_rays_skipped: int = 0     # lights behind the surface in "phong" shading: no ray needed
     secondary_rays: int = 0          # reflected and refracted
     paths_cut_by_weight: int = 0     # stopped because they could not change an 8-bit pixel
     accel: dict = field(default_factory=dict)  # per mesh: "brute" or "bvh"
