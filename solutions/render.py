@@ -450,6 +450,16 @@ def _normals(P: _Prepared, p, d, obj, face, u, v):
     return n, shade_n, scale, outside
 
 
+def _article_normals(P: _Prepared, n, sn, obj, outside):
+    """The normals the article's formulas use: a sphere's outward normal even where the ray
+    arrives from inside (its shading, offsets and shadow rays; a camera inside a sphere sees
+    the article's picture). Mesh normals stay turned toward the ray: their winding is arbitrary."""
+    if outside.all():
+        return n, sn
+    back = np.where(outside | (obj >= P.M), 1.0, -1.0)
+    return n * back, sn * back
+
+
 def _shadow_points(P: _Prepared, p, obj, face, u, v, outside):
     """Where shadow rays start (before the offset): the hit point, except on smooth meshes.
 
@@ -628,10 +638,11 @@ def _wavefront(P: _Prepared, stats: RenderStats, d, acc, o=None, o_const=None):
         p += o_const[:, None] if o_const is not None else _take(o, hi)
         mat = _take(P.obj_mat, obj)
         n, sn, scale, outside = _normals(P, p, d, obj, face, u, v)
-        so = _offset(P, p, n, scale, 1.0)
+        ln, lsn = _article_normals(P, n, sn, obj, outside) if P.article else (n, sn)
+        so = _offset(P, p, ln, scale, 1.0)
         ps = _shadow_points(P, p, obj, face, u, v, outside)
-        shadow_o = so if ps is p else _offset(P, ps, n, scale, 1.0)
-        col = _shade(P, stats, p, d, sn, ps, shadow_o, mat, obj, outside, scale)
+        shadow_o = so if ps is p else _offset(P, ps, ln, scale, 1.0)
+        col = _shade(P, stats, p, d, lsn, ps, shadow_o, mat, obj, outside, scale)
 
         r = _take(P.reflectivity, mat)
         w_local = 1 - r
@@ -657,7 +668,7 @@ def _wavefront(P: _Prepared, stats: RenderStats, d, acc, o=None, o_const=None):
         children = []   # (origins, directions, sample, weight)
         m = np.flatnonzero(w_refl > 0)
         if len(m):
-            dm = reflect(_take(d, m).T, _take(sn, m).T).T
+            dm = reflect(_take(d, m).T, _take(lsn, m).T).T
             children.append((_take(so, m), dm, _take(pix, m), _weight(w, w_refl, m)))
         if w_refr is not None:
             m = np.flatnonzero(w_refr > 0)

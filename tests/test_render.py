@@ -527,7 +527,7 @@ def test_smooth_mesh_terminator_is_not_shadowed_by_its_own_facets():
 
 VARIATIONS = "assets/reference/variations"
 VARIATION_NAMES = ["near_sphere_161x241", "tiny_backlit_64x64", "grazing_96x48", "lights_inside_80x60",
-                   "mirrors_72x54", "far_mirrors_72x54"]
+                   "mirrors_72x54", "far_mirrors_72x54", "inside_sphere_48x36"]
 
 
 def _xyz(v):

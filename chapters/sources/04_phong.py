@@ -11,7 +11,8 @@
 # - Why a shadow ray started exactly on the surface hits that surface again (*shadow acne*),
 #   why the usual cure (move it `0.001` along the normal) fails at other scene scales, and an
 #   offset that works for the same scene scaled by anything from `1e-4` to `1e6`.
-# - To skip work the image cannot show: no shadow ray toward a light behind the surface.
+# - To skip work the image cannot show (no shadow ray toward a light behind the surface), and
+#   to check that the skip changes no pixel of the scene at hand.
 #
 # **What you need.** Chapters 01 (rays) and 02 (spheres). Their functions come from
 # `solutions` here, so this notebook runs whether or not you finished them.
@@ -155,7 +156,7 @@ def shadow_test(spheres, hits, light_pos, start=article_start, skip_behind=True,
     to_l = light_pos.astype(P.dtype) - P
     dist = norm(to_l)
     L = to_l / dist[:, None]
-    # a light behind the surface gives nothing: diffuse is clamped, and the object itself blocks it
+    # a light behind the surface: diffuse is clamped to 0, and the object itself nearly always blocks it
     need = dot(Nrm, L) > 0 if skip_behind else np.ones(len(P), bool)
     if counts is not None:
         counts["shadow_rays"] = counts.get("shadow_rays", 0) + int(need.sum())
@@ -199,8 +200,14 @@ plt.figure(figsize=(4, 3)); plt.imshow(to_uint8(first)); plt.axis("off"); plt.sh
 # ### Model no more than the scene needs: lights behind the surface
 #
 # When $N\cdot L \le 0$ the light is behind the surface. The diffuse term is zero, and for a
-# closed object the shadow ray would only find the object itself. So `shade` does not cast it.
-# How many rays is that, and does the image change?
+# closed object the shadow ray nearly always finds the object itself. *Nearly*: a ray started
+# a distance $\delta$ above a sphere of radius $r$ escapes it for a light less than about
+# $\sqrt{2\delta/r}$ radians below the horizon (about 2.6° for the article's $\delta = 0.001$
+# and $r = 1$; 25° for a sphere of radius 0.01), and there `phong`'s specular term, which
+# does not look at $N\cdot L$, adds light. So skipping these rays is exact only where no such
+# pixel shows. `shade` skips them by default; the cell counts how many rays that saves, and
+# checks on this scene that no pixel changes (the library's renderer, in the article's
+# shading, casts them all: it must match the article's program on any scene).
 
 # %%
 counts_skip, counts_all = {}, {}
@@ -208,7 +215,9 @@ a = render_spheres(counts=counts_skip, skip_behind=True)
 b = render_spheres(counts=counts_all, skip_behind=False)
 print(f"shadow rays cast: {counts_skip['shadow_rays']} instead of {counts_all['shadow_rays']}"
       f" ({counts_skip['skipped'] / counts_all['shadow_rays']:.0%} skipped)")
-print("8-bit pixels that differ:", int(np.any(to_uint8(a) != to_uint8(b), axis=-1).sum()))
+changed = int(np.any(to_uint8(a) != to_uint8(b), axis=-1).sum())
+print("8-bit pixels that differ:", changed)
+assert changed == 0, "on this scene the skip must change no pixel (the text above says so)"
 
 # %% [output]
 # shadow rays cast: 70262 instead of 72500 (3% skipped)
@@ -619,7 +628,8 @@ print(f"robust offset with scale=None: {np.count_nonzero(wrong)} wrong pixels (a
 # ## What you have now
 #
 # - `ambient` and `phong`: the local shading of any hit point, for any number of lights.
-# - Shadow rays that skip lights behind the surface: free, and the image does not change.
+# - Shadow rays that skip lights behind the surface: cheaper, and on this scene no pixel
+#   changes; near a small sphere's horizon they can (measure before you skip).
 # - `offset_robust`: secondary rays that start just off the surface at any scale, in float32
 #   or float64. Chapter 05 uses it for reflected and refracted rays, which is why it takes the
 #   ray direction: a refracted ray must start *below* the surface.

@@ -492,7 +492,7 @@ print(f"rays: {article_stats.primary_rays} primary, {article_stats.shadow_rays} 
 
 # %% [output]
 # pixels within 1 of the article's JavaScript: 100.00%, max diff 0
-# rays: 120000 primary, 113145 shadow, 3749 secondary
+# rays: 120000 primary, 116796 shadow, 3749 secondary
 
 # %% [markdown]
 # ## What you have now
