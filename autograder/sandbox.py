@@ -20,9 +20,11 @@ the work is trusted. Nothing here relies on checks inside the learner's interpre
 """
 from __future__ import annotations
 
+import fcntl
 import os
 import shutil
 import signal
+import stat
 import subprocess
 import sys
 import threading
@@ -156,20 +158,48 @@ class Cgroup:
 
 # ---------------------------------------------------------------- the sandbox
 
-_slots: set[int] = set()
+# A slot (and so a sandbox uid) belongs to one sandbox on the whole machine, not only in this
+# process: two grading batches running at once must never give two learners the same uid (in
+# "uid" mode closing one sandbox kills every process of its uid). A slot is held by an
+# exclusive flock on its file in a root-only folder, released when the file is closed, also by
+# the kernel when a grader dies.
+SLOT_DIR = "/run/autograder-slots"
+MAX_SLOTS = 4096
+_slots: dict[int, int] = {}       # slot -> the fd that holds its lock
 _slot_lock = threading.Lock()
 
 
+def _slot_dir() -> str:
+    os.makedirs(SLOT_DIR, mode=0o700, exist_ok=True)
+    st = os.lstat(SLOT_DIR)
+    if not stat.S_ISDIR(st.st_mode) or st.st_uid != os.geteuid() or st.st_mode & 0o077:
+        raise OSError(f"{SLOT_DIR}: must be a folder of this user's, closed to others (mode 0700)")
+    return SLOT_DIR
+
+
 def _take_slot() -> int:
+    """The lowest slot no sandbox on this machine holds."""
     with _slot_lock:
-        k = next(i for i in range(10_000) if i not in _slots)
-        _slots.add(k)
-        return k
+        folder = _slot_dir()
+        for k in range(MAX_SLOTS):
+            if k in _slots:
+                continue
+            fd = os.open(os.path.join(folder, f"{k}.lock"), os.O_RDWR | os.O_CREAT | os.O_NOFOLLOW | os.O_CLOEXEC, 0o600)
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except BlockingIOError:
+                os.close(fd)
+                continue
+            _slots[k] = fd
+            return k
+        raise RuntimeError(f"all {MAX_SLOTS} sandbox slots are in use on this machine")
 
 
 def _free_slot(k: int) -> None:
     with _slot_lock:
-        _slots.discard(k)
+        fd = _slots.pop(k, None)
+        if fd is not None:
+            os.close(fd)
 
 
 def _prefixes() -> list[str]:
@@ -355,6 +385,8 @@ def _start_uid(command, stage: str, memory_bytes: int, max_tasks: int, env: dict
     import tempfile
     slot = _take_slot()
     uid = UID_BASE + slot
+    _kill_uid(uid)              # left by a grader that died while it held this slot
+    _remove_owned(uid)
     work = tempfile.mkdtemp(prefix="autograder-work-")
     os.chown(work, uid, uid)
     try:

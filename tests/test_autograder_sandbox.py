@@ -49,6 +49,29 @@ def test_this_machine_can_isolate_learner_code():
     assert sandbox.problem() is None, sandbox.problem()
 
 
+def test_two_graders_on_one_machine_never_share_a_sandbox_uid():
+    """Slots are taken machine-wide: a slot another process holds (another batch) is skipped,
+    and it is free again once that process is gone (even if it was killed)."""
+    hold = subprocess.Popen([PY, "-c", "from autograder import sandbox; import sys; print(sandbox._take_slot(), flush=True); sys.stdin.read()"],
+                            cwd=ROOT, stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
+    try:
+        theirs = int(hold.stdout.readline())
+        mine = sandbox._take_slot()
+        try:
+            assert mine != theirs
+        finally:
+            sandbox._free_slot(mine)
+    finally:
+        hold.kill()
+        hold.wait()
+    import fcntl
+    fd = os.open(os.path.join(sandbox.SLOT_DIR, f"{theirs}.lock"), os.O_RDWR)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)    # raises if the killed process still held it
+    finally:
+        os.close(fd)
+
+
 # ---------------------------------------------------------------- what a sandbox leaves behind
 
 def _sandbox_processes() -> list[str]:
