@@ -697,22 +697,59 @@ def _interpolate_normals(rng, public):
 
 # ---------------------------------------------------------------- 04 phong, offsets
 
+_AMBIENT_AXIS = ("ka went to the colour channels (ka[j] times channel j): ka holds one value per hit, shape (N,); "
+                 "put the new axis on the channel side, ka[..., None] * albedo")
+
+
+def _ambient_mistakes(albedo, ka):
+    """Colours that typical mistakes give for ``albedo`` (N, 3) and ``ka`` (scalar or (N,))."""
+    k = np.broadcast_to(arr(ka), albedo.shape[:-1])[..., None]
+    grey = ((albedo[..., 0] + albedo[..., 1] + albedo[..., 2]) / 3)[..., None]
+    out = [(albedo, "you returned the albedo: the ambient term is ka * albedo"),
+           (k * grey + 0 * albedo, "the colour turned grey (ka times the mean of the channels): ka * albedo keeps "
+                                  "every channel of the albedo"),
+           (k + 0 * albedo, "you returned ka in every channel: multiply it by the albedo, ka * albedo"),
+           ((1 - k) * albedo, "that is (1 - ka) * albedo: the ambient term is ka * albedo"),
+           (k + albedo, "ka was added to the albedo: the ambient term is the product ka * albedo"),
+           (k * k * albedo, "ka is squared: the ambient term is ka * albedo, with ka once")]
+    if np.ndim(ka) == 1 and len(albedo) >= 3:
+        out.append((arr(ka)[:3][None, :] * albedo, _AMBIENT_AXIS))
+    return out
+
+
 def _ambient(rng, public):
     ex = "ambient"
     out = []
+    mk = lambda albedo, ka: close("colour", arr(ka)[..., None] * albedo if np.ndim(ka) else ka * albedo, 1e-6, 1e-7,
+                                  mistakes=_ambient_mistakes(albedo, ka))
     n = 4
     for k in range(1 if public else LIMITS.hidden_cases):
         albedo = rng.uniform(0, 1, size=(n, 3)); ka = rng.uniform(0, 0.3, size=n)
-        out.append(_case(ex, "per-hit ka (N,)", [albedo, ka], [close("colour", ka[:, None] * albedo, 1e-6, 1e-7)],
+        out.append(_case(ex, "per-hit ka (N,)", [albedo, ka], [mk(albedo, ka)],
                          "ka has shape (N,): broadcast it against albedo (N, 3) with ka[..., None]."))
     if public:
         albedo = arr([(0.9, 0.2, 0.2), (0.1, 0.5, 1.0)])
-        out.append(_case(ex, "scalar ka", [albedo, 0.1], [close("colour", 0.1 * albedo, 1e-6, 1e-7)], "ka * albedo."))
+        out.append(_case(ex, "scalar ka", [albedo, 0.1], [mk(albedo, 0.1)], "ka * albedo."))
+        # as many hits as channels: albedo * ka broadcasts without an error, along the wrong axis
+        albedo = arr([(0.9, 0.2, 0.2), (0.1, 0.5, 1.0), (0.5, 0.75, 0.25)]); ka = arr([0.05, 0.1, 0.25])
+        out.append(_case(ex, "per-hit ka, 3 hits (as many as colour channels)", [albedo, ka], [mk(albedo, ka)],
+                         "ka[i] scales every channel of hit i: ka[..., None] * albedo."))
     return out
 
 
 def _phong_row(n, v, l, light, albedo, kd, ks, sh):
     return truth.phong(n, v, l, light, albedo, kd, ks, sh)
+
+
+_PHONG_MORE = [
+    ("n_dot_v", "the specular term uses N.V in place of R.V: the highlight follows the mirror direction "
+                "R = 2 (N.L) N - L, so use max(R.V, 0)^shininess"),
+    ("no_kd", "the diffuse term is missing kd: kd max(N.L, 0) albedo light"),
+    ("no_ks", "the specular term is missing ks: ks max(R.V, 0)^shininess light"),
+    ("no_light_spec", "the specular term is not multiplied by the light colour: ks max(R.V, 0)^shininess light"),
+    ("times_shininess", "the specular term is multiplied by shininess, not raised to its power: "
+                        "max(R.V, 0) ** shininess"),
+    ("kd_ks_swapped", "kd and ks are swapped: kd weighs the diffuse term, ks the specular one")]
 
 
 def _phong_mistakes(n, v, l, light, albedo, kd, ks, sh):
@@ -740,7 +777,9 @@ def _phong_mistakes(n, v, l, light, albedo, kd, ks, sh):
                         "(and to a fractional one gives NaN); clamp first, max(R.V, 0)^shininess"),
             (back_zeroed, "the specular term is missing where N.L < 0: the formula keeps ks max(R.V, 0)^shininess "
                           "light whatever the side of the light (skipping lights behind the surface is the renderer's "
-                          "job, not this function's)")]
+                          "job, not this function's)"),
+            *((np.array([truth.phong_mistake(n[i], v[i], l[i], light[i], albedo[i], kd[i], ks[i], sh[i], variant)
+                         for i in rows]), says) for variant, says in _PHONG_MORE)]
 
 
 def _phong(rng, public):
@@ -786,17 +825,32 @@ def _phong(rng, public):
     return out
 
 
+def _offset_fixed_mistakes(p, n, eps):
+    """Points that typical mistakes give for ``points + eps * normals``."""
+    out = [(p - eps * n, "the points moved against the normal: points + eps * normals"),
+           (p + 0 * n, "the points did not move: return points + eps * normals"),
+           (p + n, "the points moved by the whole normal: scale it by eps, points + eps * normals"),
+           (eps * n + 0 * p, "you returned only the move eps * normals: add it to the points, points + eps * normals"),
+           (p + eps, "eps was added to every coordinate: move along the normal, points + eps * normals"),
+           (p * (1 + eps), "the points were scaled by 1 + eps: move along the normal, points + eps * normals"),
+           (p + 10 * eps * n, "the points moved 10 eps along the normal: move by eps itself, points + eps * normals")]
+    if eps != 1e-3:
+        out.append((p + 1e-3 * n, "the eps argument was ignored (you moved by 0.001): use eps, points + eps * normals"))
+    return out
+
+
 def _offset_fixed(rng, public):
     ex = "offset_fixed"
     out = []
     for k in range(1 if public else LIMITS.hidden_cases):
         p = rng.normal(size=(6, 3)); n = unit(rng, 6)
-        out.append(_case(ex, f"default eps {k}", [p, n], [close("points", p + 1e-3 * n, 1e-9, 1e-12, mistakes=[
-            (p - 1e-3 * n, "the points moved against the normal: points + eps * normals")])],
+        out.append(_case(ex, f"default eps {k}", [p, n], [close("points", p + 1e-3 * n, 1e-9, 1e-12,
+                                                                mistakes=_offset_fixed_mistakes(p, n, 1e-3))],
                          "points + eps * normals, eps = 0.001 by default."))
     if public:
         p = arr([(0, 0, 0), (1, 2, 3)]); n = arr([(0, 1, 0), (0, 0, -1)])
-        out.append(_case(ex, "eps given", [p, n], [close("points", p + 0.5 * n, 1e-9, 1e-12)], "Use the eps argument.", kwargs={"eps": 0.5}))
+        out.append(_case(ex, "eps given", [p, n], [close("points", p + 0.5 * n, 1e-9, 1e-12, mistakes=_offset_fixed_mistakes(p, n, 0.5))],
+                         "Use the eps argument.", kwargs={"eps": 0.5}))
     return out
 
 

@@ -142,7 +142,7 @@ def check_close(spec, got, fields, expected_all) -> tuple[bool, str]:
         mask &= ~wn.reshape(wn.shape + (1,) * (exp.ndim - wn.ndim))
     if np.any(np.isnan(g) & mask):
         idx = np.argwhere(np.isnan(g) & mask)[0]
-        return False, f"{name}: NaN{_where(tuple(idx))}, expected {fmt(exp[tuple(idx)])}"
+        return False, f"{name}: NaN{_where(tuple(idx))}, expected {fmt(exp[tuple(idx)])}" + _said(diagnose_nan(spec, g, mask))
     cands = [exp] + [np.asarray(a, np.float64) for a in spec.get("any_of", [])]
     ok = np.zeros(exp.shape, bool)
     for e in cands:
@@ -215,6 +215,12 @@ def _matches_mistake(spec, g, compared, close) -> str:
             if np.all(same[compared]):
                 return m["says"]
     return ""
+
+
+@_safe
+def diagnose_nan(spec, g, compared) -> str:
+    """A NaN answer is named only by a typical mistake whose answer has NaN in the same places."""
+    return _matches_mistake(spec, g, compared, lambda a, b: _close_to(a, b, spec))
 
 
 @_safe

@@ -188,6 +188,25 @@ def blinn_phong(n, v, l, light, albedo, kd, ks, shininess):
     return _f([diff * albedo[i] * light[i] + spec * light[i] for i in range(3)])
 
 
+def phong_mistake(n, v, l, light, albedo, kd, ks, shininess, variant):
+    """What Phong with one typical mistake gives: ``"n_dot_v"`` (N.V in place of R.V),
+    ``"no_kd"``, ``"no_ks"``, ``"no_light_spec"`` (the specular term not times the light),
+    ``"times_shininess"`` (ks (R.V) shininess, no power), ``"kd_ks_swapped"``."""
+    n, v, l, light, albedo = _v(n), _v(v), _v(l), _v(light), _v(albedo)
+    kd, ks, sh = _m(kd), _m(ks), _m(shininess)
+    if variant == "kd_ks_swapped":
+        kd, ks = ks, kd
+    nl = _dot(n, l)
+    rv = _dot([2 * nl * n[i] - l[i] for i in range(3)], v)
+    base = _dot(n, v) if variant == "n_dot_v" else rv
+    p = max(base, 0)
+    spec = p * sh if variant == "times_shininess" else (p ** sh if p > 0 else mp.mpf(0))
+    spec *= 1 if variant == "no_ks" else ks
+    diff = (1 if variant == "no_kd" else kd) * max(nl, 0)
+    lit = [1] * 3 if variant == "no_light_spec" else light
+    return _f([diff * albedo[i] * light[i] + spec * lit[i] for i in range(3)])
+
+
 # ---------------------------------------------------------------- optics
 
 def incidence_dir(angle_deg):
