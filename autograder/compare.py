@@ -411,24 +411,89 @@ def prop_offset_robust(got, p, fields, case):
         return False, f"shape {got.shape}, expected {pts.shape}"
     dt = pts.dtype
     if got.dtype != dt:
-        return False, f"dtype {got.dtype}, expected {dt} (compute in the input dtype)"
+        return False, f"dtype {got.dtype}, expected {dt}" + _said(_offset_dtype_cause(got, p, case))
+    return _offset_points(got, p, case)
+
+
+def _offset_points(got, p, case):
+    """The checks of :func:`prop_offset_robust` on points of the right shape and dtype: the
+    first failing point's facts, then (after the separator) the cause when every point of the
+    case has that mistake's signature."""
+    pts, n, d = (np.asarray(a) for a in case["args"][:3])
+    dt = pts.dtype
     u = float(np.finfo(dt).eps) / 2
     mag = np.maximum(np.abs(pts.astype(float)).max(axis=-1), float(p.get("scale") or 0.0))
     delta = got.astype(float) - pts.astype(float)
     along = np.sum(delta * n.astype(float), axis=-1)
     side = np.sign(np.sum(d.astype(float) * n.astype(float), axis=-1))
+    dist = np.linalg.norm(delta, axis=-1)
     for i in range(len(pts)):
         if np.all(got[i] == pts[i]):
             return False, f"point {i}: the offset point equals the hit point in {dt} (the move was rounded away)"
         if np.sign(along[i]) != side[i]:
+            moved = np.sign(along)[dist > 0]
+            cause = ("every point moved along +n: move along -n where the ray goes through the surface "
+                     "(dot(directions, normals) < 0)" if np.all(moved > 0) else
+                     "every point moved to the side the ray does not leave on: the sign is reversed, move along "
+                     "sign(dot(directions, normals)) * normals" if np.all(moved == -side[dist > 0]) else "")
             return False, (f"point {i}: moved to the {'front' if along[i] > 0 else 'back'} of the surface, but the ray "
-                           f"leaves on the {'front' if side[i] > 0 else 'back'} (use the sign of dot(directions, normals))")
+                           f"leaves on the {'front' if side[i] > 0 else 'back'}" + _said(cause))
         if abs(along[i]) < u * mag[i]:
-            return False, f"point {i}: moved by {abs(along[i]):.3g}, less than the rounding error bound {u * mag[i]:.3g} of the hit point"
-        if np.linalg.norm(delta[i]) > 4096 * u * mag[i]:
-            return False, (f"point {i}: moved by {np.linalg.norm(delta[i]):.3g}, far more than a few ulps of "
-                           f"max(|p|, scale) = {mag[i]:.3g}; thin objects would leak light")
+            return False, (f"point {i}: moved by {abs(along[i]):.3g}, less than the rounding error bound {u * mag[i]:.3g} "
+                           "of the hit point" + _said(_offset_small_cause(delta, along, dist, d, pts, u, mag, p)))
+        if dist[i] > 4096 * u * mag[i]:
+            return False, (f"point {i}: moved by {dist[i]:.3g}, far more than a few ulps of "
+                           f"max(|p|, scale) = {mag[i]:.3g}; thin objects would leak light"
+                           + _said(_offset_big_cause(dist, u, mag)))
     return True, ""
+
+
+@_safe
+def _offset_small_cause(delta, along, dist, d, pts, u, mag, p):
+    vis = dist > 0
+    if not vis.any():
+        return ""
+    df = d.astype(float)
+    cos_d = np.abs(np.sum(delta * df, axis=-1)) / (dist * np.linalg.norm(df, axis=-1) + 1e-300)
+    if np.all(cos_d[vis] > 0.9) and np.all(np.abs(along[vis]) < 0.5 * dist[vis]):
+        return ("the points moved along the ray direction, not the normal: a ray that grazes the surface barely "
+                "leaves it that way; move along the normal, +n or -n")
+    size = np.abs(pts.astype(float)).max(axis=-1)
+    if float(p.get("scale") or 0) > 0 and np.all((np.abs(along) >= u * size) & (dist <= 4096 * u * size)):
+        return "the move is sized by |p| alone: with scale given, size it by max(|p|, scale)"
+    if np.all(np.abs(along) < u * mag):
+        return ("every point moved less than its rounding error bound: move by a few eps (say 16 eps) of "
+                "max(|p|, scale), np.finfo(points.dtype).eps")
+    return ""
+
+
+@_safe
+def _offset_big_cause(dist, u, mag):
+    if len(mag) < 2 or mag.max() < 1.5 * mag.min():
+        return ""  # points of one size: a fixed move and a scaled one look alike
+    if dist.max() <= dist.min() * (1 + 1e-6):
+        return (f"every point moved by the same distance, {dist[0]:.3g}: a fixed offset fails at other scales; size "
+                "the move by the point, a few eps of max(|p|, scale)")
+    ratio = dist / (2 * u * mag)
+    if ratio.max() < 2 * ratio.min():
+        return (f"every point moved by about {np.median(ratio):.3g} eps of max(|p|, scale), far more than needed: "
+                "a few eps (say 16) is enough")
+    return ""
+
+
+@_safe
+def _offset_dtype_cause(got, p, case):
+    pts = np.asarray(case["args"][0])
+    ok, _ = _offset_points(got.astype(pts.dtype), p, case)
+    if ok:
+        return ("the move is right, but the result was promoted to float64: an integer or float64 array in the "
+                "arithmetic (np.where(..., -1, 1) is int64) makes it so; keep every factor in points.dtype")
+    mag = np.maximum(np.abs(pts.astype(float)).max(axis=-1), float(p.get("scale") or 0.0))
+    ratio = np.linalg.norm(got.astype(float) - pts.astype(float), axis=-1) / (np.finfo(np.float64).eps * mag)
+    if np.all((ratio >= 0.5) & (ratio <= 4096)):
+        return ("the move is a few float64 eps, which float32 rounds away: take eps from the points' dtype, "
+                "np.finfo(points.dtype).eps, and return float32")
+    return ""
 
 
 def _bvh_arrays(b):
