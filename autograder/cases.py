@@ -890,11 +890,27 @@ def _optics_dirs(rng, n, dt=F64):
     return d[keep].astype(dt), nn[keep].astype(dt)
 
 
-def _reflect_field(exp, d, n, rtol=1e-5, atol=1e-6):
+def _reflect_mistakes(d, n):
+    """Directions that typical mistakes give for r = d - 2 (d.n) n (rows of d, n)."""
+    d, n = arr(d), arr(n)
     dn = dot3(d, n)[..., None]
-    return close("directions", exp, rtol, atol,
-                 mistakes=[(d + 2 * dn * n, "the component along n doubled instead of flipping: subtract it twice, "
-                                            "r = d - 2 (d.n) n")],
+    cr = np.stack([d[..., 1] * n[..., 2] - d[..., 2] * n[..., 1], d[..., 2] * n[..., 0] - d[..., 0] * n[..., 2],
+                   d[..., 0] * n[..., 1] - d[..., 1] * n[..., 0]], -1)
+    col = d[0] * n[0]
+    for i in range(1, len(d)):
+        col = col + d[i] * n[i]  # d.n summed over the rays, one number per coordinate
+    return [(d + 2 * dn * n, "the component along n doubled instead of flipping: subtract it twice, r = d - 2 (d.n) n"),
+            (d - 2 * cr, "that is d - 2 (d x n): the reflection takes the dot product d.n, a number, r = d - 2 (d.n) n"),
+            (-d, "you returned -d, straight back along the ray: only the component along n flips, r = d - 2 (d.n) n"),
+            (d - dn * n, "only the component along n was removed (d - (d.n) n lies in the surface): subtract it "
+                         "twice, r = d - 2 (d.n) n"),
+            (d - 4 * dn * n, "that is d - 4 (d.n) n: subtract the component along n twice, not four times"),
+            (d - 2 * col[None] * n, "the dot product was summed over the rays (axis 0), not over x, y, z: d.n is a sum "
+                                    "over the last axis, np.sum(d * n, axis=-1, keepdims=True)")]
+
+
+def _reflect_field(exp, d, n, rtol=1e-5, atol=1e-6):
+    return close("directions", exp, rtol, atol, mistakes=_reflect_mistakes(d, n),
                  negated="you returned -r = 2 (d.n) n - d, which heads back into the surface; r = d - 2 (d.n) n "
                          "(the component along n flips, the rest stays)")
 
@@ -921,14 +937,28 @@ def _refract_case(name, d, n, eta, hint, weight=1.0, either_margin=0.0):
     either = np.array([r[2] <= either_margin for r in rows])
     mis = _refract_mistakes(d, n, etas, dirs, tir)
     inv_tir = np.array([truth.refract(d[i], n[i], 1 / F64(etas[i]))[1] for i in range(len(d))])
-    fd = close("directions", dirs, 1e-4, 1e-5, mistakes=mis,
-               negated="the wrong components have the opposite sign: the refracted ray must go on through the "
-                       "surface, against n; n faces the incoming ray (d.n < 0), so cos_i = -d.n > 0")
+    fd = close("directions", dirs, 1e-4, 1e-5, mistakes=mis, negated=_REFRACT_NEG)
     if np.any(either):
         fd["where_not"] = either
     fd["decisive"] = True
-    return _case("refract", name, [d, n, eta], [fd, equal("tir", tir, either, decisive=True, mistakes=[(inv_tir, mis[0][1])])],
+    k_tir = np.array([truth.refract_mistake(d[i], n[i], etas[i], "k_no_square")[1] for i in range(len(d))])
+    return _case("refract", name, [d, n, eta], [fd, equal("tir", tir, either, decisive=True,
+                                                          mistakes=[(inv_tir, mis[0][1]), (k_tir, _REFRACT_MORE["k_no_square"])])],
                  hint, weight=weight)
+
+
+_REFRACT_NEG = ("the wrong components have the opposite sign: the refracted ray must go on through the surface, "
+                "against n; n faces the incoming ray (d.n < 0), so cos_i = -d.n > 0")
+_REFRACT_MORE = {
+    "cos_sign": "cos_i has the wrong sign: n faces the incoming ray (d.n < 0), so cos_i = -d.n > 0",
+    "k_no_square": "k is missing the square on eta: k = 1 - eta^2 (1 - cos_i^2)",
+    "no_eta_on_d": "the d term is missing its eta: t = eta d + (eta cos_i - sqrt(k)) n",
+    "plus_sqrt": "sqrt(k) has the wrong sign: t = eta d + (eta cos_i - sqrt(k)) n, which goes on through the surface",
+    "negated": _REFRACT_NEG,
+    "reflect_swapped": "under total internal reflection you returned reflect(n, d): the mirror direction is "
+                       "reflect(d, n) = d - 2 (d.n) n",
+    "no_tir": "NaN under total internal reflection (the square root of a negative k): where k < 0 return the mirror "
+              "direction reflect(d, n), with tir = True"}
 
 
 def _angle(a, b):
@@ -955,9 +985,12 @@ def _refract_mistakes(d, n, etas, dirs, tir):
                 f"degrees from -n, got {_angle(inv[i], -n64[i]):.1f})")
     eta_text = ("the ray bends the wrong way, as with eta inverted (n2 / n1): " + way +
                 "; eta = n1 / n2 is the index of the medium the ray comes from over the one it enters (air to glass 1 / 1.5)")
+    more = [(np.array([truth.refract_mistake(d[i], n[i], etas[i], v, unit_)[0] for i in range(len(d))]), says)
+            for v, says in _REFRACT_MORE.items() for unit_ in (False, True)]
     return [(inv, eta_text),
             (np.where(tir[:, None], d64, dirs), "under total internal reflection you returned the incoming direction d: "
-                                                 "return the mirror direction reflect(d, n) there (and tir = True)")]
+                                                 "return the mirror direction reflect(d, n) there (and tir = True)"),
+            *more]
 
 
 def _refract(rng, public):
@@ -974,6 +1007,10 @@ def _refract(rng, public):
                                  "Past the critical angle k < 0: tir is True and the direction is the mirror one "
                                  "(exactly at the critical angle either answer is accepted).", weight=3, either_margin=1e-9))
         out.append(_refract_case("eta per ray", d[2:], n[2:], arr([1 / 1.33, 1.1]), hint))
+        d = arr([truth.incidence_dir(a) for a in (0, 30, 60, 80)]); n = arr([(0, 1, 0)] * 4)
+        out.append(_refract_case("glass to air on both sides of the critical angle", d, n, 1.5,
+                                 "Below the critical angle (41.8 degrees for glass to air) the ray refracts, tir False; "
+                                 "beyond it k < 0: tir True and the mirror direction."))
     for k in range(1 if public else LIMITS.hidden_cases):
         dt = [F64, F32][k % 2]
         d, n = _optics_dirs(rng, 16, dt)
@@ -982,6 +1019,31 @@ def _refract(rng, public):
         keep = np.array([r[2] > 1e-3 for r in rows])
         out.append(_refract_case(f"random directions, eta {eta:.3g}, {np.dtype(dt).name}", d[keep], n[keep], eta, hint))
     return out
+
+
+_FRESNEL_UNSQUARED = "the amplitude ratios were averaged without squaring them: R = (rs^2 + rp^2) / 2"
+_FRESNEL_ONE = "only one polarisation: the reflectance is the mean of both, R = (Rs + Rp) / 2"
+_FRESNEL_MORE = [
+    ("cos_t_is_cos_i", "cos_t = cos_i: the transmitted angle comes from Snell's law, "
+                       "cos_t = sqrt(1 - (n1 / n2)^2 (1 - cos_i^2))"),
+    ("eta_not_squared", "n1 / n2 is not squared in Snell's law: sin_t^2 = (n1 / n2)^2 (1 - cos_i^2)"),
+    ("no_square", _FRESNEL_UNSQUARED), ("rs_plus_rp", _FRESNEL_UNSQUARED), ("rs_minus_rp", _FRESNEL_UNSQUARED),
+    ("no_tir", "NaN past the critical angle (the square root of a negative 1 - sin_t^2): there the light is "
+               "totally reflected, R = 1"),
+    ("rs_only", _FRESNEL_ONE), ("rp_only", _FRESNEL_ONE),
+    ("sum", "Rs + Rp is twice the reflectance: R = (Rs + Rp) / 2"),
+    ("tir_zero", "0 under total internal reflection: all the light is reflected there, R = 1")]
+_SCHLICK_R0 = "R0 is not squared: R0 = ((n1 - n2) / (n1 + n2))^2"
+_SCHLICK_MORE = [
+    ("cos_not_complemented", "cos^5 in place of (1 - cos)^5: R = R0 + (1 - R0) (1 - cos)^5"),
+    ("cos_t_eta_inverted", "the transmitted cosine was computed with n2 / n1: sin_t = (n1 / n2) sin_i, so "
+                           "cos_t = sqrt(1 - (n1 / n2)^2 (1 - cos_i^2))"),
+    ("incident_tir", None),
+    ("power_four", "(1 - cos)^4: Schlick's power is 5, R = R0 + (1 - R0) (1 - cos)^5"),
+    ("r0_not_squared", _SCHLICK_R0), ("r0_signed", _SCHLICK_R0),
+    ("r0_times", "that is R0 + R0 (1 - cos)^5: the weight is 1 - R0, R = R0 + (1 - R0) (1 - cos)^5"),
+    ("transmitted_always", "the transmitted cosine was used entering glass too: use it only leaving glass "
+                           "(n1 > n2); entering, use cos_i")]
 
 
 def _fresnel_like(ex, fn, rng, public):
@@ -1005,6 +1067,10 @@ def _fresnel_like(ex, fn, rng, public):
             mis.insert(0, ([truth.schlick_incident(c, n1, n2) for c in cos_i], "that is Schlick with the incident cosine; leaving "
                                                                    "glass (n1 > n2) use cos of the transmitted angle, "
                                                                    "and 1 under total internal reflection"))
+        more = _FRESNEL_MORE if ex == "fresnel_dielectric" else _SCHLICK_MORE
+        fm = truth.fresnel_mistake if ex == "fresnel_dielectric" else truth.schlick_mistake
+        # the incident cosine with 1 under total internal reflection: told as the plain incident cosine
+        mis += [([fm(c, n1, n2, v) for c in cos_i], mis[0][1] if v == "incident_tir" else says) for v, says in more]
         return _case(ex, name, [arr(cos_i), n1, n2], [close("reflectance", exp, 1e-5, 1e-6, mistakes=mis)], hint, weight=weight)
 
     if public:

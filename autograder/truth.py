@@ -243,6 +243,71 @@ def refract(d, n, eta):
     return _f(_unit(t)), False, float(k)
 
 
+def refract_mistake(d, n, eta, variant, normalised=False):
+    """(direction, tir) of the refraction formula with one typical mistake: ``"cos_sign"``
+    (cos_i = d.n), ``"k_no_square"`` (k = 1 - eta (1 - cos_i^2)), ``"no_eta_on_d"`` (t = d + ...),
+    ``"plus_sqrt"`` (+ sqrt(k)), ``"negated"`` (-t), ``"reflect_swapped"`` (reflect(n, d) under
+    total internal reflection), ``"no_tir"`` (NaN under total internal reflection, tir False).
+    ``normalised``: the refracted direction divided by its length, as some learners do."""
+    du, nu, eta = _v(d), _v(n), _m(eta)
+    c = -_dot(du, nu)
+    k = 1 - (eta if variant == "k_no_square" else eta * eta) * (1 - c * c)
+    if k < 0:
+        if variant == "no_tir":
+            return [math.nan] * 3, False
+        if variant == "reflect_swapped":
+            kk = 2 * _dot(nu, du)
+            return _f([nu[i] - kk * du[i] for i in range(3)]), True
+        return reflect(d, n), True
+    ci = -c if variant == "cos_sign" else c
+    a = 1 if variant == "no_eta_on_d" else eta
+    b = eta * ci + (mp.sqrt(k) if variant == "plus_sqrt" else -mp.sqrt(k))
+    t = [a * du[i] + b * nu[i] for i in range(3)]
+    if variant == "negated":
+        t = [-x for x in t]
+    return _f(_unit(t) if normalised else t), False
+
+
+def fresnel_mistake(cos_i, n1, n2, variant):
+    """Exact Fresnel with one typical mistake: ``"cos_t_is_cos_i"`` (no Snell), ``"eta_not_squared"``,
+    ``"no_square"`` (|rs| + |rp| averaged), ``"rs_plus_rp"`` / ``"rs_minus_rp"`` (the amplitude ratios
+    averaged, rp with either sign convention), ``"no_tir"`` (NaN past the critical angle),
+    ``"rs_only"``, ``"rp_only"``, ``"sum"`` (Rs + Rp), ``"tir_zero"``. NaN where it divides 0 by 0."""
+    ci, n1, n2 = _m(cos_i), _m(n1), _m(n2)
+    s2 = (n1 / n2 if variant == "eta_not_squared" else (n1 / n2) ** 2) * (1 - ci * ci)
+    if s2 >= 1:
+        return {"no_tir": math.nan, "tir_zero": 0.0}.get(variant, 1.0)
+    ct = ci if variant == "cos_t_is_cos_i" else mp.sqrt(1 - s2)
+    ds, dp = n1 * ci + n2 * ct, n1 * ct + n2 * ci
+    if ds == 0 or dp == 0:
+        return math.nan
+    rs, rp = (n1 * ci - n2 * ct) / ds, (n1 * ct - n2 * ci) / dp
+    return float({"no_square": (abs(rs) + abs(rp)) / 2, "rs_plus_rp": (rs + rp) / 2, "rs_minus_rp": (rs - rp) / 2,
+                  "rs_only": rs * rs, "rp_only": rp * rp, "sum": rs * rs + rp * rp}.get(variant, (rs * rs + rp * rp) / 2))
+
+
+def schlick_mistake(cos_i, n1, n2, variant):
+    """Schlick with one typical mistake: ``"cos_not_complemented"`` (cos^5), ``"cos_t_eta_inverted"``
+    (the transmitted cosine with n2 / n1, 1 where that has none), ``"incident_tir"`` (the incident
+    cosine, 1 under total internal reflection), ``"power_four"``, ``"r0_not_squared"`` (|n1 - n2| /
+    (n1 + n2)), ``"r0_signed"`` ((n1 - n2) / (n1 + n2)), ``"r0_times"`` (r0 + r0 (1 - c)^5),
+    ``"transmitted_always"`` (the transmitted cosine entering glass too)."""
+    ci, n1, n2 = _m(cos_i), _m(n1), _m(n2)
+    r0 = ((n1 - n2) / (n1 + n2)) ** 2
+    if variant == "r0_not_squared":
+        r0 = abs(n1 - n2) / (n1 + n2)
+    elif variant == "r0_signed":
+        r0 = (n1 - n2) / (n1 + n2)
+    eta = n2 / n1 if variant == "cos_t_eta_inverted" else n1 / n2
+    s2 = eta * eta * (1 - ci * ci)
+    if s2 >= 1:
+        return 1.0
+    c = mp.sqrt(1 - s2) if n1 > n2 or variant == "transmitted_always" else ci
+    if variant == "incident_tir":
+        c = ci
+    x = c if variant == "cos_not_complemented" else 1 - c
+    return float(r0 + (r0 if variant == "r0_times" else 1 - r0) * x ** (4 if variant == "power_four" else 5))
+
 def fresnel(cos_i, n1, n2):
     ci, n1, n2 = _m(cos_i), _m(n1), _m(n2)
     s2 = (n1 / n2) ** 2 * (1 - ci * ci)
