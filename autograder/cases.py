@@ -1097,27 +1097,52 @@ def _schlick(rng, public):
 
 # ---------------------------------------------------------------- 06 boxes and BVH
 
+_INVERSE_SIGNED = ("the sign of zero was lost: 1 / -0.0 is -inf (plain 1 / d under np.errstate keeps it; "
+                   "np.where(d == 0, inf, ...) does not)")
+_INVERSE_NEGATED = "every value has the wrong sign: the inverse is 1 / d"
+_INVERSE_DTYPE = ("the result is float64 for float32 directions: compute in the input dtype (a float64 array or "
+                  ".astype(np.float64) in the arithmetic promotes it)")
+
+
+def _inverse_mistakes(d, exp, dt):
+    """Inverses that typical mistakes give for directions ``d`` (expected ``exp``, dtype ``dt``)."""
+    d = arr(d)
+    zero = d == 0
+    fix = "1 / 0.0 is +inf and 1 / -0.0 is -inf: use plain 1 / d under np.errstate(divide='ignore')"
+    out = [(np.where(exp == -INF, INF, exp), _INVERSE_SIGNED),
+           (np.abs(exp), "the sign was lost: 1 / |d| is positive everywhere; the inverse is 1 / d, and 1 / -0.0 is -inf"),
+           (np.where(zero, 0.0, exp), "the zeros got an inverse of 0: " + fix + " (with np.divide(..., where=d != 0), "
+                                      "start out at out=np.copysign(np.inf, d))"),
+           (d, "you returned d itself: the inverse is 1 / d"),
+           (np.where(zero, np.nan, exp), "the zeros got NaN (0 * inf is NaN, and np.sign(0) is 0): " + fix)]
+    for big in (1e6, 1e8, 1e10, 1e12, 1e15, 1e20, 1e30, float(np.finfo(dt).max)):
+        says = f"the zeros got a finite inverse ({big:.3g}): a ray parallel to a slab needs an infinite one; " + fix
+        out += [(np.where(zero, big, exp), says), (np.where(zero, np.copysign(big, d), exp), says)]
+        if big <= 1e30:
+            with np.errstate(divide="ignore"):
+                out.append((1 / (d + 1 / big), says))  # 1 / (d + a tiny number)
+    return out
+
+
 def _safe_inverse(rng, public):
     ex = "safe_inverse"
     out = []
     hint = "1 / d, with +inf for 0.0 and -inf for -0.0 (np.divide with where=, or np.errstate); keep the dtype."
-    signed = "the sign of zero was lost: 1 / -0.0 is -inf (plain 1 / d under np.errstate keeps it; np.where(d == 0, inf, ...) does not)"
     if public:
         d = arr([(0.0, -0.0, 2.0), (-4.0, 0.5, -0.0), (1e-3, -1e-3, 3.0)])
         for dt in (F64, F32):
             dd = d.astype(dt)
             exp = np.array([[truth.inverse(x, dt) for x in row] for row in dd])
             out.append(_case(ex, f"zeros of both signs, {np.dtype(dt).name}", [dd],
-                             [close("inverse", exp, 1e-6, 0, dtype=np.dtype(dt).name, mistakes=[(np.where(exp == -INF, INF, exp), signed)],
-                                    negated="every value has the wrong sign: the inverse is 1 / d")], hint, weight=2))
+                             [close("inverse", exp, 1e-6, 0, dtype=np.dtype(dt).name, mistakes=_inverse_mistakes(dd, exp, dt),
+                                    negated=_INVERSE_NEGATED, dtype_says=_INVERSE_DTYPE)], hint, weight=2))
     for k in range(1 if public else LIMITS.hidden_cases):
         dd = unit(rng, 8)
         dd[rng.random((8, 3)) < 0.3] = 0.0
         dd[rng.random((8, 3)) < 0.15] = -0.0
         exp = np.array([[truth.inverse(x, F64) for x in row] for row in dd])
-        unsigned = np.where(exp == -INF, INF, exp)
-        out.append(_case(ex, f"random directions with zeros {k}", [dd], [close("inverse", exp, 1e-6, 0, mistakes=[(unsigned, signed)],
-                                                                               negated="every value has the wrong sign: the inverse is 1 / d")], hint))
+        out.append(_case(ex, f"random directions with zeros {k}", [dd], [close("inverse", exp, 1e-6, 0, mistakes=_inverse_mistakes(dd, exp, F64),
+                                                                               negated=_INVERSE_NEGATED)], hint))
     return out
 
 

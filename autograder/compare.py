@@ -134,7 +134,7 @@ def check_close(spec, got, fields, expected_all) -> tuple[bool, str]:
     if msg:
         return False, msg
     if spec.get("dtype") and got.dtype != np.dtype(spec["dtype"]):
-        return False, f"{name}: dtype {got.dtype}, expected {spec['dtype']} (compute in the input dtype)"
+        return False, f"{name}: dtype {got.dtype}, expected {spec['dtype']} (compute in the input dtype)" + _said(spec.get("dtype_says", ""))
     g = got.astype(np.float64)
     mask = _compared(spec, expected_all)
     if "where_not" in spec:
