@@ -1156,10 +1156,64 @@ def _aabb_case(name, o, d, lo, hi, hint, kw=None, weight=1.0, dtype=F64):
     hit = np.array([r[0] for r in rows]).reshape(shape)
     te = np.array([r[1] for r in rows]).reshape(shape); tx = np.array([r[2] for r in rows]).reshape(shape)
     te_c, tx_c = np.maximum(te, t_min), np.minimum(tx, t_max)
-    fields = [equal("hit", hit, decisive=True),
-              close("t_enter", np.where(hit, te, INF), 1e-5, 1e-6, where="hit", any_of=[np.where(hit, te_c, INF)]),
-              close("t_exit", np.where(hit, tx, INF), 1e-5, 1e-6, where="hit", any_of=[np.where(hit, tx_c, INF)])]
+    mh, me, mx = _aabb_mistakes(o, inv, lo, hi, t_min, t_max, dtype)
+    # a t_enter that is the expected t_exit (or the other way round) is told as a swap, not named
+    me = [m for m in me if not np.allclose(m[0][hit], tx[hit])]
+    mx = [m for m in mx if not np.allclose(m[0][hit], te[hit])]
+    fields = [equal("hit", hit, decisive=True, mistakes=mh),
+              close("t_enter", np.where(hit, te, INF), 1e-5, 1e-6, where="hit", any_of=[np.where(hit, te_c, INF)], mistakes=me),
+              close("t_exit", np.where(hit, tx, INF), 1e-5, 1e-6, where="hit", any_of=[np.where(hit, tx_c, INF)], mistakes=mx)]
     return _case("intersect_aabb", name, [o, inv, lo, hi], fields, hint, kwargs=kw, weight=weight)
+
+
+_AABB = {
+    "swapped_planes": "the near and far planes of each slab are swapped (enter came from the far planes, exit from the "
+                      "near ones): for inv_d >= 0 the near plane is box_min, for inv_d < 0 it is box_max",
+    "no_swap": "the near and far planes were not swapped for negative direction components: per axis near = "
+               "min(t0, t1) and far = max(t0, t1)",
+    "divides": "t was computed as (box - o) / inv_d: inv_directions is already 1 / d, so multiply, t = (box - o) * inv_d",
+    "exit_max": "exit is the largest far-plane t: the ray leaves the box at the first slab it leaves, exit = the "
+                "minimum over the axes of the far planes",
+    "nan": "0 * inf = NaN (an origin on a slab plane with a zero direction component), and np.maximum / np.minimum "
+           "pass NaN on, so the box is missed: use np.fmax / np.fmin, which ignore NaN (or replace the NaN)",
+    "range": "t_min and t_max were ignored: hit = max(enter, t_min) <= min(exit, t_max)",
+    "no_t_max": "t_max was ignored (a box beyond t_max is no hit): hit = max(enter, t_min) <= min(exit, t_max)",
+    "strict": "a ray that starts inside the box (enter < t_min) was missed: clamp enter first, "
+              "hit = max(enter, t_min) <= min(exit, t_max)",
+    "no_ize": "these rays graze the box edge and rounding makes exit a hair smaller than enter: scale exit by "
+              "1 + 2 gamma(3) (Ize 2013) so they are not missed"}
+
+
+def _aabb_mistakes(o, inv, lo, hi, t_min, t_max, dtype):
+    """(hit, t_enter, t_exit) mistakes of typical slab tests, each computed as the mistaken code
+    does, in the case's dtype (elementwise, correctly rounded: the same on every CPU)."""
+    with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
+        t0, t1 = (lo - o) * inv, (hi - o) * inv
+        sb = np.signbit(inv)
+        near, far = np.where(sb, t1, t0), np.where(sb, t0, t1)
+        eps = np.finfo(dtype).eps / 2
+        ize = dtype(1 + 2 * (3 * eps / (1 - 3 * eps)))
+        tmin, tmax = dtype(t_min), dtype(t_max)
+
+        def run(nr, fr, enter=np.fmax, leave=np.fmin, scale=True, rule="ref"):
+            te = enter(enter(nr[..., 0], nr[..., 1]), nr[..., 2])
+            tx = leave(leave(fr[..., 0], fr[..., 1]), fr[..., 2])
+            tx = tx * ize if scale else tx
+            hit = {"ref": np.maximum(te, tmin) <= np.minimum(tx, tmax), "range": te <= tx,
+                   "no_t_max": np.maximum(te, tmin) <= tx,
+                   "strict": (te > tmin) & (te <= np.minimum(tx, tmax)),
+                   "strict_eq": (te >= tmin) & (te <= np.minimum(tx, tmax))}[rule]
+            return hit, te.astype(F64), tx.astype(F64)
+
+        d0, d1 = (lo - o) / inv, (hi - o) / inv
+        runs = [("swapped_planes", run(far, near)), ("no_swap", run(t0, t1)),
+                ("divides", run(np.where(sb, d1, d0), np.where(sb, d0, d1))),
+                ("exit_max", run(near, far, leave=np.fmax)), ("exit_max", run(near, far, leave=np.maximum)),
+                ("nan", run(near, far, np.maximum, np.minimum)), ("range", run(near, far, rule="range")),
+                ("no_t_max", run(near, far, rule="no_t_max")),
+                ("strict", run(near, far, rule="strict")), ("strict", run(near, far, rule="strict_eq")),
+                ("no_ize", run(near, far, scale=False))]
+    return ([(r[0], _AABB[k]) for k, r in runs], [(r[1], _AABB[k]) for k, r in runs], [(r[2], _AABB[k]) for k, r in runs])
 
 
 def _graze_rays(rng, n, dtype):
@@ -1213,6 +1267,8 @@ def _intersect_aabb(rng, public):
         ctrl = {3.0: ((0, 0, -3), (0, 0, -1)), 7.0: ((0, 0, 5), (0, 0, -1))}.get(
             kw.get("t_max", kw.get("t_min")), ((0, 0, 0), (0, 0, -1))), ((0, 3, 0), (0, 0, -1))
         assert [truth.slab(*c, lo[0], hi[0], kw.get("t_min", 0.0), kw.get("t_max", INF))[0] for c in ctrl] == [True, False]
+        if "t_max" in kw:  # and a box behind the ray: a test that ignores t_min as well as t_max is told apart
+            ctrl += (((0, 0, -8), (0, 0, -1)),)
         # hidden: the same edge moved by an exact transform (axes permuted and flipped, scaled, shifted)
         T = IDENTITY if public else exact_transform(rng)
         a, b = t_point(lo, T), t_point(hi, T)
@@ -1224,6 +1280,7 @@ def _intersect_aabb(rng, public):
             found, glo, ghi = _graze_rays(rng, 8, dt)
             if found:
                 found.append((arr((5, 5, 5), dt), arr((1, 0, 0), dt)))  # and a miss
+                found.append((arr((-1, 0.875, 0.625), dt), arr((1, -0.25, 0), dt)))  # and a clear hit
                 o, d = arr([f[0] for f in found], dt), arr([f[1] for f in found], dt)
                 out.append(_aabb_case(f"{len(found)} rays grazing an edge, {np.dtype(dt).name}", o, d, glo[None], ghi[None],
                                       "These rays touch the box edge exactly; rounding makes exit a hair smaller than "
