@@ -1346,6 +1346,13 @@ def _build_bvh(rng, public):
             out.append(_case(ex, name, [a, b], [prop("bvh", "bvh_valid", prim_min=a, prim_max=b, leaf_size=4, method="sah")],
                              "Zero or one primitive, all-equal centroids and duplicates must all build (no endless recursion).",
                              weight=2))
+        # a node below the root whose centroids are all equal (a tree that never splits looks different)
+        others = arr([(5 + i, (i % 3) * 0.5, (i % 2) * 0.5) for i in range(10)])
+        a, b = np.r_[np.zeros((10, 3)), others], np.r_[np.ones((10, 3)), others + 1]
+        out.append(_case(ex, "10 identical boxes beside 10 others", [a, b],
+                         [prop("bvh", "bvh_valid", prim_min=a, prim_max=b, leaf_size=4, method="median")],
+                         "The identical boxes end up in one node: split it by count, its centroids are all equal.",
+                         kwargs={"method": "median", "leaf_size": 4}, weight=2))
     # the leaf rule at its boundary, by design: leaf_size boxes make one leaf, leaf_size + 1 must
     # split, and identical boxes are split by count
     leaf = 3 if public else int(rng.integers(1, 6))

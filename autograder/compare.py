@@ -519,7 +519,8 @@ def validate_bvh(b, pmin, pmax, leaf_size, method):
     if sorted(order.tolist()) != list(range(P)):
         lost = sorted(set(range(P)) - set(order.tolist()))
         return (f"order is not a permutation of the {P} primitives" +
-                (f" (missing {lost[:5]})" if lost else f" (length {len(order)}, with repeats)"))
+                (f" (missing {lost[:5]})" if lost else f" (length {len(order)}, with repeats)")
+                + _said(_bvh_repeat_cause(b)))
     seen = np.zeros(K, int)
     slots = np.zeros(len(order), int)
     stack, visited = [0], []
@@ -535,10 +536,10 @@ def validate_bvh(b, pmin, pmax, leaf_size, method):
             prims = order[first[k]:first[k] + count[k]]
             slots[first[k]:first[k] + count[k]] += 1
             if count[k] > leaf_size:
-                return (f"leaf {k} holds {count[k]} primitives, more than leaf_size = {leaf_size} (when their "
-                        "centroids are all equal, split them by count)")
+                return (f"leaf {k} holds {count[k]} primitives, more than leaf_size = {leaf_size}"
+                        + _said(_bvh_big_leaf_cause(k, prims, pmin, pmax, leaf_size)))
             if len(prims) and (np.any(lo[k] > pmin[prims].min(0)) or np.any(hi[k] < pmax[prims].max(0))):
-                return f"leaf {k}: its box does not contain its primitives"
+                return f"leaf {k}: its box does not contain its primitives" + _said(_bvh_box_cause(b, k, prims, pmin, pmax))
             continue
         c = int(left[k])
         if not (0 < c and c + 1 < K):
@@ -548,15 +549,103 @@ def validate_bvh(b, pmin, pmax, leaf_size, method):
                 return f"node {k}: its box does not contain its child {j}'s box"
         stack.extend([c, c + 1])
     if P and np.any(slots != 1):
-        return f"{int(np.sum(slots == 0))} primitive slots are in no leaf, {int(np.sum(slots > 1))} in several"
+        return (f"{int(np.sum(slots == 0))} primitive slots are in no leaf, {int(np.sum(slots > 1))} in several"
+                + _said(_bvh_first_cause(b)))
     size = np.where(count > 0, count, 0).astype(np.int64)  # primitives under each node, leaves up
     for k in reversed(visited):
         if not (count[k] > 0 or left[k] < 0):
             size[k] = size[left[k]] + size[left[k] + 1]
             if size[k] <= leaf_size:
-                return (f"node {k} holds {size[k]} primitives, at most leaf_size = {leaf_size}, yet it is split: "
-                        "a node with at most leaf_size primitives is a leaf")
+                return (f"node {k} holds {size[k]} primitives, at most leaf_size = {leaf_size}, yet it is split"
+                        + _said("a node with exactly leaf_size primitives is a leaf: split only when it holds more "
+                                "than leaf_size (count > leaf_size, not >=)" if size[k] == leaf_size else ""))
     return ""
+
+
+def _bvh_leaves(b):
+    return [k for k in range(len(b["left"])) if b["count"][k] > 0 or b["left"][k] < 0]
+
+
+@_safe
+def _bvh_repeat_cause(b):
+    order, first, count = (np.asarray(b[k]) for k in ("order", "first", "count"))
+    for k in _bvh_leaves(b):
+        prims = order[first[k]:first[k] + count[k]].tolist()
+        twice = sorted({p for p in prims if prims.count(p) > 1})
+        if twice:
+            return (f"leaf {k} lists primitive {twice[0]} more than once: write each of a leaf's primitives into "
+                    "order once, all of them")
+    return ""
+
+
+@_safe
+def _bvh_big_leaf_cause(k, prims, pmin, pmax, leaf_size):
+    cent = (pmin[prims] + pmax[prims]) / 2
+    equal = bool(np.all(cent == cent[:1]))
+    plus1 = len(prims) == leaf_size + 1
+    if k == 0 and len(prims) == len(pmin):  # one leaf of everything: a tree that never splits looks the same
+        return "" if equal or plus1 else ("the root was never split: split every node with more than leaf_size "
+                                          "primitives in two, along the widest centroid axis")
+    if plus1 and not equal:
+        return ("a node with leaf_size + 1 primitives must be split: make a leaf only when it holds at most "
+                "leaf_size (count <= leaf_size)")
+    if equal and not plus1:
+        return ("their centroids are all equal, so no axis separates them: split such a node by count (half and "
+                "half), as the chapter says")
+    return ""
+
+
+@_safe
+def _bvh_box_cause(b, k, prims, pmin, pmax):
+    lo, hi = np.asarray(b["bounds_min"], float)[k], np.asarray(b["bounds_max"], float)[k]
+    cent = (pmin[prims] + pmax[prims]) / 2
+    if np.allclose(lo, cent.min(0)) and np.allclose(hi, cent.max(0)):
+        return ("its box is that of its primitives' centroids: a node's box bounds its primitives' boxes, "
+                "prim_min.min(axis=0) to prim_max.max(axis=0)")
+    return _bvh_first_cause(b)
+
+
+@_safe
+def _bvh_first_cause(b):
+    first = np.asarray(b["first"])[_bvh_leaves(b)]
+    vals, counts = np.unique(first, return_counts=True)
+    if len(first) > 2 and counts.max() > len(first) // 2:
+        return (f"{counts.max()} of the {len(first)} leaves start at the same slot, first = {vals[np.argmax(counts)]}: "
+                "a leaf's first is where its own primitives start in order (len(order) when the leaf is made)")
+    return ""
+
+
+@_safe
+def _bvh_slow_cause(b, pmin, pmax):
+    lo, hi = np.asarray(b["bounds_min"], float), np.asarray(b["bounds_max"], float)
+    left, first, count, order = (np.asarray(b[k]) for k in ("left", "first", "count", "order"))
+    if len(lo) > 1 and np.all(lo == lo[:1]) and np.all(hi == hi[:1]):
+        return "every node has the root's box: give each node the box of its own primitives"
+    cent = (pmin + pmax) / 2
+    leaf = lambda j: count[j] > 0 or left[j] < 0
+    under = lambda j: np.concatenate([order[first[i]:first[i] + count[i]] for i in _subtree(left, count, j) if leaf(i)])
+    axes, widest = [], []
+    for k in range(len(left)):
+        if leaf(k):
+            continue
+        c0, c1 = under(int(left[k])), under(int(left[k]) + 1)
+        if not len(c0) or not len(c1):
+            continue
+        axes.append([ax for ax in range(3) if cent[c0, ax].max() <= cent[c1, ax].min() or cent[c1, ax].max() <= cent[c0, ax].min()])
+        widest.append(int(np.argmax(np.ptp(cent[np.r_[c0, c1]], axis=0))))
+    if len(axes) > 2 and all(0 in ax for ax in axes) and sum(w != 0 for w in widest) > len(widest) // 4:
+        return "every node is split along x: split along the axis where its centroids spread widest"
+    return ""
+
+
+def _subtree(left, count, k):
+    out, stack = [], [k]
+    while stack:
+        j = stack.pop()
+        out.append(j)
+        if not (count[j] > 0 or left[j] < 0):
+            stack += [int(left[j]), int(left[j]) + 1]
+    return out
 
 
 def bvh_cost(b, pmin, pmax, o, d) -> float:
@@ -618,7 +707,7 @@ def prop_bvh_valid(got, p, fields, case):
     mine = bvh_cost(b, pmin, pmax, o, d)
     info = f"{mine:.1f} boxes + primitives tested per ray (brute force {len(pmin)}, {what} {theirs:.1f})"
     if mine > 1.5 * theirs + 2:
-        return False, f"the tree is slow to traverse: {info}; split along the widest axis and keep boxes tight"
+        return False, f"the tree is slow to traverse: {info}" + _said(_bvh_slow_cause(b, pmin, pmax))
     return True, info
 
 
