@@ -620,7 +620,7 @@ def _bvh_slow_cause(b, pmin, pmax):
     lo, hi = np.asarray(b["bounds_min"], float), np.asarray(b["bounds_max"], float)
     left, first, count, order = (np.asarray(b[k]) for k in ("left", "first", "count", "order"))
     if len(lo) > 1 and np.all(lo == lo[:1]) and np.all(hi == hi[:1]):
-        return "every node has the root's box: give each node the box of its own primitives"
+        return "every node has the root's box: keep boxes tight, each node's box bounds its own primitives"
     cent = (pmin + pmax) / 2
     leaf = lambda j: count[j] > 0 or left[j] < 0
     under = lambda j: np.concatenate([order[first[i]:first[i] + count[i]] for i in _subtree(left, count, j) if leaf(i)])
