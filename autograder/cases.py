@@ -1418,6 +1418,77 @@ def _ref_counts(bvh, tris, o, d, any_hit=False, t_min=0.0, t_max=None):
     return np.array(res, float)
 
 
+def _walks(bvh, o, d, tt, t_min=0.0, t_max=None, **kw):
+    """(t, prim, nodes, prims) per ray of :func:`truth.walk` with the switches ``kw``, from the
+    rays' t against every triangle ``tt`` (inf on a miss)."""
+    tm = np.broadcast_to(INF if t_max is None else t_max, (len(o),))
+    rows = [truth.walk(bvh, o[i], d[i], lambda p, r=tt[i].tolist(): r[p], t_min, float(tm[i]), **kw) for i in range(len(o))]
+    return tuple(np.array([r[j] for r in rows]) for j in range(4))
+
+
+_NO_PRUNE = ("the counts are those of a walk that never prunes by the best t: test each box against the closest t "
+             "found so far, not t_max, so the subtrees behind a hit are skipped")
+_WALK_COUNTS = {
+    "closest_hit": {
+        "no_prune": ({"prune": False}, _NO_PRUNE),
+        "unordered": ({"ordered": False}, "the counts are those of a walk that always visits the left child first: visit "
+                                          "the nearer child first, so the best t shrinks early and prunes the rest"),
+        "no_prune_unordered": ({"prune": False, "ordered": False}, _NO_PRUNE)},
+    "any_hit": {
+        "no_stop": ({"prune": False, "ordered": False}, "the counts are those of a walk that does not stop at the first "
+                                                        "hit: a shadow ray is done as soon as one primitive is hit in "
+                                                        "(t_min, t_max), leave the loop there"),
+        "no_stop_ordered": ({"prune": False}, "the counts are those of a walk that does not stop at the first hit: a "
+                                              "shadow ray is done as soon as one primitive is hit in (t_min, t_max), "
+                                              "leave the loop there")}}
+
+
+def _walk_counts(ex, bvh, o, d, tt, t_min, t_max):
+    """Mean (nodes, prims) per ray of walks with a typical mistake, and its words: the stats
+    check names that mistake only when a learner's counts match them."""
+    out = {}
+    for name, (kw, says) in _WALK_COUNTS[ex].items():
+        for tm in ((t_max, None) if t_max is not None and not kw.get("prune", True) else (t_max,)):
+            _, _, nv, pt = _walks(bvh, o, d, tt, t_min, tm, **kw)  # without pruning, boxes against t_max or inf
+            out[name + ("" if tm is t_max else "_inf")] = [float(nv.mean()), float(pt.mean()), says]
+    return out
+
+
+_CLOSEST = {
+    "first_hit": "that is the first hit the walk finds, not the nearest: keep walking until the stack is empty, "
+                 "skipping boxes that start beyond the best t so far",
+    "first_prim": "only the first primitive of each leaf was tested: test all of order[first:first + count]",
+    "near_only": "only the nearer child was visited: push both children (the nearer one last, so it is popped first)",
+    "range": "t_min and t_max were ignored: keep only hits with t_min < t < t_max",
+    "keeps_t_max": "a ray that hits nothing in (t_min, t_max) must return t = inf, not t_max",
+    "slot": "prim is the slot in order, not the primitive: report bvh.order[slot]"}
+
+
+def _closest_mistakes(bvh, tris, o, d, tt, t_min, t_max, t, prim):
+    """(t mistakes, prim mistakes) of typical closest-hit walks; each t exact (mpmath) for the
+    triangle the walk picks (the float64 pair test only picks it)."""
+    tm = np.broadcast_to(INF if t_max is None else t_max, (len(o),))
+    ts, ps = [], []
+
+    def add(_, pv, key):
+        tv = [truth.triangle_hit(o[i], d[i], tris[0][q], tris[1][q], tris[2][q], 0, INF)[0] if q >= 0 else INF
+              for i, q in enumerate(pv)]
+        ts.append((arr(tv), _CLOSEST[key])); ps.append((pv, _CLOSEST[key]))
+    for key, kw in (("first_hit", {"stop": "leaf_hit"}), ("first_hit", {"stop": "hit"}),
+                    ("first_prim", {"first_prim_only": True}), ("near_only", {"near_only": True}),
+                    ("near_only", {"near_only": True, "raw_order": True})):
+        tv, pv, _, _ = _walks(bvh, o, d, tt, t_min, t_max, **kw)
+        add(np.where(pv >= 0, tv, INF), pv, key)
+    if t_min > 0 or t_max is not None:
+        near = np.where(tt > 0, tt, INF)
+        pv = np.where(np.isfinite(near.min(axis=1)), np.argmin(near, axis=1), -1)
+        add(near.min(axis=1), pv, "range")
+        ts.append((np.where(prim >= 0, t, tm), _CLOSEST["keeps_t_max"]))
+    slot = np.argsort(np.asarray(bvh["order"]))
+    ps.append((np.where(prim >= 0, slot[np.maximum(prim, 0)], -1), _CLOSEST["slot"]))
+    return ts, ps
+
+
 def _closest_hit(rng, public):
     ex = "closest_hit"
     out = []
@@ -1426,6 +1497,7 @@ def _closest_hit(rng, public):
             "report prim = order[...] (the primitive index), and count the work.")
     for k in ((0, 1) if public else (1,)):  # hidden: one mesh per seed (loop traversals are slow)
         bvh, tris, o, d, tt, uu, vv = _traversal_setup(rng)
+        tt_all = tt
         kw = {} if k == 0 else {"t_min": 0.65, "t_max": _short_t_max(rng, len(o))}
         t_min, t_max = kw.get("t_min", 0.0), kw.get("t_max", INF)
         tt = np.where((tt > t_min) & (tt < np.broadcast_to(t_max, (len(o),))[:, None]), tt, INF)
@@ -1437,12 +1509,42 @@ def _closest_hit(rng, public):
         t, u, v = (arr([e[j] for e in exact]) for j in range(3))
         ref = _ref_counts(bvh, tris, o, d, False, t_min, None if k == 0 else t_max)
         name = f"{len(tris[0])} triangles in layers, {len(o)} rays" + ("" if k == 0 else ", t_min and per-ray t_max")
+        tmx = None if k == 0 else t_max
+        mt, mp = _closest_mistakes(bvh, tris, o, d, tt_all, t_min, tmx, t, prim) if public else ([], [])
+        walks = _walk_counts(ex, bvh, o, d, tt_all, t_min, tmx) if public else {}
         out.append(_case(ex, name, [{"__bvh__": bvh}, o, d, {"__tri_intersector__": {"v0": tris[0], "v1": tris[1], "v2": tris[2]}}],
-                         [close("t", t, 1e-9, 1e-12, decisive=True), equal("prim", prim), close("u", u, 1e-9, 1e-12, where="t"),
-                          close("v", v, 1e-9, 1e-12, where="t"),
+                         [close("t", t, 1e-9, 1e-12, decisive=True, mistakes=mt), equal("prim", prim, mistakes=mp),
+                          close("u", u, 1e-9, 1e-12, where="t"), close("v", v, 1e-9, 1e-12, where="t"),
                           prop("stats", "traversal_counts", ref_nodes=float(ref[:, 0].mean()), ref_prims=float(ref[:, 1].mean()),
-                               n_prims=len(tris[0]), n_nodes=len(bvh["left"]), n_rays=len(o))],
+                               n_prims=len(tris[0]), n_nodes=len(bvh["left"]), n_rays=len(o), walks=walks)],
                          hint, kwargs=kw, weight=3))
+    return out
+
+
+_ANY = {
+    "leaf_box": "a leaf whose box the ray hits was taken for a hit: test its primitives, a hit is a primitive hit "
+                "in (t_min, t_max)",
+    "leaf": "the walk stopped after the first leaf it reached: go on with the other subtrees until a primitive is "
+            "hit (or the stack is empty)",
+    "t_max": "t_max was ignored: a hit beyond t_max (past the light) does not count; count only t_min < t < t_max",
+    "t_min": "hits at t <= t_min were counted: count only t_min < t < t_max",
+    "t_max_min": "every ray used the smallest t_max: t_max is per ray, compare each ray's hits with its own t_max[i]"}
+
+
+def _any_mistakes(bvh, o, d, tt, t_min, t_max):
+    """Hit answers of typical any-hit mistakes (walks that stop too early, ranges mishandled)."""
+    out = []
+    for key, kw in (("leaf_box", {"stop": "leaf_box"}), ("leaf", {"stop": "leaf"}), ("leaf", {"stop": "leaf", "ordered": False})):
+        _, pv, _, _ = _walks(bvh, o, d, tt, t_min, t_max, **kw)
+        tv = _walks(bvh, o, d, tt, t_min, t_max, **kw)[0]
+        out.append(((pv >= 0) | (tv == 0) if key == "leaf_box" else pv >= 0, _ANY[key]))
+    if t_max is not None:
+        tm = np.broadcast_to(t_max, (len(o),))[:, None]
+        out += [(np.any(np.isfinite(tt) & (tt > t_min), axis=1), _ANY["t_max"]),
+                (np.any((tt > t_min) & (tt < np.min(t_max)), axis=1), _ANY["t_max_min"])]
+        if t_min > 0:  # hits from 0 on, with boxes tested from 0 or from t_min
+            out += [(np.any((tt > 0) & (tt < tm), axis=1), _ANY["t_min"]),
+                    (_walks(bvh, o, d, tt, t_min, t_max, stop="hit", accept_min=0.0)[1] >= 0, _ANY["t_min"])]
     return out
 
 
@@ -1458,10 +1560,13 @@ def _any_hit(rng, public):
         hit = np.any((tt > t_min) & (tt < np.broadcast_to(t_max, (len(o),))[:, None]), axis=1)
         ref = _ref_counts(bvh, tris, o, d, True, t_min, None if k == 0 else t_max)
         name = f"{len(tris[0])} triangles in layers, {len(o)} rays" + ("" if k == 0 else ", t_min and per-ray t_max")
+        tmx = None if k == 0 else t_max
+        mis = _any_mistakes(bvh, o, d, tt, t_min, tmx) if public else []
+        walks = _walk_counts(ex, bvh, o, d, tt, t_min, tmx) if public else {}
         out.append(_case(ex, name, [{"__bvh__": bvh}, o, d, {"__tri_intersector__": {"v0": tris[0], "v1": tris[1], "v2": tris[2]}}],
-                         [equal("hit", hit, decisive=True),  # any hit may be found first: a looser limit
+                         [equal("hit", hit, decisive=True, mistakes=mis),  # any hit may be found first: a looser limit
                           prop("stats", "traversal_counts", factor=3.0, ref_nodes=float(ref[:, 0].mean()), ref_prims=float(ref[:, 1].mean()),
-                               n_prims=len(tris[0]), n_nodes=len(bvh["left"]), n_rays=len(o))],
+                               n_prims=len(tris[0]), n_nodes=len(bvh["left"]), n_rays=len(o), walks=walks)],
                          hint, kwargs=kw, weight=3))
     return out
 

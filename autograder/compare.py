@@ -725,15 +725,31 @@ def prop_traversal_counts(got, p, fields, case):
     info = (f"per ray: {mn:.1f} nodes, {mp:.1f} primitives (brute force {p['n_prims']} primitives; "
             f"reference walk {p['ref_nodes']:.1f} nodes, {p['ref_prims']:.1f} primitives)")
     if mn < 1:
-        return False, f"stats.nodes_visited: count every node whose box is tested ({info})"
+        return False, f"stats.nodes_visited: less than one node per ray ({info})" + _said(
+            "nothing was counted: count every node whose box is tested in nodes_visited and every primitive tested "
+            "in prims_tested" if not nv.any() and not pt.any() else
+            "no node was counted: count every node whose box is tested" if not nv.any() else "")
     # limits from the reference walk's counts on the same mesh and rays (ordered, pruned): 1.5
     # times its primitives (twice its nodes: ways of counting them differ) leave room for ties
     # and other counting, none for a walk that does not prune or does not go nearer child first
     if mp > 0.5 * p["n_prims"] or mp > p.get("factor", 1.5) * p["ref_prims"] + 2:
-        return False, f"too many primitives tested: {info}; visit the nearer child first and skip subtrees the ray misses or that start beyond the closest t"
+        return False, f"too many primitives tested: {info}" + _said(_walk_cause(nv, pt, p))
     if mn > 0.75 * p["n_nodes"] or mn > 2 * p["ref_nodes"] + 4:
-        return False, f"too many nodes visited: {info}; prune subtrees beyond the closest hit"
+        return False, f"too many nodes visited: {info}" + _said(_walk_cause(nv, pt, p))
     return True, info
+
+
+@_safe
+def _walk_cause(nv, pt, p):
+    """The typical walk whose counts (computed when the case was made) the learner's match."""
+    mn, mp = float(nv.mean()), float(pt.mean())
+    if np.all(pt == p["n_prims"]) and mn <= 1.5:
+        return ("every primitive was tested for every ray: walk the tree and test only the leaves whose boxes the "
+                "ray hits")
+    for nodes, prims, says in p.get("walks", {}).values():
+        if abs(mn - nodes) <= 0.1 * nodes + 1 and abs(mp - prims) <= 0.1 * prims + 1:
+            return says
+    return ""
 
 
 PROPS = {

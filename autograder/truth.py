@@ -453,3 +453,74 @@ def traverse(bvh: dict, o, d, intersect_one, any_hit=False, t_max=math.inf):
         near, far = (c[0], c[1]) if ent[0] <= ent[1] else (c[1], c[0])
         stack.extend([far, near])
     return t_best, prim, nodes, tested
+
+
+def _box_range(o, inv, lo, hi, t0, t1):
+    """Entry distance of a ray into a box within [t0, t1], or None; plain floats, NaN-safe."""
+    a, b = t0, t1
+    for i in range(3):
+        if inv[i] == math.inf or inv[i] == -math.inf:
+            if not (lo[i] <= o[i] <= hi[i]):
+                return None
+            continue
+        s0, s1 = (lo[i] - o[i]) * inv[i], (hi[i] - o[i]) * inv[i]
+        a, b = max(a, min(s0, s1)), min(b, max(s0, s1))
+    return a if a <= b * (1 + 1e-12) else None
+
+
+def _slab_enter(o, inv, lo, hi):
+    """The unclipped entry t of a slab test (NaN from 0 * inf ignored), hit or not."""
+    e = -math.inf
+    for i in range(3):
+        s0, s1 = (lo[i] - o[i]) * inv[i], (hi[i] - o[i]) * inv[i]
+        near = s1 if math.copysign(1.0, inv[i]) < 0 else s0
+        e = e if near != near else max(e, near)
+    return e
+
+
+def walk(bvh: dict, o, d, hits, t_min=0.0, t_max=math.inf, prune=True, ordered=True, near_only=False,
+         first_prim_only=False, stop=None, raw_order=False, accept_min=None):
+    """A BVH walk of one ray with typical traversal mistakes as switches (boxes tested in
+    [t_min, best t], or [t_min, t_max] without ``prune``; children left first without
+    ``ordered``; only the nearer child with ``near_only``; only a leaf's first primitive).
+    ``raw_order``: the nearer child by its unclipped slab entry; ``accept_min``: hits counted from
+    there, not from t_min. ``hits(p)`` is primitive p's t. ``stop``: None (the nearest hit), ``"hit"`` (the first
+    primitive hit), ``"leaf_hit"`` (the first leaf with a hit), ``"leaf"`` (the first leaf whose
+    box is hit, whatever its primitives give), ``"leaf_box"`` (that leaf's box taken for a hit: t = 0).
+    Returns (t, prim, nodes_visited, prims_tested)."""
+    o = [float(x) for x in o]
+    inv = [math.copysign(math.inf, x) if x == 0 else 1.0 / x for x in map(float, d)]
+    lo, hi = _as_lists(bvh)
+    left, first, count, order = (np.asarray(bvh[k]).tolist() for k in ("left", "first", "count", "order"))
+    t_best, prim, nodes, tested = float(t_max), -1, 0, 0
+    stack = [0] if len(order) else []
+    while stack:
+        k = stack.pop()
+        nodes += 1
+        limit = t_best if prune else float(t_max)
+        if _box_range(o, inv, lo[k], hi[k], t_min, limit) is None:
+            continue
+        if count[k] > 0 or left[k] < 0:
+            if stop == "leaf_box":
+                return 0.0, -1, nodes, tested
+            ps = order[first[k]:first[k] + count[k]]
+            for p in ps[:1] if first_prim_only else ps:
+                tested += 1
+                t = hits(int(p))
+                if (t_min if accept_min is None else accept_min) < t < t_best:
+                    t_best, prim = t, int(p)
+                    if stop == "hit":
+                        return t_best, prim, nodes, tested
+            if stop == "leaf" or (stop == "leaf_hit" and prim >= 0):
+                return t_best, prim, nodes, tested
+            continue
+        c = [int(left[k]), int(left[k]) + 1]
+        if ordered and raw_order:  # nearer by the slab entry, whether the box is hit or not
+            ent = [_slab_enter(o, inv, lo[j], hi[j]) for j in c]
+            c = c if ent[0] <= ent[1] else c[::-1]
+        elif ordered:
+            ent = [_box_range(o, inv, lo[j], hi[j], t_min, limit) for j in c]
+            ent = [math.inf if e is None else e for e in ent]
+            c = c if ent[0] <= ent[1] else c[::-1]
+        stack.extend([c[0]] if near_only else [c[1], c[0]])
+    return t_best, prim, nodes, tested
