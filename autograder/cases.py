@@ -943,22 +943,59 @@ def _interpolate_normals(rng, public):
 
 # ---------------------------------------------------------------- 04 phong, offsets
 
+_AMBIENT_AXIS = ("ka went to the colour channels (ka[j] times channel j): ka holds one value per hit, shape (N,); "
+                 "put the new axis on the channel side, ka[..., None] * albedo")
+
+
+def _ambient_mistakes(albedo, ka):
+    """Colours that typical mistakes give for ``albedo`` (N, 3) and ``ka`` (scalar or (N,))."""
+    k = np.broadcast_to(arr(ka), albedo.shape[:-1])[..., None]
+    grey = ((albedo[..., 0] + albedo[..., 1] + albedo[..., 2]) / 3)[..., None]
+    out = [(albedo, "you returned the albedo: the ambient term is ka * albedo"),
+           (k * grey + 0 * albedo, "the colour turned grey (ka times the mean of the channels): ka * albedo keeps "
+                                  "every channel of the albedo"),
+           (k + 0 * albedo, "you returned ka in every channel: multiply it by the albedo, ka * albedo"),
+           ((1 - k) * albedo, "that is (1 - ka) * albedo: the ambient term is ka * albedo"),
+           (k + albedo, "ka was added to the albedo: the ambient term is the product ka * albedo"),
+           (k * k * albedo, "ka is squared: the ambient term is ka * albedo, with ka once")]
+    if np.ndim(ka) == 1 and len(albedo) >= 3:
+        out.append((arr(ka)[:3][None, :] * albedo, _AMBIENT_AXIS))
+    return out
+
+
 def _ambient(rng, public):
     ex = "ambient"
     out = []
+    mk = lambda albedo, ka: close("colour", arr(ka)[..., None] * albedo if np.ndim(ka) else ka * albedo, 1e-6, 1e-7,
+                                  mistakes=_ambient_mistakes(albedo, ka))
     n = 4
     for k in range(1 if public else LIMITS.hidden_cases):
         albedo = rng.uniform(0, 1, size=(n, 3)); ka = rng.uniform(0, 0.3, size=n)
-        out.append(_case(ex, "per-hit ka (N,)", [albedo, ka], [close("colour", ka[:, None] * albedo, 1e-6, 1e-7)],
+        out.append(_case(ex, "per-hit ka (N,)", [albedo, ka], [mk(albedo, ka)],
                          "ka has shape (N,): broadcast it against albedo (N, 3) with ka[..., None]."))
     if public:
         albedo = arr([(0.9, 0.2, 0.2), (0.1, 0.5, 1.0)])
-        out.append(_case(ex, "scalar ka", [albedo, 0.1], [close("colour", 0.1 * albedo, 1e-6, 1e-7)], "ka * albedo."))
+        out.append(_case(ex, "scalar ka", [albedo, 0.1], [mk(albedo, 0.1)], "ka * albedo."))
+        # as many hits as channels: albedo * ka broadcasts without an error, along the wrong axis
+        albedo = arr([(0.9, 0.2, 0.2), (0.1, 0.5, 1.0), (0.5, 0.75, 0.25)]); ka = arr([0.05, 0.1, 0.25])
+        out.append(_case(ex, "per-hit ka, 3 hits (as many as colour channels)", [albedo, ka], [mk(albedo, ka)],
+                         "ka[i] scales every channel of hit i: ka[..., None] * albedo."))
     return out
 
 
 def _phong_row(n, v, l, light, albedo, kd, ks, sh):
     return truth.phong(n, v, l, light, albedo, kd, ks, sh)
+
+
+_PHONG_MORE = [
+    ("n_dot_v", "the specular term uses N.V in place of R.V: the highlight follows the mirror direction "
+                "R = 2 (N.L) N - L, so use max(R.V, 0)^shininess"),
+    ("no_kd", "the diffuse term is missing kd: kd max(N.L, 0) albedo light"),
+    ("no_ks", "the specular term is missing ks: ks max(R.V, 0)^shininess light"),
+    ("no_light_spec", "the specular term is not multiplied by the light colour: ks max(R.V, 0)^shininess light"),
+    ("times_shininess", "the specular term is multiplied by shininess, not raised to its power: "
+                        "max(R.V, 0) ** shininess"),
+    ("kd_ks_swapped", "kd and ks are swapped: kd weighs the diffuse term, ks the specular one")]
 
 
 def _phong_mistakes(n, v, l, light, albedo, kd, ks, sh):
@@ -986,7 +1023,9 @@ def _phong_mistakes(n, v, l, light, albedo, kd, ks, sh):
                         "(and to a fractional one gives NaN); clamp first, max(R.V, 0)^shininess"),
             (back_zeroed, "the specular term is missing where N.L < 0: the formula keeps ks max(R.V, 0)^shininess "
                           "light whatever the side of the light (skipping lights behind the surface is the renderer's "
-                          "job, not this function's)")]
+                          "job, not this function's)"),
+            *((np.array([truth.phong_mistake(n[i], v[i], l[i], light[i], albedo[i], kd[i], ks[i], sh[i], variant)
+                         for i in rows]), says) for variant, says in _PHONG_MORE)]
 
 
 def _phong(rng, public):
@@ -1032,17 +1071,32 @@ def _phong(rng, public):
     return out
 
 
+def _offset_fixed_mistakes(p, n, eps):
+    """Points that typical mistakes give for ``points + eps * normals``."""
+    out = [(p - eps * n, "the points moved against the normal: points + eps * normals"),
+           (p + 0 * n, "the points did not move: return points + eps * normals"),
+           (p + n, "the points moved by the whole normal: scale it by eps, points + eps * normals"),
+           (eps * n + 0 * p, "you returned only the move eps * normals: add it to the points, points + eps * normals"),
+           (p + eps, "eps was added to every coordinate: move along the normal, points + eps * normals"),
+           (p * (1 + eps), "the points were scaled by 1 + eps: move along the normal, points + eps * normals"),
+           (p + 10 * eps * n, "the points moved 10 eps along the normal: move by eps itself, points + eps * normals")]
+    if eps != 1e-3:
+        out.append((p + 1e-3 * n, "the eps argument was ignored (you moved by 0.001): use eps, points + eps * normals"))
+    return out
+
+
 def _offset_fixed(rng, public):
     ex = "offset_fixed"
     out = []
     for k in range(1 if public else LIMITS.hidden_cases):
         p = rng.normal(size=(6, 3)); n = unit(rng, 6)
-        out.append(_case(ex, f"default eps {k}", [p, n], [close("points", p + 1e-3 * n, 1e-9, 1e-12, mistakes=[
-            (p - 1e-3 * n, "the points moved against the normal: points + eps * normals")])],
+        out.append(_case(ex, f"default eps {k}", [p, n], [close("points", p + 1e-3 * n, 1e-9, 1e-12,
+                                                                mistakes=_offset_fixed_mistakes(p, n, 1e-3))],
                          "points + eps * normals, eps = 0.001 by default."))
     if public:
         p = arr([(0, 0, 0), (1, 2, 3)]); n = arr([(0, 1, 0), (0, 0, -1)])
-        out.append(_case(ex, "eps given", [p, n], [close("points", p + 0.5 * n, 1e-9, 1e-12)], "Use the eps argument.", kwargs={"eps": 0.5}))
+        out.append(_case(ex, "eps given", [p, n], [close("points", p + 0.5 * n, 1e-9, 1e-12, mistakes=_offset_fixed_mistakes(p, n, 0.5))],
+                         "Use the eps argument.", kwargs={"eps": 0.5}))
     return out
 
 
@@ -1082,11 +1136,27 @@ def _optics_dirs(rng, n, dt=F64):
     return d[keep].astype(dt), nn[keep].astype(dt)
 
 
-def _reflect_field(exp, d, n, rtol=1e-5, atol=1e-6):
+def _reflect_mistakes(d, n):
+    """Directions that typical mistakes give for r = d - 2 (d.n) n (rows of d, n)."""
+    d, n = arr(d), arr(n)
     dn = dot3(d, n)[..., None]
-    return close("directions", exp, rtol, atol,
-                 mistakes=[(d + 2 * dn * n, "the component along n doubled instead of flipping: subtract it twice, "
-                                            "r = d - 2 (d.n) n")],
+    cr = np.stack([d[..., 1] * n[..., 2] - d[..., 2] * n[..., 1], d[..., 2] * n[..., 0] - d[..., 0] * n[..., 2],
+                   d[..., 0] * n[..., 1] - d[..., 1] * n[..., 0]], -1)
+    col = d[0] * n[0]
+    for i in range(1, len(d)):
+        col = col + d[i] * n[i]  # d.n summed over the rays, one number per coordinate
+    return [(d + 2 * dn * n, "the component along n doubled instead of flipping: subtract it twice, r = d - 2 (d.n) n"),
+            (d - 2 * cr, "that is d - 2 (d x n): the reflection takes the dot product d.n, a number, r = d - 2 (d.n) n"),
+            (-d, "you returned -d, straight back along the ray: only the component along n flips, r = d - 2 (d.n) n"),
+            (d - dn * n, "only the component along n was removed (d - (d.n) n lies in the surface): subtract it "
+                         "twice, r = d - 2 (d.n) n"),
+            (d - 4 * dn * n, "that is d - 4 (d.n) n: subtract the component along n twice, not four times"),
+            (d - 2 * col[None] * n, "the dot product was summed over the rays (axis 0), not over x, y, z: d.n is a sum "
+                                    "over the last axis, np.sum(d * n, axis=-1, keepdims=True)")]
+
+
+def _reflect_field(exp, d, n, rtol=1e-5, atol=1e-6):
+    return close("directions", exp, rtol, atol, mistakes=_reflect_mistakes(d, n),
                  negated="you returned -r = 2 (d.n) n - d, which heads back into the surface; r = d - 2 (d.n) n "
                          "(the component along n flips, the rest stays)")
 
@@ -1113,14 +1183,28 @@ def _refract_case(name, d, n, eta, hint, weight=1.0, either_margin=0.0):
     either = np.array([r[2] <= either_margin for r in rows])
     mis = _refract_mistakes(d, n, etas, dirs, tir)
     inv_tir = np.array([truth.refract(d[i], n[i], 1 / F64(etas[i]))[1] for i in range(len(d))])
-    fd = close("directions", dirs, 1e-4, 1e-5, mistakes=mis,
-               negated="the wrong components have the opposite sign: the refracted ray must go on through the "
-                       "surface, against n; n faces the incoming ray (d.n < 0), so cos_i = -d.n > 0")
+    fd = close("directions", dirs, 1e-4, 1e-5, mistakes=mis, negated=_REFRACT_NEG)
     if np.any(either):
         fd["where_not"] = either
     fd["decisive"] = True
-    return _case("refract", name, [d, n, eta], [fd, equal("tir", tir, either, decisive=True, mistakes=[(inv_tir, mis[0][1])])],
+    k_tir = np.array([truth.refract_mistake(d[i], n[i], etas[i], "k_no_square")[1] for i in range(len(d))])
+    return _case("refract", name, [d, n, eta], [fd, equal("tir", tir, either, decisive=True,
+                                                          mistakes=[(inv_tir, mis[0][1]), (k_tir, _REFRACT_MORE["k_no_square"])])],
                  hint, weight=weight)
+
+
+_REFRACT_NEG = ("the wrong components have the opposite sign: the refracted ray must go on through the surface, "
+                "against n; n faces the incoming ray (d.n < 0), so cos_i = -d.n > 0")
+_REFRACT_MORE = {
+    "cos_sign": "cos_i has the wrong sign: n faces the incoming ray (d.n < 0), so cos_i = -d.n > 0",
+    "k_no_square": "k is missing the square on eta: k = 1 - eta^2 (1 - cos_i^2)",
+    "no_eta_on_d": "the d term is missing its eta: t = eta d + (eta cos_i - sqrt(k)) n",
+    "plus_sqrt": "sqrt(k) has the wrong sign: t = eta d + (eta cos_i - sqrt(k)) n, which goes on through the surface",
+    "negated": _REFRACT_NEG,
+    "reflect_swapped": "under total internal reflection you returned reflect(n, d): the mirror direction is "
+                       "reflect(d, n) = d - 2 (d.n) n",
+    "no_tir": "NaN under total internal reflection (the square root of a negative k): where k < 0 return the mirror "
+              "direction reflect(d, n), with tir = True"}
 
 
 def _angle(a, b):
@@ -1147,9 +1231,12 @@ def _refract_mistakes(d, n, etas, dirs, tir):
                 f"degrees from -n, got {_angle(inv[i], -n64[i]):.1f})")
     eta_text = ("the ray bends the wrong way, as with eta inverted (n2 / n1): " + way +
                 "; eta = n1 / n2 is the index of the medium the ray comes from over the one it enters (air to glass 1 / 1.5)")
+    more = [(np.array([truth.refract_mistake(d[i], n[i], etas[i], v, unit_)[0] for i in range(len(d))]), says)
+            for v, says in _REFRACT_MORE.items() for unit_ in (False, True)]
     return [(inv, eta_text),
             (np.where(tir[:, None], d64, dirs), "under total internal reflection you returned the incoming direction d: "
-                                                 "return the mirror direction reflect(d, n) there (and tir = True)")]
+                                                 "return the mirror direction reflect(d, n) there (and tir = True)"),
+            *more]
 
 
 def _refract(rng, public):
@@ -1166,6 +1253,10 @@ def _refract(rng, public):
                                  "Past the critical angle k < 0: tir is True and the direction is the mirror one "
                                  "(exactly at the critical angle either answer is accepted).", weight=3, either_margin=1e-9))
         out.append(_refract_case("eta per ray", d[2:], n[2:], arr([1 / 1.33, 1.1]), hint))
+        d = arr([truth.incidence_dir(a) for a in (0, 30, 60, 80)]); n = arr([(0, 1, 0)] * 4)
+        out.append(_refract_case("glass to air on both sides of the critical angle", d, n, 1.5,
+                                 "Below the critical angle (41.8 degrees for glass to air) the ray refracts, tir False; "
+                                 "beyond it k < 0: tir True and the mirror direction."))
     for k in range(1 if public else LIMITS.hidden_cases):
         dt = [F64, F32][k % 2]
         d, n = _optics_dirs(rng, 16, dt)
@@ -1174,6 +1265,31 @@ def _refract(rng, public):
         keep = np.array([r[2] > 1e-3 for r in rows])
         out.append(_refract_case(f"random directions, eta {eta:.3g}, {np.dtype(dt).name}", d[keep], n[keep], eta, hint))
     return out
+
+
+_FRESNEL_UNSQUARED = "the amplitude ratios were averaged without squaring them: R = (rs^2 + rp^2) / 2"
+_FRESNEL_ONE = "only one polarisation: the reflectance is the mean of both, R = (Rs + Rp) / 2"
+_FRESNEL_MORE = [
+    ("cos_t_is_cos_i", "cos_t = cos_i: the transmitted angle comes from Snell's law, "
+                       "cos_t = sqrt(1 - (n1 / n2)^2 (1 - cos_i^2))"),
+    ("eta_not_squared", "n1 / n2 is not squared in Snell's law: sin_t^2 = (n1 / n2)^2 (1 - cos_i^2)"),
+    ("no_square", _FRESNEL_UNSQUARED), ("rs_plus_rp", _FRESNEL_UNSQUARED), ("rs_minus_rp", _FRESNEL_UNSQUARED),
+    ("no_tir", "NaN past the critical angle (the square root of a negative 1 - sin_t^2): there the light is "
+               "totally reflected, R = 1"),
+    ("rs_only", _FRESNEL_ONE), ("rp_only", _FRESNEL_ONE),
+    ("sum", "Rs + Rp is twice the reflectance: R = (Rs + Rp) / 2"),
+    ("tir_zero", "0 under total internal reflection: all the light is reflected there, R = 1")]
+_SCHLICK_R0 = "R0 is not squared: R0 = ((n1 - n2) / (n1 + n2))^2"
+_SCHLICK_MORE = [
+    ("cos_not_complemented", "cos^5 in place of (1 - cos)^5: R = R0 + (1 - R0) (1 - cos)^5"),
+    ("cos_t_eta_inverted", "the transmitted cosine was computed with n2 / n1: sin_t = (n1 / n2) sin_i, so "
+                           "cos_t = sqrt(1 - (n1 / n2)^2 (1 - cos_i^2))"),
+    ("incident_tir", None),
+    ("power_four", "(1 - cos)^4: Schlick's power is 5, R = R0 + (1 - R0) (1 - cos)^5"),
+    ("r0_not_squared", _SCHLICK_R0), ("r0_signed", _SCHLICK_R0),
+    ("r0_times", "that is R0 + R0 (1 - cos)^5: the weight is 1 - R0, R = R0 + (1 - R0) (1 - cos)^5"),
+    ("transmitted_always", "the transmitted cosine was used entering glass too: use it only leaving glass "
+                           "(n1 > n2); entering, use cos_i")]
 
 
 def _fresnel_like(ex, fn, rng, public):
@@ -1197,6 +1313,10 @@ def _fresnel_like(ex, fn, rng, public):
             mis.insert(0, ([truth.schlick_incident(c, n1, n2) for c in cos_i], "that is Schlick with the incident cosine; leaving "
                                                                    "glass (n1 > n2) use cos of the transmitted angle, "
                                                                    "and 1 under total internal reflection"))
+        more = _FRESNEL_MORE if ex == "fresnel_dielectric" else _SCHLICK_MORE
+        fm = truth.fresnel_mistake if ex == "fresnel_dielectric" else truth.schlick_mistake
+        # the incident cosine with 1 under total internal reflection: told as the plain incident cosine
+        mis += [([fm(c, n1, n2, v) for c in cos_i], mis[0][1] if v == "incident_tir" else says) for v, says in more]
         return _case(ex, name, [arr(cos_i), n1, n2], [close("reflectance", exp, 1e-5, 1e-6, mistakes=mis)], hint, weight=weight)
 
     if public:
@@ -1223,27 +1343,52 @@ def _schlick(rng, public):
 
 # ---------------------------------------------------------------- 06 boxes and BVH
 
+_INVERSE_SIGNED = ("the sign of zero was lost: 1 / -0.0 is -inf (plain 1 / d under np.errstate keeps it; "
+                   "np.where(d == 0, inf, ...) does not)")
+_INVERSE_NEGATED = "every value has the wrong sign: the inverse is 1 / d"
+_INVERSE_DTYPE = ("the result is float64 for float32 directions: compute in the input dtype (a float64 array or "
+                  ".astype(np.float64) in the arithmetic promotes it)")
+
+
+def _inverse_mistakes(d, exp, dt):
+    """Inverses that typical mistakes give for directions ``d`` (expected ``exp``, dtype ``dt``)."""
+    d = arr(d)
+    zero = d == 0
+    fix = "1 / 0.0 is +inf and 1 / -0.0 is -inf: use plain 1 / d under np.errstate(divide='ignore')"
+    out = [(np.where(exp == -INF, INF, exp), _INVERSE_SIGNED),
+           (np.abs(exp), "the sign was lost: 1 / |d| is positive everywhere; the inverse is 1 / d, and 1 / -0.0 is -inf"),
+           (np.where(zero, 0.0, exp), "the zeros got an inverse of 0: " + fix + " (with np.divide(..., where=d != 0), "
+                                      "start out at out=np.copysign(np.inf, d))"),
+           (d, "you returned d itself: the inverse is 1 / d"),
+           (np.where(zero, np.nan, exp), "the zeros got NaN (0 * inf is NaN, and np.sign(0) is 0): " + fix)]
+    for big in (1e6, 1e8, 1e10, 1e12, 1e15, 1e20, 1e30, float(np.finfo(dt).max)):
+        says = f"the zeros got a finite inverse ({big:.3g}): a ray parallel to a slab needs an infinite one; " + fix
+        out += [(np.where(zero, big, exp), says), (np.where(zero, np.copysign(big, d), exp), says)]
+        if big <= 1e30:
+            with np.errstate(divide="ignore"):
+                out.append((1 / (d + 1 / big), says))  # 1 / (d + a tiny number)
+    return out
+
+
 def _safe_inverse(rng, public):
     ex = "safe_inverse"
     out = []
     hint = "1 / d, with +inf for 0.0 and -inf for -0.0 (np.divide with where=, or np.errstate); keep the dtype."
-    signed = "the sign of zero was lost: 1 / -0.0 is -inf (plain 1 / d under np.errstate keeps it; np.where(d == 0, inf, ...) does not)"
     if public:
         d = arr([(0.0, -0.0, 2.0), (-4.0, 0.5, -0.0), (1e-3, -1e-3, 3.0)])
         for dt in (F64, F32):
             dd = d.astype(dt)
             exp = np.array([[truth.inverse(x, dt) for x in row] for row in dd])
             out.append(_case(ex, f"zeros of both signs, {np.dtype(dt).name}", [dd],
-                             [close("inverse", exp, 1e-6, 0, dtype=np.dtype(dt).name, mistakes=[(np.where(exp == -INF, INF, exp), signed)],
-                                    negated="every value has the wrong sign: the inverse is 1 / d")], hint, weight=2))
+                             [close("inverse", exp, 1e-6, 0, dtype=np.dtype(dt).name, mistakes=_inverse_mistakes(dd, exp, dt),
+                                    negated=_INVERSE_NEGATED, dtype_says=_INVERSE_DTYPE)], hint, weight=2))
     for k in range(1 if public else LIMITS.hidden_cases):
         dd = unit(rng, 8)
         dd[rng.random((8, 3)) < 0.3] = 0.0
         dd[rng.random((8, 3)) < 0.15] = -0.0
         exp = np.array([[truth.inverse(x, F64) for x in row] for row in dd])
-        unsigned = np.where(exp == -INF, INF, exp)
-        out.append(_case(ex, f"random directions with zeros {k}", [dd], [close("inverse", exp, 1e-6, 0, mistakes=[(unsigned, signed)],
-                                                                               negated="every value has the wrong sign: the inverse is 1 / d")], hint))
+        out.append(_case(ex, f"random directions with zeros {k}", [dd], [close("inverse", exp, 1e-6, 0, mistakes=_inverse_mistakes(dd, exp, F64),
+                                                                               negated=_INVERSE_NEGATED)], hint))
     return out
 
 
@@ -1257,10 +1402,64 @@ def _aabb_case(name, o, d, lo, hi, hint, kw=None, weight=1.0, dtype=F64):
     hit = np.array([r[0] for r in rows]).reshape(shape)
     te = np.array([r[1] for r in rows]).reshape(shape); tx = np.array([r[2] for r in rows]).reshape(shape)
     te_c, tx_c = np.maximum(te, t_min), np.minimum(tx, t_max)
-    fields = [equal("hit", hit, decisive=True),
-              close("t_enter", np.where(hit, te, INF), 1e-5, 1e-6, where="hit", any_of=[np.where(hit, te_c, INF)]),
-              close("t_exit", np.where(hit, tx, INF), 1e-5, 1e-6, where="hit", any_of=[np.where(hit, tx_c, INF)])]
+    mh, me, mx = _aabb_mistakes(o, inv, lo, hi, t_min, t_max, dtype)
+    # a t_enter that is the expected t_exit (or the other way round) is told as a swap, not named
+    me = [m for m in me if not np.allclose(m[0][hit], tx[hit])]
+    mx = [m for m in mx if not np.allclose(m[0][hit], te[hit])]
+    fields = [equal("hit", hit, decisive=True, mistakes=mh),
+              close("t_enter", np.where(hit, te, INF), 1e-5, 1e-6, where="hit", any_of=[np.where(hit, te_c, INF)], mistakes=me),
+              close("t_exit", np.where(hit, tx, INF), 1e-5, 1e-6, where="hit", any_of=[np.where(hit, tx_c, INF)], mistakes=mx)]
     return _case("intersect_aabb", name, [o, inv, lo, hi], fields, hint, kwargs=kw, weight=weight)
+
+
+_AABB = {
+    "swapped_planes": "the near and far planes of each slab are swapped (enter came from the far planes, exit from the "
+                      "near ones): for inv_d >= 0 the near plane is box_min, for inv_d < 0 it is box_max",
+    "no_swap": "the near and far planes were not swapped for negative direction components: per axis near = "
+               "min(t0, t1) and far = max(t0, t1)",
+    "divides": "t was computed as (box - o) / inv_d: inv_directions is already 1 / d, so multiply, t = (box - o) * inv_d",
+    "exit_max": "exit is the largest far-plane t: the ray leaves the box at the first slab it leaves, exit = the "
+                "minimum over the axes of the far planes",
+    "nan": "0 * inf = NaN (an origin on a slab plane with a zero direction component), and np.maximum / np.minimum "
+           "pass NaN on, so the box is missed: use np.fmax / np.fmin, which ignore NaN (or replace the NaN)",
+    "range": "t_min and t_max were ignored: hit = max(enter, t_min) <= min(exit, t_max)",
+    "no_t_max": "t_max was ignored (a box beyond t_max is no hit): hit = max(enter, t_min) <= min(exit, t_max)",
+    "strict": "a ray that starts inside the box (enter < t_min) was missed: clamp enter first, "
+              "hit = max(enter, t_min) <= min(exit, t_max)",
+    "no_ize": "these rays graze the box edge and rounding makes exit a hair smaller than enter: scale exit by "
+              "1 + 2 gamma(3) (Ize 2013) so they are not missed"}
+
+
+def _aabb_mistakes(o, inv, lo, hi, t_min, t_max, dtype):
+    """(hit, t_enter, t_exit) mistakes of typical slab tests, each computed as the mistaken code
+    does, in the case's dtype (elementwise, correctly rounded: the same on every CPU)."""
+    with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
+        t0, t1 = (lo - o) * inv, (hi - o) * inv
+        sb = np.signbit(inv)
+        near, far = np.where(sb, t1, t0), np.where(sb, t0, t1)
+        eps = np.finfo(dtype).eps / 2
+        ize = dtype(1 + 2 * (3 * eps / (1 - 3 * eps)))
+        tmin, tmax = dtype(t_min), dtype(t_max)
+
+        def run(nr, fr, enter=np.fmax, leave=np.fmin, scale=True, rule="ref"):
+            te = enter(enter(nr[..., 0], nr[..., 1]), nr[..., 2])
+            tx = leave(leave(fr[..., 0], fr[..., 1]), fr[..., 2])
+            tx = tx * ize if scale else tx
+            hit = {"ref": np.maximum(te, tmin) <= np.minimum(tx, tmax), "range": te <= tx,
+                   "no_t_max": np.maximum(te, tmin) <= tx,
+                   "strict": (te > tmin) & (te <= np.minimum(tx, tmax)),
+                   "strict_eq": (te >= tmin) & (te <= np.minimum(tx, tmax))}[rule]
+            return hit, te.astype(F64), tx.astype(F64)
+
+        d0, d1 = (lo - o) / inv, (hi - o) / inv
+        runs = [("swapped_planes", run(far, near)), ("no_swap", run(t0, t1)),
+                ("divides", run(np.where(sb, d1, d0), np.where(sb, d0, d1))),
+                ("exit_max", run(near, far, leave=np.fmax)), ("exit_max", run(near, far, leave=np.maximum)),
+                ("nan", run(near, far, np.maximum, np.minimum)), ("range", run(near, far, rule="range")),
+                ("no_t_max", run(near, far, rule="no_t_max")),
+                ("strict", run(near, far, rule="strict")), ("strict", run(near, far, rule="strict_eq")),
+                ("no_ize", run(near, far, scale=False))]
+    return ([(r[0], _AABB[k]) for k, r in runs], [(r[1], _AABB[k]) for k, r in runs], [(r[2], _AABB[k]) for k, r in runs])
 
 
 def _graze_rays(rng, n, dtype):
@@ -1314,6 +1513,8 @@ def _intersect_aabb(rng, public):
         ctrl = {3.0: ((0, 0, -3), (0, 0, -1)), 7.0: ((0, 0, 5), (0, 0, -1))}.get(
             kw.get("t_max", kw.get("t_min")), ((0, 0, 0), (0, 0, -1))), ((0, 3, 0), (0, 0, -1))
         assert [truth.slab(*c, lo[0], hi[0], kw.get("t_min", 0.0), kw.get("t_max", INF))[0] for c in ctrl] == [True, False]
+        if "t_max" in kw:  # and a box behind the ray: a test that ignores t_min as well as t_max is told apart
+            ctrl += (((0, 0, -8), (0, 0, -1)),)
         # hidden: the same edge moved by an exact transform (axes permuted and flipped, scaled, shifted)
         T = IDENTITY if public else exact_transform(rng)
         a, b = t_point(lo, T), t_point(hi, T)
@@ -1325,6 +1526,7 @@ def _intersect_aabb(rng, public):
             found, glo, ghi = _graze_rays(rng, 8, dt)
             if found:
                 found.append((arr((5, 5, 5), dt), arr((1, 0, 0), dt)))  # and a miss
+                found.append((arr((-1, 0.875, 0.625), dt), arr((1, -0.25, 0), dt)))  # and a clear hit
                 o, d = arr([f[0] for f in found], dt), arr([f[1] for f in found], dt)
                 out.append(_aabb_case(f"{len(found)} rays grazing an edge, {np.dtype(dt).name}", o, d, glo[None], ghi[None],
                                       "These rays touch the box edge exactly; rounding makes exit a hair smaller than "
@@ -1390,6 +1592,13 @@ def _build_bvh(rng, public):
             out.append(_case(ex, name, [a, b], [prop("bvh", "bvh_valid", prim_min=a, prim_max=b, leaf_size=4, method="sah")],
                              "Zero or one primitive, all-equal centroids and duplicates must all build (no endless recursion).",
                              weight=2))
+        # a node below the root whose centroids are all equal (a tree that never splits looks different)
+        others = arr([(5 + i, (i % 3) * 0.5, (i % 2) * 0.5) for i in range(10)])
+        a, b = np.r_[np.zeros((10, 3)), others], np.r_[np.ones((10, 3)), others + 1]
+        out.append(_case(ex, "10 identical boxes beside 10 others", [a, b],
+                         [prop("bvh", "bvh_valid", prim_min=a, prim_max=b, leaf_size=4, method="median")],
+                         "The identical boxes end up in one node: split it by count, its centroids are all equal.",
+                         kwargs={"method": "median", "leaf_size": 4}, weight=2))
     # the leaf rule at its boundary, by design: leaf_size boxes make one leaf, leaf_size + 1 must
     # split, and identical boxes are split by count
     leaf = 3 if public else int(rng.integers(1, 6))
@@ -1455,6 +1664,77 @@ def _ref_counts(bvh, tris, o, d, any_hit=False, t_min=0.0, t_max=None):
     return np.array(res, float)
 
 
+def _walks(bvh, o, d, tt, t_min=0.0, t_max=None, **kw):
+    """(t, prim, nodes, prims) per ray of :func:`truth.walk` with the switches ``kw``, from the
+    rays' t against every triangle ``tt`` (inf on a miss)."""
+    tm = np.broadcast_to(INF if t_max is None else t_max, (len(o),))
+    rows = [truth.walk(bvh, o[i], d[i], lambda p, r=tt[i].tolist(): r[p], t_min, float(tm[i]), **kw) for i in range(len(o))]
+    return tuple(np.array([r[j] for r in rows]) for j in range(4))
+
+
+_NO_PRUNE = ("the counts are those of a walk that never prunes by the best t: test each box against the closest t "
+             "found so far, not t_max, so the subtrees behind a hit are skipped")
+_WALK_COUNTS = {
+    "closest_hit": {
+        "no_prune": ({"prune": False}, _NO_PRUNE),
+        "unordered": ({"ordered": False}, "the counts are those of a walk that always visits the left child first: visit "
+                                          "the nearer child first, so the best t shrinks early and prunes the rest"),
+        "no_prune_unordered": ({"prune": False, "ordered": False}, _NO_PRUNE)},
+    "any_hit": {
+        "no_stop": ({"prune": False, "ordered": False}, "the counts are those of a walk that does not stop at the first "
+                                                        "hit: a shadow ray is done as soon as one primitive is hit in "
+                                                        "(t_min, t_max), leave the loop there"),
+        "no_stop_ordered": ({"prune": False}, "the counts are those of a walk that does not stop at the first hit: a "
+                                              "shadow ray is done as soon as one primitive is hit in (t_min, t_max), "
+                                              "leave the loop there")}}
+
+
+def _walk_counts(ex, bvh, o, d, tt, t_min, t_max):
+    """Mean (nodes, prims) per ray of walks with a typical mistake, and its words: the stats
+    check names that mistake only when a learner's counts match them."""
+    out = {}
+    for name, (kw, says) in _WALK_COUNTS[ex].items():
+        for tm in ((t_max, None) if t_max is not None and not kw.get("prune", True) else (t_max,)):
+            _, _, nv, pt = _walks(bvh, o, d, tt, t_min, tm, **kw)  # without pruning, boxes against t_max or inf
+            out[name + ("" if tm is t_max else "_inf")] = [float(nv.mean()), float(pt.mean()), says]
+    return out
+
+
+_CLOSEST = {
+    "first_hit": "that is the first hit the walk finds, not the nearest: keep walking until the stack is empty, "
+                 "skipping boxes that start beyond the best t so far",
+    "first_prim": "only the first primitive of each leaf was tested: test all of order[first:first + count]",
+    "near_only": "only the nearer child was visited: push both children (the nearer one last, so it is popped first)",
+    "range": "t_min and t_max were ignored: keep only hits with t_min < t < t_max",
+    "keeps_t_max": "a ray that hits nothing in (t_min, t_max) must return t = inf, not t_max",
+    "slot": "prim is the slot in order, not the primitive: report bvh.order[slot]"}
+
+
+def _closest_mistakes(bvh, tris, o, d, tt, t_min, t_max, t, prim):
+    """(t mistakes, prim mistakes) of typical closest-hit walks; each t exact (mpmath) for the
+    triangle the walk picks (the float64 pair test only picks it)."""
+    tm = np.broadcast_to(INF if t_max is None else t_max, (len(o),))
+    ts, ps = [], []
+
+    def add(_, pv, key):
+        tv = [truth.triangle_hit(o[i], d[i], tris[0][q], tris[1][q], tris[2][q], 0, INF)[0] if q >= 0 else INF
+              for i, q in enumerate(pv)]
+        ts.append((arr(tv), _CLOSEST[key])); ps.append((pv, _CLOSEST[key]))
+    for key, kw in (("first_hit", {"stop": "leaf_hit"}), ("first_hit", {"stop": "hit"}),
+                    ("first_prim", {"first_prim_only": True}), ("near_only", {"near_only": True}),
+                    ("near_only", {"near_only": True, "raw_order": True})):
+        tv, pv, _, _ = _walks(bvh, o, d, tt, t_min, t_max, **kw)
+        add(np.where(pv >= 0, tv, INF), pv, key)
+    if t_min > 0 or t_max is not None:
+        near = np.where(tt > 0, tt, INF)
+        pv = np.where(np.isfinite(near.min(axis=1)), np.argmin(near, axis=1), -1)
+        add(near.min(axis=1), pv, "range")
+        ts.append((np.where(prim >= 0, t, tm), _CLOSEST["keeps_t_max"]))
+    slot = np.argsort(np.asarray(bvh["order"]))
+    ps.append((np.where(prim >= 0, slot[np.maximum(prim, 0)], -1), _CLOSEST["slot"]))
+    return ts, ps
+
+
 def _closest_hit(rng, public):
     ex = "closest_hit"
     out = []
@@ -1463,6 +1743,7 @@ def _closest_hit(rng, public):
             "report prim = order[...] (the primitive index), and count the work.")
     for k in ((0, 1) if public else (1,)):  # hidden: one mesh per seed (loop traversals are slow)
         bvh, tris, o, d, tt, uu, vv = _traversal_setup(rng)
+        tt_all = tt
         kw = {} if k == 0 else {"t_min": 0.65, "t_max": _short_t_max(rng, len(o))}
         t_min, t_max = kw.get("t_min", 0.0), kw.get("t_max", INF)
         tt = np.where((tt > t_min) & (tt < np.broadcast_to(t_max, (len(o),))[:, None]), tt, INF)
@@ -1474,12 +1755,42 @@ def _closest_hit(rng, public):
         t, u, v = (arr([e[j] for e in exact]) for j in range(3))
         ref = _ref_counts(bvh, tris, o, d, False, t_min, None if k == 0 else t_max)
         name = f"{len(tris[0])} triangles in layers, {len(o)} rays" + ("" if k == 0 else ", t_min and per-ray t_max")
+        tmx = None if k == 0 else t_max
+        mt, mp = _closest_mistakes(bvh, tris, o, d, tt_all, t_min, tmx, t, prim) if public else ([], [])
+        walks = _walk_counts(ex, bvh, o, d, tt_all, t_min, tmx) if public else {}
         out.append(_case(ex, name, [{"__bvh__": bvh}, o, d, {"__tri_intersector__": {"v0": tris[0], "v1": tris[1], "v2": tris[2]}}],
-                         [close("t", t, 1e-9, 1e-12, decisive=True), equal("prim", prim), close("u", u, 1e-9, 1e-12, where="t"),
-                          close("v", v, 1e-9, 1e-12, where="t"),
+                         [close("t", t, 1e-9, 1e-12, decisive=True, mistakes=mt), equal("prim", prim, mistakes=mp),
+                          close("u", u, 1e-9, 1e-12, where="t"), close("v", v, 1e-9, 1e-12, where="t"),
                           prop("stats", "traversal_counts", ref_nodes=float(ref[:, 0].mean()), ref_prims=float(ref[:, 1].mean()),
-                               n_prims=len(tris[0]), n_nodes=len(bvh["left"]), n_rays=len(o))],
+                               n_prims=len(tris[0]), n_nodes=len(bvh["left"]), n_rays=len(o), walks=walks)],
                          hint, kwargs=kw, weight=3))
+    return out
+
+
+_ANY = {
+    "leaf_box": "a leaf whose box the ray hits was taken for a hit: test its primitives, a hit is a primitive hit "
+                "in (t_min, t_max)",
+    "leaf": "the walk stopped after the first leaf it reached: go on with the other subtrees until a primitive is "
+            "hit (or the stack is empty)",
+    "t_max": "t_max was ignored: a hit beyond t_max (past the light) does not count; count only t_min < t < t_max",
+    "t_min": "hits at t <= t_min were counted: count only t_min < t < t_max",
+    "t_max_min": "every ray used the smallest t_max: t_max is per ray, compare each ray's hits with its own t_max[i]"}
+
+
+def _any_mistakes(bvh, o, d, tt, t_min, t_max):
+    """Hit answers of typical any-hit mistakes (walks that stop too early, ranges mishandled)."""
+    out = []
+    for key, kw in (("leaf_box", {"stop": "leaf_box"}), ("leaf", {"stop": "leaf"}), ("leaf", {"stop": "leaf", "ordered": False})):
+        _, pv, _, _ = _walks(bvh, o, d, tt, t_min, t_max, **kw)
+        tv = _walks(bvh, o, d, tt, t_min, t_max, **kw)[0]
+        out.append(((pv >= 0) | (tv == 0) if key == "leaf_box" else pv >= 0, _ANY[key]))
+    if t_max is not None:
+        tm = np.broadcast_to(t_max, (len(o),))[:, None]
+        out += [(np.any(np.isfinite(tt) & (tt > t_min), axis=1), _ANY["t_max"]),
+                (np.any((tt > t_min) & (tt < np.min(t_max)), axis=1), _ANY["t_max_min"])]
+        if t_min > 0:  # hits from 0 on, with boxes tested from 0 or from t_min
+            out += [(np.any((tt > 0) & (tt < tm), axis=1), _ANY["t_min"]),
+                    (_walks(bvh, o, d, tt, t_min, t_max, stop="hit", accept_min=0.0)[1] >= 0, _ANY["t_min"])]
     return out
 
 
@@ -1495,10 +1806,13 @@ def _any_hit(rng, public):
         hit = np.any((tt > t_min) & (tt < np.broadcast_to(t_max, (len(o),))[:, None]), axis=1)
         ref = _ref_counts(bvh, tris, o, d, True, t_min, None if k == 0 else t_max)
         name = f"{len(tris[0])} triangles in layers, {len(o)} rays" + ("" if k == 0 else ", t_min and per-ray t_max")
+        tmx = None if k == 0 else t_max
+        mis = _any_mistakes(bvh, o, d, tt, t_min, tmx) if public else []
+        walks = _walk_counts(ex, bvh, o, d, tt, t_min, tmx) if public else {}
         out.append(_case(ex, name, [{"__bvh__": bvh}, o, d, {"__tri_intersector__": {"v0": tris[0], "v1": tris[1], "v2": tris[2]}}],
-                         [equal("hit", hit, decisive=True),  # any hit may be found first: a looser limit
+                         [equal("hit", hit, decisive=True, mistakes=mis),  # any hit may be found first: a looser limit
                           prop("stats", "traversal_counts", factor=3.0, ref_nodes=float(ref[:, 0].mean()), ref_prims=float(ref[:, 1].mean()),
-                               n_prims=len(tris[0]), n_nodes=len(bvh["left"]), n_rays=len(o))],
+                               n_prims=len(tris[0]), n_nodes=len(bvh["left"]), n_rays=len(o), walks=walks)],
                          hint, kwargs=kw, weight=3))
     return out
 

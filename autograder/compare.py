@@ -142,7 +142,8 @@ def check_close(spec, got, fields, expected_all) -> tuple[bool, str]:
         mask &= ~wn.reshape(wn.shape + (1,) * (exp.ndim - wn.ndim))
     if np.any(np.isnan(g) & mask):
         idx = np.argwhere(np.isnan(g) & mask)[0]
-        return False, f"{name}: NaN{_where(tuple(idx))}, expected {fmt(exp[tuple(idx)])}" + _said(_nan_where_zero(spec, g, exp, mask))
+        return False, (f"{name}: NaN{_where(tuple(idx))}, expected {fmt(exp[tuple(idx)])}"
+                       + _said(_nan_where_zero(spec, g, exp, mask) or diagnose_nan(spec, g, mask)))
     cands = [exp] + [np.asarray(a, np.float64) for a in spec.get("any_of", [])]
     ok = np.zeros(exp.shape, bool)
     for e in cands:
@@ -226,6 +227,12 @@ def _matches_mistake(spec, g, compared, close) -> str:
             if np.all(same[compared]):
                 return m["says"]
     return ""
+
+
+@_safe
+def diagnose_nan(spec, g, compared) -> str:
+    """A NaN answer is named only by a typical mistake whose answer has NaN in the same places."""
+    return _matches_mistake(spec, g, compared, lambda a, b: _close_to(a, b, spec))
 
 
 @_safe
@@ -458,24 +465,89 @@ def prop_offset_robust(got, p, fields, case):
         return False, f"shape {got.shape}, expected {pts.shape}"
     dt = pts.dtype
     if got.dtype != dt:
-        return False, f"dtype {got.dtype}, expected {dt} (compute in the input dtype)"
+        return False, f"dtype {got.dtype}, expected {dt}" + _said(_offset_dtype_cause(got, p, case))
+    return _offset_points(got, p, case)
+
+
+def _offset_points(got, p, case):
+    """The checks of :func:`prop_offset_robust` on points of the right shape and dtype: the
+    first failing point's facts, then (after the separator) the cause when every point of the
+    case has that mistake's signature."""
+    pts, n, d = (np.asarray(a) for a in case["args"][:3])
+    dt = pts.dtype
     u = float(np.finfo(dt).eps) / 2
     mag = np.maximum(np.abs(pts.astype(float)).max(axis=-1), float(p.get("scale") or 0.0))
     delta = got.astype(float) - pts.astype(float)
     along = np.sum(delta * n.astype(float), axis=-1)
     side = np.sign(np.sum(d.astype(float) * n.astype(float), axis=-1))
+    dist = np.linalg.norm(delta, axis=-1)
     for i in range(len(pts)):
         if np.all(got[i] == pts[i]):
             return False, f"point {i}: the offset point equals the hit point in {dt} (the move was rounded away)"
         if np.sign(along[i]) != side[i]:
+            moved = np.sign(along)[dist > 0]
+            cause = ("every point moved along +n: move along -n where the ray goes through the surface "
+                     "(dot(directions, normals) < 0)" if np.all(moved > 0) else
+                     "every point moved to the side the ray does not leave on: the sign is reversed, move along "
+                     "sign(dot(directions, normals)) * normals" if np.all(moved == -side[dist > 0]) else "")
             return False, (f"point {i}: moved to the {'front' if along[i] > 0 else 'back'} of the surface, but the ray "
-                           f"leaves on the {'front' if side[i] > 0 else 'back'} (use the sign of dot(directions, normals))")
+                           f"leaves on the {'front' if side[i] > 0 else 'back'}" + _said(cause))
         if abs(along[i]) < u * mag[i]:
-            return False, f"point {i}: moved by {abs(along[i]):.3g}, less than the rounding error bound {u * mag[i]:.3g} of the hit point"
-        if np.linalg.norm(delta[i]) > 4096 * u * mag[i]:
-            return False, (f"point {i}: moved by {np.linalg.norm(delta[i]):.3g}, far more than a few ulps of "
-                           f"max(|p|, scale) = {mag[i]:.3g}; thin objects would leak light")
+            return False, (f"point {i}: moved by {abs(along[i]):.3g}, less than the rounding error bound {u * mag[i]:.3g} "
+                           "of the hit point" + _said(_offset_small_cause(delta, along, dist, d, pts, u, mag, p)))
+        if dist[i] > 4096 * u * mag[i]:
+            return False, (f"point {i}: moved by {dist[i]:.3g}, far more than a few ulps of "
+                           f"max(|p|, scale) = {mag[i]:.3g}; thin objects would leak light"
+                           + _said(_offset_big_cause(dist, u, mag)))
     return True, ""
+
+
+@_safe
+def _offset_small_cause(delta, along, dist, d, pts, u, mag, p):
+    vis = dist > 0
+    if not vis.any():
+        return ""
+    df = d.astype(float)
+    cos_d = np.abs(np.sum(delta * df, axis=-1)) / (dist * np.linalg.norm(df, axis=-1) + 1e-300)
+    if np.all(cos_d[vis] > 0.9) and np.all(np.abs(along[vis]) < 0.5 * dist[vis]):
+        return ("the points moved along the ray direction, not the normal: a ray that grazes the surface barely "
+                "leaves it that way; move along the normal, +n or -n")
+    size = np.abs(pts.astype(float)).max(axis=-1)
+    if float(p.get("scale") or 0) > 0 and np.all((np.abs(along) >= u * size) & (dist <= 4096 * u * size)):
+        return "the move is sized by |p| alone: with scale given, size it by max(|p|, scale)"
+    if np.all(np.abs(along) < u * mag):
+        return ("every point moved less than its rounding error bound: move by a few eps (say 16 eps) of "
+                "max(|p|, scale), np.finfo(points.dtype).eps")
+    return ""
+
+
+@_safe
+def _offset_big_cause(dist, u, mag):
+    if len(mag) < 2 or mag.max() < 1.5 * mag.min():
+        return ""  # points of one size: a fixed move and a scaled one look alike
+    if dist.max() <= dist.min() * (1 + 1e-6):
+        return (f"every point moved by the same distance, {dist[0]:.3g}: a fixed offset fails at other scales; size "
+                "the move by the point, a few eps of max(|p|, scale)")
+    ratio = dist / (2 * u * mag)
+    if ratio.max() < 2 * ratio.min():
+        return (f"every point moved by about {np.median(ratio):.3g} eps of max(|p|, scale), far more than needed: "
+                "a few eps (say 16) is enough")
+    return ""
+
+
+@_safe
+def _offset_dtype_cause(got, p, case):
+    pts = np.asarray(case["args"][0])
+    ok, _ = _offset_points(got.astype(pts.dtype), p, case)
+    if ok:
+        return ("the move is right, but the result was promoted to float64: an integer or float64 array in the "
+                "arithmetic (np.where(..., -1, 1) is int64) makes it so; keep every factor in points.dtype")
+    mag = np.maximum(np.abs(pts.astype(float)).max(axis=-1), float(p.get("scale") or 0.0))
+    ratio = np.linalg.norm(got.astype(float) - pts.astype(float), axis=-1) / (np.finfo(np.float64).eps * mag)
+    if np.all((ratio >= 0.5) & (ratio <= 4096)):
+        return ("the move is a few float64 eps, which float32 rounds away: take eps from the points' dtype, "
+                "np.finfo(points.dtype).eps, and return float32")
+    return ""
 
 
 def _bvh_arrays(b):
@@ -501,7 +573,8 @@ def validate_bvh(b, pmin, pmax, leaf_size, method):
     if sorted(order.tolist()) != list(range(P)):
         lost = sorted(set(range(P)) - set(order.tolist()))
         return (f"order is not a permutation of the {P} primitives" +
-                (f" (missing {lost[:5]})" if lost else f" (length {len(order)}, with repeats)"))
+                (f" (missing {lost[:5]})" if lost else f" (length {len(order)}, with repeats)")
+                + _said(_bvh_repeat_cause(b)))
     seen = np.zeros(K, int)
     slots = np.zeros(len(order), int)
     stack, visited = [0], []
@@ -517,10 +590,10 @@ def validate_bvh(b, pmin, pmax, leaf_size, method):
             prims = order[first[k]:first[k] + count[k]]
             slots[first[k]:first[k] + count[k]] += 1
             if count[k] > leaf_size:
-                return (f"leaf {k} holds {count[k]} primitives, more than leaf_size = {leaf_size} (when their "
-                        "centroids are all equal, split them by count)")
+                return (f"leaf {k} holds {count[k]} primitives, more than leaf_size = {leaf_size}"
+                        + _said(_bvh_big_leaf_cause(k, prims, pmin, pmax, leaf_size)))
             if len(prims) and (np.any(lo[k] > pmin[prims].min(0)) or np.any(hi[k] < pmax[prims].max(0))):
-                return f"leaf {k}: its box does not contain its primitives"
+                return f"leaf {k}: its box does not contain its primitives" + _said(_bvh_box_cause(b, k, prims, pmin, pmax))
             continue
         c = int(left[k])
         if not (0 < c and c + 1 < K):
@@ -530,15 +603,103 @@ def validate_bvh(b, pmin, pmax, leaf_size, method):
                 return f"node {k}: its box does not contain its child {j}'s box"
         stack.extend([c, c + 1])
     if P and np.any(slots != 1):
-        return f"{int(np.sum(slots == 0))} primitive slots are in no leaf, {int(np.sum(slots > 1))} in several"
+        return (f"{int(np.sum(slots == 0))} primitive slots are in no leaf, {int(np.sum(slots > 1))} in several"
+                + _said(_bvh_first_cause(b)))
     size = np.where(count > 0, count, 0).astype(np.int64)  # primitives under each node, leaves up
     for k in reversed(visited):
         if not (count[k] > 0 or left[k] < 0):
             size[k] = size[left[k]] + size[left[k] + 1]
             if size[k] <= leaf_size:
-                return (f"node {k} holds {size[k]} primitives, at most leaf_size = {leaf_size}, yet it is split: "
-                        "a node with at most leaf_size primitives is a leaf")
+                return (f"node {k} holds {size[k]} primitives, at most leaf_size = {leaf_size}, yet it is split"
+                        + _said("a node with exactly leaf_size primitives is a leaf: split only when it holds more "
+                                "than leaf_size (count > leaf_size, not >=)" if size[k] == leaf_size else ""))
     return ""
+
+
+def _bvh_leaves(b):
+    return [k for k in range(len(b["left"])) if b["count"][k] > 0 or b["left"][k] < 0]
+
+
+@_safe
+def _bvh_repeat_cause(b):
+    order, first, count = (np.asarray(b[k]) for k in ("order", "first", "count"))
+    for k in _bvh_leaves(b):
+        prims = order[first[k]:first[k] + count[k]].tolist()
+        twice = sorted({p for p in prims if prims.count(p) > 1})
+        if twice:
+            return (f"leaf {k} lists primitive {twice[0]} more than once: write each of a leaf's primitives into "
+                    "order once, all of them")
+    return ""
+
+
+@_safe
+def _bvh_big_leaf_cause(k, prims, pmin, pmax, leaf_size):
+    cent = (pmin[prims] + pmax[prims]) / 2
+    equal = bool(np.all(cent == cent[:1]))
+    plus1 = len(prims) == leaf_size + 1
+    if k == 0 and len(prims) == len(pmin):  # one leaf of everything: a tree that never splits looks the same
+        return "" if equal or plus1 else ("the root was never split: split every node with more than leaf_size "
+                                          "primitives in two, along the widest centroid axis")
+    if plus1 and not equal:
+        return ("a node with leaf_size + 1 primitives must be split: make a leaf only when it holds at most "
+                "leaf_size (count <= leaf_size)")
+    if equal and not plus1:
+        return ("their centroids are all equal, so no axis separates them: split such a node by count (half and "
+                "half), as the chapter says")
+    return ""
+
+
+@_safe
+def _bvh_box_cause(b, k, prims, pmin, pmax):
+    lo, hi = np.asarray(b["bounds_min"], float)[k], np.asarray(b["bounds_max"], float)[k]
+    cent = (pmin[prims] + pmax[prims]) / 2
+    if np.allclose(lo, cent.min(0)) and np.allclose(hi, cent.max(0)):
+        return ("its box is that of its primitives' centroids: a node's box bounds its primitives' boxes, "
+                "prim_min.min(axis=0) to prim_max.max(axis=0)")
+    return _bvh_first_cause(b)
+
+
+@_safe
+def _bvh_first_cause(b):
+    first = np.asarray(b["first"])[_bvh_leaves(b)]
+    vals, counts = np.unique(first, return_counts=True)
+    if len(first) > 2 and counts.max() > len(first) // 2:
+        return (f"{counts.max()} of the {len(first)} leaves start at the same slot, first = {vals[np.argmax(counts)]}: "
+                "a leaf's first is where its own primitives start in order (len(order) when the leaf is made)")
+    return ""
+
+
+@_safe
+def _bvh_slow_cause(b, pmin, pmax):
+    lo, hi = np.asarray(b["bounds_min"], float), np.asarray(b["bounds_max"], float)
+    left, first, count, order = (np.asarray(b[k]) for k in ("left", "first", "count", "order"))
+    if len(lo) > 1 and np.all(lo == lo[:1]) and np.all(hi == hi[:1]):
+        return "every node has the root's box: keep boxes tight, each node's box bounds its own primitives"
+    cent = (pmin + pmax) / 2
+    leaf = lambda j: count[j] > 0 or left[j] < 0
+    under = lambda j: np.concatenate([order[first[i]:first[i] + count[i]] for i in _subtree(left, count, j) if leaf(i)])
+    axes, widest = [], []
+    for k in range(len(left)):
+        if leaf(k):
+            continue
+        c0, c1 = under(int(left[k])), under(int(left[k]) + 1)
+        if not len(c0) or not len(c1):
+            continue
+        axes.append([ax for ax in range(3) if cent[c0, ax].max() <= cent[c1, ax].min() or cent[c1, ax].max() <= cent[c0, ax].min()])
+        widest.append(int(np.argmax(np.ptp(cent[np.r_[c0, c1]], axis=0))))
+    if len(axes) > 2 and all(0 in ax for ax in axes) and sum(w != 0 for w in widest) > len(widest) // 4:
+        return "every node is split along x: split along the axis where its centroids spread widest"
+    return ""
+
+
+def _subtree(left, count, k):
+    out, stack = [], [k]
+    while stack:
+        j = stack.pop()
+        out.append(j)
+        if not (count[j] > 0 or left[j] < 0):
+            stack += [int(left[j]), int(left[j]) + 1]
+    return out
 
 
 def bvh_cost(b, pmin, pmax, o, d) -> float:
@@ -600,7 +761,7 @@ def prop_bvh_valid(got, p, fields, case):
     mine = bvh_cost(b, pmin, pmax, o, d)
     info = f"{mine:.1f} boxes + primitives tested per ray (brute force {len(pmin)}, {what} {theirs:.1f})"
     if mine > 1.5 * theirs + 2:
-        return False, f"the tree is slow to traverse: {info}; split along the widest axis and keep boxes tight"
+        return False, f"the tree is slow to traverse: {info}" + _said(_bvh_slow_cause(b, pmin, pmax))
     return True, info
 
 
@@ -618,15 +779,31 @@ def prop_traversal_counts(got, p, fields, case):
     info = (f"per ray: {mn:.1f} nodes, {mp:.1f} primitives (brute force {p['n_prims']} primitives; "
             f"reference walk {p['ref_nodes']:.1f} nodes, {p['ref_prims']:.1f} primitives)")
     if mn < 1:
-        return False, f"stats.nodes_visited: count every node whose box is tested ({info})"
+        return False, f"stats.nodes_visited: less than one node per ray ({info})" + _said(
+            "nothing was counted: count every node whose box is tested in nodes_visited and every primitive tested "
+            "in prims_tested" if not nv.any() and not pt.any() else
+            "no node was counted: count every node whose box is tested" if not nv.any() else "")
     # limits from the reference walk's counts on the same mesh and rays (ordered, pruned): 1.5
     # times its primitives (twice its nodes: ways of counting them differ) leave room for ties
     # and other counting, none for a walk that does not prune or does not go nearer child first
     if mp > 0.5 * p["n_prims"] or mp > p.get("factor", 1.5) * p["ref_prims"] + 2:
-        return False, f"too many primitives tested: {info}; visit the nearer child first and skip subtrees the ray misses or that start beyond the closest t"
+        return False, f"too many primitives tested: {info}" + _said(_walk_cause(nv, pt, p))
     if mn > 0.75 * p["n_nodes"] or mn > 2 * p["ref_nodes"] + 4:
-        return False, f"too many nodes visited: {info}; prune subtrees beyond the closest hit"
+        return False, f"too many nodes visited: {info}" + _said(_walk_cause(nv, pt, p))
     return True, info
+
+
+@_safe
+def _walk_cause(nv, pt, p):
+    """The typical walk whose counts (computed when the case was made) the learner's match."""
+    mn, mp = float(nv.mean()), float(pt.mean())
+    if np.all(pt == p["n_prims"]) and mn <= 1.5:
+        return ("every primitive was tested for every ray: walk the tree and test only the leaves whose boxes the "
+                "ray hits")
+    for nodes, prims, says in p.get("walks", {}).values():
+        if abs(mn - nodes) <= 0.1 * nodes + 1 and abs(mp - prims) <= 0.1 * prims + 1:
+            return says
+    return ""
 
 
 PROPS = {

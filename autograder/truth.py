@@ -273,6 +273,25 @@ def blinn_phong(n, v, l, light, albedo, kd, ks, shininess):
     return _f([diff * albedo[i] * light[i] + spec * light[i] for i in range(3)])
 
 
+def phong_mistake(n, v, l, light, albedo, kd, ks, shininess, variant):
+    """What Phong with one typical mistake gives: ``"n_dot_v"`` (N.V in place of R.V),
+    ``"no_kd"``, ``"no_ks"``, ``"no_light_spec"`` (the specular term not times the light),
+    ``"times_shininess"`` (ks (R.V) shininess, no power), ``"kd_ks_swapped"``."""
+    n, v, l, light, albedo = _v(n), _v(v), _v(l), _v(light), _v(albedo)
+    kd, ks, sh = _m(kd), _m(ks), _m(shininess)
+    if variant == "kd_ks_swapped":
+        kd, ks = ks, kd
+    nl = _dot(n, l)
+    rv = _dot([2 * nl * n[i] - l[i] for i in range(3)], v)
+    base = _dot(n, v) if variant == "n_dot_v" else rv
+    p = max(base, 0)
+    spec = p * sh if variant == "times_shininess" else (p ** sh if p > 0 else mp.mpf(0))
+    spec *= 1 if variant == "no_ks" else ks
+    diff = (1 if variant == "no_kd" else kd) * max(nl, 0)
+    lit = [1] * 3 if variant == "no_light_spec" else light
+    return _f([diff * albedo[i] * light[i] + spec * lit[i] for i in range(3)])
+
+
 # ---------------------------------------------------------------- optics
 
 def incidence_dir(angle_deg):
@@ -308,6 +327,71 @@ def refract(d, n, eta):
     t = [eta * du[i] + (eta * cos_i - mp.sqrt(k)) * nu[i] for i in range(3)]
     return _f(_unit(t)), False, float(k)
 
+
+def refract_mistake(d, n, eta, variant, normalised=False):
+    """(direction, tir) of the refraction formula with one typical mistake: ``"cos_sign"``
+    (cos_i = d.n), ``"k_no_square"`` (k = 1 - eta (1 - cos_i^2)), ``"no_eta_on_d"`` (t = d + ...),
+    ``"plus_sqrt"`` (+ sqrt(k)), ``"negated"`` (-t), ``"reflect_swapped"`` (reflect(n, d) under
+    total internal reflection), ``"no_tir"`` (NaN under total internal reflection, tir False).
+    ``normalised``: the refracted direction divided by its length, as some learners do."""
+    du, nu, eta = _v(d), _v(n), _m(eta)
+    c = -_dot(du, nu)
+    k = 1 - (eta if variant == "k_no_square" else eta * eta) * (1 - c * c)
+    if k < 0:
+        if variant == "no_tir":
+            return [math.nan] * 3, False
+        if variant == "reflect_swapped":
+            kk = 2 * _dot(nu, du)
+            return _f([nu[i] - kk * du[i] for i in range(3)]), True
+        return reflect(d, n), True
+    ci = -c if variant == "cos_sign" else c
+    a = 1 if variant == "no_eta_on_d" else eta
+    b = eta * ci + (mp.sqrt(k) if variant == "plus_sqrt" else -mp.sqrt(k))
+    t = [a * du[i] + b * nu[i] for i in range(3)]
+    if variant == "negated":
+        t = [-x for x in t]
+    return _f(_unit(t) if normalised else t), False
+
+
+def fresnel_mistake(cos_i, n1, n2, variant):
+    """Exact Fresnel with one typical mistake: ``"cos_t_is_cos_i"`` (no Snell), ``"eta_not_squared"``,
+    ``"no_square"`` (|rs| + |rp| averaged), ``"rs_plus_rp"`` / ``"rs_minus_rp"`` (the amplitude ratios
+    averaged, rp with either sign convention), ``"no_tir"`` (NaN past the critical angle),
+    ``"rs_only"``, ``"rp_only"``, ``"sum"`` (Rs + Rp), ``"tir_zero"``. NaN where it divides 0 by 0."""
+    ci, n1, n2 = _m(cos_i), _m(n1), _m(n2)
+    s2 = (n1 / n2 if variant == "eta_not_squared" else (n1 / n2) ** 2) * (1 - ci * ci)
+    if s2 >= 1:
+        return {"no_tir": math.nan, "tir_zero": 0.0}.get(variant, 1.0)
+    ct = ci if variant == "cos_t_is_cos_i" else mp.sqrt(1 - s2)
+    ds, dp = n1 * ci + n2 * ct, n1 * ct + n2 * ci
+    if ds == 0 or dp == 0:
+        return math.nan
+    rs, rp = (n1 * ci - n2 * ct) / ds, (n1 * ct - n2 * ci) / dp
+    return float({"no_square": (abs(rs) + abs(rp)) / 2, "rs_plus_rp": (rs + rp) / 2, "rs_minus_rp": (rs - rp) / 2,
+                  "rs_only": rs * rs, "rp_only": rp * rp, "sum": rs * rs + rp * rp}.get(variant, (rs * rs + rp * rp) / 2))
+
+
+def schlick_mistake(cos_i, n1, n2, variant):
+    """Schlick with one typical mistake: ``"cos_not_complemented"`` (cos^5), ``"cos_t_eta_inverted"``
+    (the transmitted cosine with n2 / n1, 1 where that has none), ``"incident_tir"`` (the incident
+    cosine, 1 under total internal reflection), ``"power_four"``, ``"r0_not_squared"`` (|n1 - n2| /
+    (n1 + n2)), ``"r0_signed"`` ((n1 - n2) / (n1 + n2)), ``"r0_times"`` (r0 + r0 (1 - c)^5),
+    ``"transmitted_always"`` (the transmitted cosine entering glass too)."""
+    ci, n1, n2 = _m(cos_i), _m(n1), _m(n2)
+    r0 = ((n1 - n2) / (n1 + n2)) ** 2
+    if variant == "r0_not_squared":
+        r0 = abs(n1 - n2) / (n1 + n2)
+    elif variant == "r0_signed":
+        r0 = (n1 - n2) / (n1 + n2)
+    eta = n2 / n1 if variant == "cos_t_eta_inverted" else n1 / n2
+    s2 = eta * eta * (1 - ci * ci)
+    if s2 >= 1:
+        return 1.0
+    c = mp.sqrt(1 - s2) if n1 > n2 or variant == "transmitted_always" else ci
+    if variant == "incident_tir":
+        c = ci
+    x = c if variant == "cos_not_complemented" else 1 - c
+    return float(r0 + (r0 if variant == "r0_times" else 1 - r0) * x ** (4 if variant == "power_four" else 5))
 
 def fresnel(cos_i, n1, n2):
     ci, n1, n2 = _m(cos_i), _m(n1), _m(n2)
@@ -453,4 +537,75 @@ def traverse(bvh: dict, o, d, intersect_one, any_hit=False, t_max=math.inf):
         ent = [np.inf if e is None else e for e in ent]
         near, far = (c[0], c[1]) if ent[0] <= ent[1] else (c[1], c[0])
         stack.extend([far, near])
+    return t_best, prim, nodes, tested
+
+
+def _box_range(o, inv, lo, hi, t0, t1):
+    """Entry distance of a ray into a box within [t0, t1], or None; plain floats, NaN-safe."""
+    a, b = t0, t1
+    for i in range(3):
+        if inv[i] == math.inf or inv[i] == -math.inf:
+            if not (lo[i] <= o[i] <= hi[i]):
+                return None
+            continue
+        s0, s1 = (lo[i] - o[i]) * inv[i], (hi[i] - o[i]) * inv[i]
+        a, b = max(a, min(s0, s1)), min(b, max(s0, s1))
+    return a if a <= b * (1 + 1e-12) else None
+
+
+def _slab_enter(o, inv, lo, hi):
+    """The unclipped entry t of a slab test (NaN from 0 * inf ignored), hit or not."""
+    e = -math.inf
+    for i in range(3):
+        s0, s1 = (lo[i] - o[i]) * inv[i], (hi[i] - o[i]) * inv[i]
+        near = s1 if math.copysign(1.0, inv[i]) < 0 else s0
+        e = e if near != near else max(e, near)
+    return e
+
+
+def walk(bvh: dict, o, d, hits, t_min=0.0, t_max=math.inf, prune=True, ordered=True, near_only=False,
+         first_prim_only=False, stop=None, raw_order=False, accept_min=None):
+    """A BVH walk of one ray with typical traversal mistakes as switches (boxes tested in
+    [t_min, best t], or [t_min, t_max] without ``prune``; children left first without
+    ``ordered``; only the nearer child with ``near_only``; only a leaf's first primitive).
+    ``raw_order``: the nearer child by its unclipped slab entry; ``accept_min``: hits counted from
+    there, not from t_min. ``hits(p)`` is primitive p's t. ``stop``: None (the nearest hit), ``"hit"`` (the first
+    primitive hit), ``"leaf_hit"`` (the first leaf with a hit), ``"leaf"`` (the first leaf whose
+    box is hit, whatever its primitives give), ``"leaf_box"`` (that leaf's box taken for a hit: t = 0).
+    Returns (t, prim, nodes_visited, prims_tested)."""
+    o = [float(x) for x in o]
+    inv = [math.copysign(math.inf, x) if x == 0 else 1.0 / x for x in map(float, d)]
+    lo, hi = _as_lists(bvh)
+    left, first, count, order = (np.asarray(bvh[k]).tolist() for k in ("left", "first", "count", "order"))
+    t_best, prim, nodes, tested = float(t_max), -1, 0, 0
+    stack = [0] if len(order) else []
+    while stack:
+        k = stack.pop()
+        nodes += 1
+        limit = t_best if prune else float(t_max)
+        if _box_range(o, inv, lo[k], hi[k], t_min, limit) is None:
+            continue
+        if count[k] > 0 or left[k] < 0:
+            if stop == "leaf_box":
+                return 0.0, -1, nodes, tested
+            ps = order[first[k]:first[k] + count[k]]
+            for p in ps[:1] if first_prim_only else ps:
+                tested += 1
+                t = hits(int(p))
+                if (t_min if accept_min is None else accept_min) < t < t_best:
+                    t_best, prim = t, int(p)
+                    if stop == "hit":
+                        return t_best, prim, nodes, tested
+            if stop == "leaf" or (stop == "leaf_hit" and prim >= 0):
+                return t_best, prim, nodes, tested
+            continue
+        c = [int(left[k]), int(left[k]) + 1]
+        if ordered and raw_order:  # nearer by the slab entry, whether the box is hit or not
+            ent = [_slab_enter(o, inv, lo[j], hi[j]) for j in c]
+            c = c if ent[0] <= ent[1] else c[::-1]
+        elif ordered:
+            ent = [_box_range(o, inv, lo[j], hi[j], t_min, limit) for j in c]
+            ent = [math.inf if e is None else e for e in ent]
+            c = c if ent[0] <= ent[1] else c[::-1]
+        stack.extend([c[0]] if near_only else [c[1], c[0]])
     return t_best, prim, nodes, tested
