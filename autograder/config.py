@@ -61,7 +61,7 @@ EXERCISES: dict[str, Exercise] = {e.name: e for e in [
     _E("primary_rays", "01_rays", "camera", ("origins", "directions"), prelude=("Camera",), uses=("pixel_samples",)),
     _E("intersect_sphere_naive", "02_spheres", "sphere", ("t",), points=5),
     _E("intersect_sphere", "02_spheres", "sphere", ("t",)),
-    _E("nearest_sphere", "02_spheres", "sphere", ("t", "index"), uses=("intersect_sphere",)),
+    _E("nearest_sphere", "02_spheres", "sphere", ("t", "index"), uses=("intersect_sphere", "intersect_sphere_naive")),
     _E("sphere_normals", "02_spheres", "sphere", ("normals",), points=5),
     _E("intersect_triangle_mt", "03_triangles", "triangle", ("t", "u", "v")),
     _E("intersect_triangle", "03_triangles", "triangle", ("t", "u", "v")),
