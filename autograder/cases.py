@@ -51,6 +51,7 @@ import numpy as np
 from . import truth
 from .codec import decode, encode
 from .config import CASES_DIR, CHAPTERS, EXERCISES, LIMITS, PUBLIC_SEED
+from .public import case_file, stored_cases
 
 F64, F32 = np.float64, np.float32
 INF = np.inf
@@ -1274,10 +1275,6 @@ def generate(name: str, public: bool, seed: int) -> list[dict]:
     return cases
 
 
-def case_file(chapter: str) -> str:
-    return str(CASES_DIR / f"{chapter}.json")
-
-
 def build(out_dir: str | None = None) -> dict[str, int]:
     """Write every chapter's public cases; returns case counts per chapter."""
     out_dir = out_dir or str(CASES_DIR)
@@ -1295,20 +1292,10 @@ def build(out_dir: str | None = None) -> dict[str, int]:
     return counts
 
 
-@lru_cache(maxsize=None)
-def _load_chapter(path: str, mtime: float) -> dict:
-    with open(path) as f:
-        return json.load(f)
-
-
 def public_cases(name: str) -> list[dict]:
     """The public cases of an exercise, from ``assets/cases`` (generated on the fly if missing)."""
-    path = case_file(EXERCISES[name].chapter)
-    if os.path.exists(path):
-        data = _load_chapter(path, os.path.getmtime(path))
-        if name in data["exercises"]:
-            return decode(data["exercises"][name])
-    return generate(name, True, PUBLIC_SEED)
+    found = stored_cases(name)
+    return found if found is not None else generate(name, True, PUBLIC_SEED)
 
 
 @lru_cache(maxsize=None)

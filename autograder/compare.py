@@ -8,6 +8,7 @@ scores them and says what is wrong.
 from __future__ import annotations
 
 import dataclasses
+import importlib.util
 import re
 from typing import Any
 
@@ -542,6 +543,8 @@ def prop_bvh_valid(got, p, fields, case):
         return False, msg
     if "rays_o" not in p:
         return True, ""
+    if importlib.util.find_spec(f"{__package__}.truth") is None:    # a learner release has no ground truth
+        return True, "the tree is valid; how fast it is to traverse is checked when it is graded"
     o, d = np.asarray(p["rays_o"], float), np.asarray(p["rays_d"], float)
     theirs, what = _reference_cost(pmin, pmax, p["method"], int(p["leaf_size"]), o, d)
     mine = bvh_cost(b, pmin, pmax, o, d)

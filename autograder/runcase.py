@@ -1,7 +1,7 @@
 """Calling an exercise function on a case: build its arguments, call, name the outputs.
 
 Used in the learner's kernel (self-checks) and in the grader's sandboxed child process, so a
-case means the same thing in both. Only numpy and :mod:`autograder.truth` are needed here.
+case means the same thing in both. Only numpy is needed here.
 """
 from __future__ import annotations
 
@@ -11,7 +11,7 @@ import numpy as np
 
 from .pairs import triangles_hit_np
 from .compare import OutputError, normalise
-from .worker import short_error
+from .errors import short_error
 
 
 def pair_intersector(v0, v1, v2, origins, directions) -> Callable:

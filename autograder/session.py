@@ -68,7 +68,7 @@ def library_modules(chapter: str) -> list[str]:
 
 
 def stage(chapter: str) -> str:
-    """A read-only folder for the sandbox of ``chapter``: the worker, :mod:`wire`, and the library
+    """A read-only folder for the sandbox of ``chapter``: the worker, :mod:`wire`, :mod:`errors`, the library
     modules of :func:`library_modules` under ``solutions/`` (made once per process)."""
     with _stage_lock:
         if chapter in _stages:
@@ -81,7 +81,7 @@ def stage(chapter: str) -> str:
         (d / "solutions").mkdir(parents=True)
         (d / "agworker").mkdir()
         (d / "agworker" / "__init__.py").write_text('"""The grading worker, as staged for the sandbox."""\n')
-        for f in ("worker.py", "wire.py"):
+        for f in ("worker.py", "wire.py", "errors.py"):
             shutil.copyfile(HERE / f, d / "agworker" / f)
         (d / "solutions" / "__init__.py").write_text('"""The course library modules available while grading."""\n')
         for m in library_modules(chapter):

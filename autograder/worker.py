@@ -1,7 +1,7 @@
 """The learner's side of grading: run a submission's cells, then answer calls of its functions.
 
 Runs inside the sandbox (:mod:`autograder.sandbox`) from the folder the grader staged (this
-module and :mod:`wire` as the package ``agworker``, and the library modules learner code may use). It reads framed messages on
+module, :mod:`wire` and :mod:`errors` as the package ``agworker``, and the library modules learner code may use). It reads framed messages on
 stdin and answers on the descriptor stdout had; stdout and stderr themselves go to /dev/null
 (what learner code prints through Python is captured per cell and per call). Messages::
 
@@ -24,8 +24,9 @@ import os
 import resource
 import signal
 import sys
-import traceback
 import types
+
+from .errors import short_error
 
 IN = 0
 OUT = -1   # set in main(): a copy of the original stdout
@@ -63,20 +64,6 @@ class _Timeout(BaseException):
 
 def _alarm(_sig, _frame):
     raise _Timeout()
-
-
-def short_error(exc: BaseException, filename_hint: str | None = "<cell") -> str:
-    """``TypeError: ... (cell phong, line 7: t = b / a)``: the last frame in the learner's code
-    (frames whose file name starts with ``filename_hint``; any frame with ``None``), no traceback."""
-    frames = [f for f in traceback.extract_tb(exc.__traceback__)
-              if filename_hint is None or (f.filename or "").startswith(filename_hint)]
-    where = ""
-    if frames:
-        f = frames[-1]
-        label = f.filename.strip("<>") + ", " if f.filename.startswith("<cell") else ""
-        where = f" ({label}line {f.lineno}" + (f": {f.line.strip()}" if f.line else "") + ")"
-    text = str(exc).strip().splitlines()[0][:300] if str(exc).strip() else ""
-    return f"{type(exc).__name__}{': ' + text if text else ''}{where}"
 
 
 _MISSING = object()

@@ -155,9 +155,7 @@ that calls them.
 **The self-check.** The cell after an exercise starts with `# SELF-CHECK`. It calls your
 function on that exercise's *public cases* (fixed inputs with known answers, shipped with the
 course in `assets/cases/`) and prints ✓, or each failing case with what was expected and a hint.
-While your function fails, or is not written yet, the self-check says so and hands the rest of
-the chapter the course's reference version (from `solutions`) instead, so every cell still
-runs: **the pictures and numbers after a failing self-check are the reference's, not yours.**
+{fallback}
 
 **When to re-run.** A cell uses the functions as they were when it ran. After you change an
 exercise, run it, its self-check and every cell below it again (menu *Run ▸ Run Selected Cell
@@ -172,17 +170,43 @@ outputs do not matter: the grader runs the code."""
 REMINDER = """\
 **How this notebook works** (in full: chapter 01, *How this course works*). Write each exercise in
 the cell that starts `# EXERCISE: name`, replacing `raise NotImplementedError(...)`; the
-`# SELF-CHECK` cell after it runs the public cases, and while your function fails or is not
-written it hands the chapter the reference version, so the pictures after it are not yours.
+`# SELF-CHECK` cell after it runs the public cases, and {fallback}
 After a change, re-run that cell, its self-check and the cells below. Hand in this file,
 `{name}.ipynb`.
 
 **How it is graded.** {grading}"""
 
 
-def course_text(kind: str, name: str) -> str:
-    """The markdown of a ``[howto]`` or ``[reminder]`` cell for chapter ``name``."""
-    return (HOWTO if kind == "howto" else REMINDER).format(name=name, grading=GRADING)
+# What happens while an exercise fails or is not written: (howto, reminder) wording, in the
+# course, and in a learner release (no reference of the graded chapters, solutions.written).
+FALLBACK = {
+    "course": ("While your function fails, or is not written yet, the self-check says so and hands the rest of\n"
+               "the chapter the course's reference version (from `solutions`) instead, so every cell still\n"
+               "runs: **the pictures and numbers after a failing self-check are the reference's, not yours.**",
+               "while your function fails or is not\nwritten it hands the chapter the reference version, "
+               "so the pictures after it are not yours."),
+    "graded": ("While your function fails, or is not written yet, the self-check says so, and every cell that\n"
+               "needs it prints one line (`⏭ … is not written yet`) and skips the rest: this release of the\n"
+               "course has no reference version of the exercises you are graded on. Once it passes, the cells\n"
+               "below use yours, and so do later chapters (from this notebook as you last saved it).",
+               "while your function fails or is not\nwritten every cell that needs it says so in one line "
+               "and skips the rest (no reference\nversion of graded exercises comes with this release)."),
+    "other": (" A cell that needs an exercise of a graded chapter that you have not written\n"
+              "there yet (and saved) says so in one line and skips the rest.",) * 2,
+}
+
+
+def course_text(kind: str, name: str, release: tuple[str, ...] | None = None) -> str:
+    """The markdown of a ``[howto]`` or ``[reminder]`` cell for chapter ``name``; ``release``:
+    the graded chapters of a learner release."""
+    k = 0 if kind == "howto" else 1
+    if release is None:
+        fallback = FALLBACK["course"][k]
+    elif name in release:
+        fallback = FALLBACK["graded"][k]
+    else:
+        fallback = FALLBACK["course"][k] + FALLBACK["other"][k]
+    return (HOWTO if kind == "howto" else REMINDER).format(name=name, grading=GRADING, fallback=fallback)
 _MARKER = re.compile(r"^# %%(?:\s+\[(?P<kind>[a-z]+)\])?(?P<rest>.*)$")
 _TAGS = re.compile(r"^tags\s*=\s*(?P<tags>\[.*\])$")
 _TARGET = re.compile(r"^(?P<module>[a-z_][a-z0-9_]*)\.(?P<func>[A-Za-z_][A-Za-z0-9_]*)$")
@@ -398,8 +422,11 @@ def prelude(cells: list[Cell]) -> str:
     return PRELUDE + ("\n" + "\n".join(text) if text else "")
 
 
-def build_notebook(source: str | Path, solved: bool = False) -> nbformat.NotebookNode:
-    """The notebook made from ``source`` (shipped, or with the solutions filled in)."""
+def build_notebook(source: str | Path, solved: bool = False,
+                   release: tuple[str, ...] | None = None) -> nbformat.NotebookNode:
+    """The notebook made from ``source`` (shipped, or with the solutions filled in). ``release``
+    (the graded chapters of a learner release, see ``tools.release``): its course texts, and no
+    stored outputs, since cells that need a graded exercise print a line of their own there."""
     source = Path(source)
     stem = source.stem
     nb = nbformat.v4.new_notebook()
@@ -413,7 +440,7 @@ def build_notebook(source: str | Path, solved: bool = False) -> nbformat.Noteboo
         if cell.kind == "markdown":
             nbc = nbformat.v4.new_markdown_cell("\n".join(cell.lines))
         elif cell.kind in ("howto", "reminder"):
-            nbc = nbformat.v4.new_markdown_cell(course_text(cell.kind, stem))
+            nbc = nbformat.v4.new_markdown_cell(course_text(cell.kind, stem, release))
         else:
             if cell.kind == "exercise":
                 text = exercise_source(cell, solved)
@@ -422,12 +449,13 @@ def build_notebook(source: str | Path, solved: bool = False) -> nbformat.Noteboo
             else:
                 text = "\n".join(cell.lines)
             nbc = nbformat.v4.new_code_cell(text)
-            if cell.output is not None:   # nbval compares only cells that count as run
+            if cell.output is not None and release is None:   # nbval compares only cells that count as run
                 nbc.outputs = [nbformat.v4.new_output("stream", name="stdout", text=cell.output)]
                 nbc.execution_count = 1 + sum(c.cell_type == "code" for c in nb.cells)
         nbc.id = f"{stem[:2]}-{i:03d}"
-        if cell.tags:
-            nbc.metadata["tags"] = cell.tags
+        tags = [t for t in cell.tags if release is None or t != CHECK_TAG]
+        if tags:
+            nbc.metadata["tags"] = tags
         nb.cells.append(nbc)
     nbformat.validate(nb)
     return nb
