@@ -287,10 +287,15 @@ def _texts(folder: Path):
         yield path, text
 
 
+# a line that only checks inputs (`o, d = as_vectors("origins", origins), ...`): the signature's
+# contract, shared by many functions; two of them in a row say nothing of an answer
+_INPUT_CHECK = re.compile(r"^[\w, ]+ = (np\.clip\()?as_(vectors|directions|scalars|limit)\(")
+
+
 def find_reference_code(folder: Path, names: list[str]) -> list[str]:
-    """Where in ``folder`` the body of an exercise in ``names`` appears: any two consecutive
-    normalised lines of its reference body, or a function (or notebook cell's function) whose
-    statements have the same ``ast.dump``. Empty if nowhere."""
+    """Where in ``folder`` the body of an exercise in ``names`` appears: two consecutive
+    normalised lines of its reference body (not both input checks), or a function (or notebook
+    cell's function) whose statements have the same ``ast.dump``. Empty if nowhere."""
     bodies = {n: body_of(n) for n in names}
     found = []
     for path, text in _texts(folder):
@@ -306,7 +311,8 @@ def find_reference_code(folder: Path, names: list[str]) -> list[str]:
             dumps |= {ast.dump(ast.Module(f.body[1:] if ast.get_docstring(f) else f.body, []))
                       for f in ast.walk(tree) if isinstance(f, (ast.FunctionDef, ast.AsyncFunctionDef))}
         for name, (body, dump) in bodies.items():
-            hit = next((p for p in zip(body, body[1:]) if p in pairs), None)
+            hit = next((p for p in zip(body, body[1:]) if p in pairs
+                        and not all(_INPUT_CHECK.match(x) for x in p)), None)
             if hit:
                 found.append(f"{path.relative_to(folder)}: lines of {name}: {hit[0]!r} / {hit[1]!r}")
             elif dump in dumps:
