@@ -184,6 +184,7 @@ def _saved_exercises(chapter: str) -> dict[str, Callable]:
     if chapter in _SAVED and _SAVED[chapter][0] == mtime:
         return _SAVED[chapter][1]
     names = [n for n, e in EXERCISES.items() if e.chapter == chapter]
+    _SAVED[chapter] = (mtime, {})        # while checking: a call back into this chapter finds nothing
     ns: dict = {"np": np, "__name__": f"saved_{chapter}"}
     for mod in ("solutions.vec", "solutions.validate"):
         m = importlib.import_module(mod)

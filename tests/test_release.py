@@ -101,7 +101,7 @@ def test_every_chapter_graded_is_answer_free_and_deterministic(tmp_path):
     b = R.build(tmp_path / "b", everything)
     files = sorted(p.relative_to(a) for p in a.rglob("*") if p.is_file())
     assert files == sorted(p.relative_to(b) for p in b.rglob("*") if p.is_file())
-    assert all((a / f).read_bytes() == (b / f).read_bytes() for f in files)
+    assert [f for f in files if (a / f).read_bytes() != (b / f).read_bytes()] == []
 
 
 def test_bad_requests_are_refused_by_name(tmp_path, capsys):
