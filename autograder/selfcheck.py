@@ -17,6 +17,7 @@ IPython kernel of a release).
 """
 from __future__ import annotations
 
+import __future__
 import ast
 import base64
 import contextlib
@@ -28,7 +29,7 @@ from typing import Callable
 
 import numpy as np
 
-from solutions import written
+from solutions import validate, vec, written
 from .compare import compare_case, compare_images, to_uint8
 from .config import EXERCISES, REFERENCE_DIR, ROOT
 from .public import public_cases
@@ -185,11 +186,9 @@ def _saved_exercises(chapter: str) -> dict[str, Callable]:
         return _SAVED[chapter][1]
     names = [n for n, e in EXERCISES.items() if e.chapter == chapter]
     _SAVED[chapter] = (mtime, {})        # while checking: a call back into this chapter finds nothing
-    ns: dict = {"np": np, "__name__": f"saved_{chapter}"}
-    for mod in ("solutions.vec", "solutions.validate"):
-        m = importlib.import_module(mod)
-        ns.update({k: getattr(m, k) for k in ("dot", "norm", "normalize", "cross", "as_vectors",
-                                               "as_directions", "as_scalars") if hasattr(m, k)})
+    ns: dict = {"np": np, "__name__": f"saved_{chapter}", "dot": vec.dot, "norm": vec.norm,   # the exercise prelude
+                "normalize": vec.normalize, "cross": vec.cross, "as_vectors": validate.as_vectors,
+                "as_directions": validate.as_directions, "as_scalars": validate.as_scalars}
     for n in names:
         ns.update(_classes(n))
     found: dict[str, Callable] = {}
@@ -202,7 +201,7 @@ def _saved_exercises(chapter: str) -> dict[str, Callable]:
             if cell.name in names and not cell.error:
                 try:
                     exec(compile(cell.source, f"<{chapter} {cell.name}>", "exec",
-                                 flags=__import__("__future__").annotations.compiler_flag, dont_inherit=True), ns)
+                                 flags=__future__.annotations.compiler_flag, dont_inherit=True), ns)
                 except Exception:
                     continue
         for n in names:

@@ -90,6 +90,10 @@ def test_release_holds_public_cases_and_only_what_the_notebooks_import(release):
     text = "\n".join((release / f).read_text(errors="replace") for f in files if not f.endswith(".png"))
     for secret in ("AUTOGRADER_HIDDEN_SEED", "hidden_cases(", "def generate("):
         assert secret not in text
+    import tomllib
+    project = tomllib.loads((release / "pyproject.toml").read_text())
+    assert project["tool"]["setuptools"]["packages"] == ["solutions", "autograder"]
+    assert project["project"]["dependencies"] == tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]["dependencies"]
     nb = json.loads((release / "chapters/02_spheres/02_spheres.ipynb").read_text())
     assert not [c for c in nb["cells"] if c.get("outputs") or nbt.CHECK_TAG in c["metadata"].get("tags", [])]
 
@@ -193,3 +197,36 @@ def test_release_notebooks_grade_0_as_shipped_and_full_marks_solved(release, tmp
     solved.write_text(nbt.dumps(nbt.build_notebook(src, solved=True, release=GRADED)))
     r1 = G.grade_submission(solved, hidden_seed=SEED)
     assert r1["score"] == pytest.approx(r1["max_score"]) and r1["max_score"] == r0["max_score"], r1["notes"]
+
+
+def test_cells_skip_on_not_written_and_fail_on_anything_else(capsys):
+    """The cell guard of a release, in an IPython shell: NotWritten (and a name it left undefined)
+    skip the rest of the cell in one line with a successful cell; other errors stay errors; the
+    last expression is still the cell's result."""
+    from IPython.core.interactiveshell import InteractiveShell
+
+    from autograder import selfcheck
+    from solutions.written import NotWritten
+
+    shell = InteractiveShell.instance()
+    shell.ast_transformers.append(selfcheck._SkipCells())
+    shell.user_ns["NotWritten"] = NotWritten
+    try:
+        def run(code):
+            res = shell.run_cell(code, store_history=False)
+            return res, capsys.readouterr().out
+        res, out = run("def f():\n    return 1\nhalf = {}\nhalf[1] = f()\nraise NotWritten('phong', '04_phong')\nlost = 2")
+        assert res.success and out == "⏭ phong (chapter 04_phong) is not written yet: the rest of this cell is skipped.\n"
+        assert "f" in shell.user_ns and "half" not in shell.user_ns and "lost" not in shell.user_ns
+        res, out = run("print('before')\nlost + 1")
+        assert res.success and out == ("before\n⏭ skipped: needs `lost`, which a cell above did not make "
+                                       "(phong is not written yet).\n")
+        res, out = run("undefined_here + 1")
+        assert isinstance(res.error_in_exec, NameError)
+        res, _ = run("1 / 0")
+        assert isinstance(res.error_in_exec, ZeroDivisionError)
+        res, _ = run("f() + 41")
+        assert res.success and res.result == 42
+    finally:
+        shell.ast_transformers.pop()
+        InteractiveShell.clear_instance()
