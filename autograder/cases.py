@@ -51,7 +51,7 @@ import numpy as np
 from . import truth
 from .codec import decode, encode
 from .config import CASES_DIR, CHAPTERS, EXERCISES, LIMITS, PUBLIC_SEED
-from .public import case_file, stored_cases
+from .public import case_file, stored_cases  # noqa: F401  (C.case_file: grade.py and the tests use it)
 
 F64, F32 = np.float64, np.float32
 INF = np.inf

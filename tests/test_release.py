@@ -90,10 +90,9 @@ def test_release_holds_public_cases_and_only_what_the_notebooks_import(release):
     text = "\n".join((release / f).read_text(errors="replace") for f in files if not f.endswith(".png"))
     for secret in ("AUTOGRADER_HIDDEN_SEED", "hidden_cases(", "def generate("):
         assert secret not in text
-    import tomllib
-    project = tomllib.loads((release / "pyproject.toml").read_text())
-    assert project["tool"]["setuptools"]["packages"] == ["solutions", "autograder"]
-    assert project["project"]["dependencies"] == tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]["dependencies"]
+    pyproject = (release / "pyproject.toml").read_text()
+    assert 'packages = ["solutions", "autograder"]' in pyproject and '"numpy>=1.24",' in pyproject
+    assert "[project.optional-dependencies]" not in pyproject and "[tool.pytest" not in pyproject
     nb = json.loads((release / "chapters/02_spheres/02_spheres.ipynb").read_text())
     assert not [c for c in nb["cells"] if c.get("outputs") or nbt.CHECK_TAG in c["metadata"].get("tags", [])]
 

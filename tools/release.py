@@ -27,7 +27,6 @@ import json
 import re
 import shutil
 import sys
-import tomllib
 from pathlib import Path
 
 from autograder.config import CHAPTERS, EXERCISES, chapter_key
@@ -120,12 +119,12 @@ def _autograder_imports(text: str) -> tuple[set[str], set[str]]:
     def names(node) -> set[str]:
         if isinstance(node, ast.Import):
             return {a.name.split(".")[1] for a in node.names if a.name.startswith("autograder.")}
-        if node.level == 1 or node.module == "autograder":
-            return {a.name for a in node.names} if not node.module or node.module == "autograder" \
-                else {node.module.split(".")[0]}
-        if node.level == 0 and (node.module or "").startswith("autograder."):
-            return {node.module.split(".")[1]}
-        return set()
+        mod = node.module or ""
+        if node.level == 1:                                   # from . import x, from .x import y
+            return {mod.split(".")[0]} if mod else {a.name for a in node.names}
+        if node.level == 0 and mod == "autograder":
+            return {a.name for a in node.names}
+        return {mod.split(".")[1]} if node.level == 0 and mod.startswith("autograder.") else set()
 
     def visit(node, inside: bool):
         for child in ast.iter_child_nodes(node):
@@ -231,27 +230,16 @@ notebook files the way your course asks.
 def release_readme(out: Path, graded: tuple[str, ...]) -> None:
     (out / "README.md").write_text(README.format(graded=", ".join(f"`{g}`" for g in graded),
                                                  lab=" ".join(nbt.COURSE_LAB_ARGS)), encoding="utf-8")
-    project = tomllib.loads((ROOT / "pyproject.toml").read_text(encoding="utf-8"))["project"]
-    deps = "".join(f"    {json.dumps(d)},\n" for d in project["dependencies"])
-    (out / "pyproject.toml").write_text(f"""[build-system]
-requires = ["setuptools>=64"]
-build-backend = "setuptools.build_meta"
+    (out / "pyproject.toml").write_text(learner_pyproject((ROOT / "pyproject.toml").read_text(encoding="utf-8")),
+                                        encoding="utf-8")
 
-[project]
-name = {json.dumps(project["name"])}
-version = {json.dumps(project["version"])}
-description = {json.dumps(project["description"])}
-readme = "README.md"
-requires-python = {json.dumps(project["requires-python"])}
-dependencies = [
-{deps}]
 
-[tool.setuptools]
-packages = ["solutions", "autograder"]
-
-[tool.setuptools.package-data]
-solutions = ["py.typed"]
-""", encoding="utf-8")
+def learner_pyproject(text: str) -> str:
+    """The course's ``pyproject.toml`` without the sections only its developers use (extras and
+    pytest's settings)."""
+    sections = re.split(r"(?m)^(?=\[)", text)
+    keep = [s for s in sections if not s.startswith(("[project.optional-dependencies]", "[tool.pytest"))]
+    return "".join(keep).rstrip("\n") + "\n"
 
 
 # --- the check: no graded body anywhere -----------------------------------------------------
