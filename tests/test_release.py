@@ -153,12 +153,12 @@ def test_a_graded_exercise_says_which_and_uses_the_learners_saved_work(release, 
 
 
 def test_release_notebooks_run_under_nbval(release):
-    """Every cell of chapters 01-03 (the graded ones) runs as shipped."""
-    r = subprocess.run([sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", "--nbval-lax",
-                        *(f"chapters/{ch}" for ch in GRADED)], cwd=release, env=release_env(release),
-                       capture_output=True, text=True, timeout=600)
+    """Every cell of every chapter runs as shipped: the graded 01-03, and 04-06, whose cells need
+    the graded exercises through the library."""
+    r = subprocess.run([sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", "--nbval-lax", "chapters"],
+                       cwd=release, env=release_env(release), capture_output=True, text=True, timeout=600)
     assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-2000:]
-    cells = sum(c["cell_type"] == "code" for ch in GRADED
+    cells = sum(c["cell_type"] == "code" for ch in CHAPTERS
                 for c in json.loads((release / "chapters" / ch / f"{ch}.ipynb").read_text())["cells"])
     assert f"{cells} passed" in r.stdout          # nbval: one item per code cell, none skipped
 
