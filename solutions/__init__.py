@@ -15,6 +15,7 @@
 ``scene``      scene files
 ``render``     Whitted tracing of a scene
 ``image``      PNG in and out, image comparison
+``written``    a learner release's graded exercises: the learner's own, or ``NotWritten``
 =============  ===========================================================
 
 Quick start (the example scenes are in the repository's ``assets/scenes``; an installed copy
@@ -34,6 +35,7 @@ from .image import compare_images, encode_png, load_png, save_png, to_uint8
 from .mesh import Mesh, load_mesh, make_mesh
 from .render import RenderStats, render, render_file, trace
 from .scene import Scene, SceneError, load_scene, parse_scene
+from .written import NotWritten
 
 __all__ = [
     "Camera", "from_basis", "look_at", "pixel_samples", "primary_rays",
@@ -41,5 +43,6 @@ __all__ = [
     "Mesh", "load_mesh", "make_mesh",
     "RenderStats", "render", "render_file", "trace",
     "Scene", "SceneError", "load_scene", "parse_scene",
+    "NotWritten",
 ]
 __version__ = "0.1.0"

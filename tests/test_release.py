@@ -229,3 +229,17 @@ def test_cells_skip_on_not_written_and_fail_on_anything_else(capsys):
     finally:
         shell.ast_transformers.pop()
         InteractiveShell.clear_instance()
+
+
+def test_public_cases_come_from_their_files_only(tmp_path, monkeypatch):
+    """The self-checks' loader reads assets/cases and names a missing file; the generators'
+    public_cases still makes them when the file is missing."""
+    from autograder import cases as C
+    from autograder import public
+
+    stored = public.public_cases("phong")
+    assert stored and all(c["public"] for c in stored)
+    monkeypatch.setattr(public, "CASES_DIR", tmp_path)
+    with pytest.raises(FileNotFoundError, match="no public cases of phong in .*04_phong.json"):
+        public.public_cases("phong")
+    assert json.dumps(C.encode(C.public_cases("phong")), sort_keys=True) == json.dumps(C.encode(stored), sort_keys=True)

@@ -191,8 +191,8 @@ FALLBACK = {
                "below use yours, and so do later chapters (from this notebook as you last saved it).",
                "while your function fails or is not\nwritten every cell that needs it says so in one line "
                "and skips the rest (no reference\nversion of graded exercises comes with this release)."),
-    "other": (" A cell that needs an exercise of a graded chapter that you have not written\n"
-              "there yet (and saved) says so in one line and skips the rest.",) * 2,
+    "other": ("\nA cell that needs an exercise of a graded chapter that you have not written there yet\n"
+              "(and saved) says so in one line and skips the rest.",) * 2,
 }
 
 
