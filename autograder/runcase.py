@@ -9,19 +9,54 @@ from typing import Any, Callable
 
 import numpy as np
 
-from .pairs import triangles_hit_np
+import hashlib
+import json
+
 from .compare import OutputError, normalise
+from .config import CASES_DIR
 from .errors import short_error
+
+# In a learner release graded on chapter 03 the trusted intersector (:mod:`autograder.pairs`, a
+# float64 Moller-Trumbore) is left out; this file holds its hits on the public cases' triangles.
+PAIR_HITS = CASES_DIR / "pair_hits.json"
+
+
+def pair_key(v0, v1, v2, origins, directions) -> str:
+    """A name for the triangles and rays of a pair intersector (float64 bytes, hashed)."""
+    return hashlib.sha256(b"".join(np.ascontiguousarray(a, np.float64).tobytes()
+                                   for a in (v0, v1, v2, origins, directions))).hexdigest()
+
+
+def _recorded(v0, v1, v2, o, d) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(t, u, v)`` of every (ray, triangle) pair, ``(N, P)``, from :data:`PAIR_HITS`."""
+    key = pair_key(v0, v1, v2, o, d)
+    with open(PAIR_HITS) as f:
+        rec = json.load(f).get(key)
+    if rec is None:
+        raise ValueError(f"no recorded pair hits for these {len(v0)} triangles in {PAIR_HITS}")
+    t = np.full((len(o), len(v0)), np.inf)
+    u, v = np.zeros_like(t), np.zeros_like(t)
+    for r, p, *tuv in rec:
+        t[r, p], u[r, p], v[r, p] = tuv
+    return t, u, v
 
 
 def pair_intersector(v0, v1, v2, origins, directions) -> Callable:
-    """``intersect(ray_index, prim_index) -> (t, u, v)`` over triangles (trusted float64 Cramer)."""
+    """``intersect(ray_index, prim_index) -> (t, u, v)`` over triangles (trusted float64 Cramer,
+    or its recorded hits where a release has no :mod:`autograder.pairs`)."""
     v0, v1, v2 = (np.asarray(a, np.float64) for a in (v0, v1, v2))
     o, d = np.asarray(origins, np.float64), np.asarray(directions, np.float64)
+    try:
+        from .pairs import triangles_hit_np
+        table = None
+    except ImportError:
+        table = _recorded(v0, v1, v2, o, d)
 
     def intersect(ray_index, prim_index):
         r = np.asarray(ray_index).astype(np.intp, copy=False)
         p = np.asarray(prim_index).astype(np.intp, copy=False)
+        if table is not None:
+            return tuple(a[r, p] for a in table)
         return triangles_hit_np(o[r], d[r], v0[p], v1[p], v2[p])
     return intersect
 

@@ -30,10 +30,21 @@ def release(tmp_path_factory) -> Path:
     return R.build(tmp_path_factory.mktemp("release") / "course", GRADED)
 
 
+# A Python that sees no installed copy of the course, as on a learner's machine: the development
+# venv's editable install would otherwise answer for modules a release leaves out (autograder.truth).
+NO_COURSE = """import sys
+sys.meta_path[:] = [f for f in sys.meta_path
+                    if not (getattr(f, "__module__", "") or type(f).__module__).startswith("__editable__")]
+"""
+
+
 def release_env(folder: Path) -> dict:
-    """An environment whose Python finds the release's packages first, and no course checkout's."""
+    """An environment whose Python (and its kernels) finds the release's packages, and no others."""
+    site = folder.parent / "no_course_installed"
+    site.mkdir(exist_ok=True)
+    (site / "sitecustomize.py").write_text(NO_COURSE)
     env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
-    env.update(PYTHONPATH=str(folder), PYTHONDONTWRITEBYTECODE="1")
+    env.update(PYTHONPATH=f"{folder}{os.pathsep}{site}", PYTHONDONTWRITEBYTECODE="1")
     return env
 
 
@@ -77,7 +88,9 @@ def test_release_holds_public_cases_and_only_what_the_notebooks_import(release):
     files = {str(p.relative_to(release)) for p in release.rglob("*") if p.is_file()}
     assert {f for f in files if f.startswith("autograder/")} == {
         f"autograder/{m}.py" for m in ("__init__", "codec", "compare", "config", "errors", "extract",
-                                       "pairs", "public", "runcase", "selfcheck")}
+                                       "public", "runcase", "selfcheck")}
+    assert "pairs" in R.notebook_autograder_modules()       # kept where chapter 03 is not graded
+    assert "assets/cases/pair_hits.json" in files
     for never in R.NEVER:
         assert f"autograder/{never}.py" not in files
     assert not [f for f in files if f.endswith((".pyc", ".zip")) or "__pycache__" in f or "egg-info" in f
@@ -121,10 +134,27 @@ def test_bad_requests_are_refused_by_name(tmp_path, capsys):
 
 # --- how a release behaves ------------------------------------------------------------------
 
-def test_release_uses_its_own_packages(release):
-    r = run_in(release, "import solutions, autograder; print(solutions.__file__); print(autograder.__file__)")
+def test_release_uses_its_own_packages_and_has_no_grader(release):
+    r = run_in(release, "import importlib.util, solutions, autograder; print(solutions.__file__); "
+                        "print(autograder.__file__); print(importlib.util.find_spec('autograder.compare').origin); "
+                        f"print([m for m in {sorted(R.NEVER | set(R.ANSWERS))} if importlib.util.find_spec('autograder.' + m)])")
     assert r.returncode == 0, r.stderr
-    assert all(Path(line).is_relative_to(release) for line in r.stdout.split())
+    *paths, found = r.stdout.split("\n")[:4]
+    assert all(Path(p).is_relative_to(release) for p in paths) and found == "[]"
+
+
+def test_traversal_self_checks_run_on_recorded_pair_hits(release):
+    """Chapter 03 graded: no trusted triangle intersector (pairs.py, a Moller-Trumbore) in the
+    release; the traversal self-checks use its recorded hits, and still tell right from wrong."""
+    assert not (release / "autograder" / "pairs.py").exists()
+    r = run_in(release, "from autograder.selfcheck import check, reference\n"
+                        "check('closest_hit', reference('closest_hit')); check('any_hit', reference('any_hit'))\n"
+                        "def off(*a, **k):\n    t, *rest = reference('closest_hit')(*a, **k)\n    return (t * 1.01, *rest)\n"
+                        "check('closest_hit', off)\n")
+    assert r.returncode == 0, r.stderr
+    heads = [line for line in r.stdout.splitlines() if line[:1] in "✓✗"]
+    assert heads == ["✓ closest_hit: all 2 public cases pass", "✓ any_hit: all 2 public cases pass",
+                     "✗ closest_hit: 2 of 2 public cases fail"]
 
 
 def test_a_graded_exercise_says_which_and_uses_the_learners_saved_work(release, tmp_path):

@@ -29,6 +29,8 @@ import shutil
 import sys
 from pathlib import Path
 
+import numpy as np
+
 from autograder.config import CHAPTERS, EXERCISES, chapter_key
 from tools import notebooks as nbt
 
@@ -37,6 +39,10 @@ ROOT = nbt.ROOT
 # function that copes with their absence (autograder.compare's traversal-cost check)
 NEVER = frozenset({"cases", "truth", "grade", "sandbox", "session", "worker", "wire", "gradescope", "__main__"})
 TEXT_SUFFIXES = (".py", ".ipynb", ".json", ".md", ".toml", ".typed")
+# autograder modules that hold a working answer of a chapter's exercises, left out when it is
+# graded: pairs (the trusted float64 Moller-Trumbore of the traversal cases) for chapter 03; the
+# release then has its hits on the public cases instead (autograder.runcase.PAIR_HITS)
+ANSWERS = {"pairs": "03_triangles"}
 
 
 class ReleaseError(ValueError):
@@ -135,9 +141,10 @@ def _autograder_imports(text: str) -> tuple[set[str], set[str]]:
     return top, lazy
 
 
-def notebook_autograder_modules() -> list[str]:
+def notebook_autograder_modules(leave_out: frozenset[str] = frozenset()) -> list[str]:
     """The ``autograder`` modules the notebooks need: those their code imports, and the modules
-    those import (at any depth; a lazy import of a :data:`NEVER` module is left out)."""
+    those import (at any depth; a lazy import of a :data:`NEVER` module, or of one in
+    ``leave_out``, is left out)."""
     todo = set()
     for src in nbt.sources():
         for cell in nbt.parse_source(src):
@@ -154,7 +161,10 @@ def notebook_autograder_modules() -> list[str]:
         bad = top & NEVER
         if bad:
             raise ReleaseError(f"autograder/{m}.py imports autograder.{min(bad)}, which a release never contains")
-        todo |= (top | (lazy - NEVER)) - done
+        if top & leave_out:
+            raise ReleaseError(f"autograder/{m}.py imports autograder.{min(top & leave_out)} at module level, "
+                               "which this release leaves out")
+        todo |= (top | (lazy - NEVER - leave_out)) - done
     return sorted(done)
 
 
@@ -165,12 +175,38 @@ The grader itself, its case generators, ground truth and hidden cases are not pa
 '''
 
 
-def release_autograder(out: Path) -> list[str]:
+def pair_hits() -> dict:
+    """Every hit of the trusted pair intersector on the triangles and rays of the public cases:
+    ``{pair_key: [[ray, triangle, t, u, v], ...]}``."""
+    from autograder import public, runcase
+    from autograder.pairs import triangles_hit_np
+
+    hits = {}
+    for name in EXERCISES:
+        for case in public.public_cases(name):
+            for a in case["args"]:
+                if isinstance(a, dict) and "__tri_intersector__" in a:
+                    t = a["__tri_intersector__"]
+                    v0, v1, v2, o, d = (np.asarray(x, np.float64) for x in
+                                        (t["v0"], t["v1"], t["v2"], case["args"][1], case["args"][2]))
+                    r, p = (x.ravel() for x in np.meshgrid(np.arange(len(o)), np.arange(len(v0)), indexing="ij"))
+                    tt, uu, vv = triangles_hit_np(o[r], d[r], v0[p], v1[p], v2[p])
+                    k = np.flatnonzero(np.isfinite(tt))
+                    hits[runcase.pair_key(v0, v1, v2, o, d)] = [
+                        [int(r[i]), int(p[i]), float(tt[i]), float(uu[i]), float(vv[i])] for i in k]
+    return dict(sorted(hits.items()))
+
+
+def release_autograder(out: Path, graded: tuple[str, ...]) -> list[str]:
     (out / "autograder").mkdir(parents=True)
     (out / "autograder" / "__init__.py").write_text(INIT, encoding="utf-8")
-    modules = notebook_autograder_modules()
+    leave_out = frozenset(m for m, ch in ANSWERS.items() if ch in graded)
+    modules = notebook_autograder_modules(leave_out)
     for m in modules:
         shutil.copyfile(ROOT / "autograder" / f"{m}.py", out / "autograder" / f"{m}.py")
+    if "pairs" in leave_out:
+        from autograder.runcase import PAIR_HITS
+        (out / "assets" / "cases" / PAIR_HITS.name).write_text(json.dumps(pair_hits()) + "\n", encoding="utf-8")
     return modules
 
 
@@ -320,8 +356,8 @@ def build(out: str | Path, graded: tuple[str, ...]) -> Path:
         raise ReleaseError(f"{out} is inside the course checkout: give a folder outside it (or under build/)")
     out.mkdir(parents=True, exist_ok=True)
     release_solutions(out, graded)
-    release_autograder(out)
     release_assets(out)
+    release_autograder(out, graded)
     release_notebooks(out, graded)
     release_readme(out, graded)
     odd = [str(p.relative_to(out)) for p in out.rglob("*") if p.is_file() and
