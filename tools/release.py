@@ -12,9 +12,11 @@ graded chapters' exercises.
   docstring, and its body calls :func:`solutions.written.own` (the learner's function once it
   passes its self-check, else :class:`solutions.written.NotWritten`).
 - ``autograder/``: the modules the notebooks import and what those import, nothing else (no case
-  generator, ground truth, hidden seed, grader or sandbox: :data:`NEVER`).
-- ``assets/cases/*.json`` (public cases), ``assets/scenes/``, the reference images the notebooks
-  compare with; ``README.md`` and ``pyproject.toml`` for the learner.
+  generator, ground truth, hidden seed, grader or sandbox: :data:`NEVER`; nor, for a graded
+  chapter, a module holding a working answer of it: :data:`ANSWERS`).
+- ``assets/cases/*.json`` (public cases; with chapter 03 graded also ``pair_hits.json``, see
+  :func:`pair_hits`), ``assets/scenes/``, the reference images the notebooks compare with;
+  ``README.md`` and ``pyproject.toml`` for the learner.
 
 The build ends with :func:`find_reference_code` over the whole folder and fails if any graded
 exercise's body is found.
@@ -372,7 +374,7 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m tools.release", description=__doc__.split("\n\n")[0])
     ap.add_argument("--graded", required=True, metavar="NN,NN",
                     help=f"chapters graded in the class, e.g. 01,02,03 (of {', '.join(CHAPTERS)})")
-    ap.add_argument("--out", required=True, type=Path, help="a new (or empty) folder for the release")
+    ap.add_argument("--out", required=True, type=Path, metavar="DIR", help="a new (or empty) folder for the release")
     args = ap.parse_args(argv)
     try:
         graded = parse_graded(args.graded)
