@@ -297,6 +297,8 @@ _RAYS_SAYS = {
     "mirror_x": "the image is mirrored left to right: x grows to the right, so s_x = (2x/W - 1) tan(fov/2) aspect",
     "origins": "every ray starts at the world origin: the rays start at the camera, origins = camera.position for each ray",
     "dtype": "return the requested dtype: cast origins and directions with .astype(dtype)",
+    "aspect_ignored": "camera.aspect was not used: when it is set it is the aspect ratio (W / H only when "
+                      "camera.aspect is None)",
 }
 
 
@@ -313,9 +315,12 @@ def _primary_rays(rng, public):
         for i in range(2):
             f = unit(rng, 1)[0]
             r = normalised(np.cross(f, (0, 1, 0)))
+            w, h = int(rng.integers(2, 7)), int(rng.integers(2, 6))
+            # the second camera has its aspect set (never W / H): camera.aspect must be used
+            aspect = None if i == 0 else float(w / h * rng.choice([0.5, 0.75, 1.5, 2.0]))
             cams.append((f"random camera {i}", _camera(rng.normal(size=3), f, r, np.cross(r, f),
-                                                       float(rng.uniform(0.3, 1.5))),
-                         int(rng.integers(2, 7)), int(rng.integers(2, 6)), ["float64", "float32"][i]))
+                                                       float(rng.uniform(0.3, 1.5)), aspect),
+                         w, h, ["float64", "float32"][i]))
     for name, cam, w, h, dt in cams:
         xy = truth.pixel_centre_grid(w, h, 1)
         ray = lambda c, f=lambda x, y: (x, y): np.array([truth.camera_direction(c, w, h, *f(x, y)) for x, y in xy])
@@ -333,6 +338,8 @@ def _primary_rays(rng, public):
                (ray(cam, lambda x, y: (w - x, y)), _RAYS_SAYS["mirror_x"])]
         if cam["aspect"] is None:
             mis.append((ray({**cam, "aspect": h / w}), _RAYS_SAYS["aspect_inverted"]))
+        else:
+            mis.append((ray({**cam, "aspect": w / h}), _RAYS_SAYS["aspect_ignored"]))
         out.append(_case(ex, name, [{"__camera__": cam}, w, h], [
             close("origins", org, 0, tol, dtype=dt, mistakes=[(np.zeros(org.shape), _RAYS_SAYS["origins"], {"constant": True})],
                   dtype_says=_RAYS_SAYS["dtype"]),
@@ -475,6 +482,10 @@ def _naive_disc_f32(o, d, c, r):
     return np.where(disc >= 0, t, INF).astype(F64)
 
 
+_SPHERE_DTYPE = ("float32 inputs give a float32 t: compute in the input dtype, without converting the inputs "
+                 "(or the result) to float64")
+
+
 def _spheres_common(ex, rng, public, robust):
     out = []
     for name, o, d, c, r, kw, t, either, hint in SPHERE_EDGES:
@@ -498,16 +509,25 @@ def _spheres_common(ex, rng, public, robust):
         args = [arr((0, 0, 0)), arr((0, 0, -1)), arr((0, 0, -5)), arr(1.0)]
         out.append(_case(ex, "one ray, shape (3,)", args, [close("t", 4.0, mistakes=_sphere_mistakes(*args, 1e-3, INF, robust))],
                          "Broadcast over leading axes: (3,) inputs give a scalar (shape ()) t."))
-        if robust:
-            o, d, c, r = arr([(0.8, 0, 0)], F32), arr([(0, 0, -1)], F32), arr([(0, 0, -1e4)], F32), arr([1.0], F32)
-            out.append(_case(ex, "far small sphere, float32", [o, d, c, r],
-                             [close("t", [truth.sphere_hit(o[0], d[0], c[0], r[0], 1e-3, INF)[0]], 1e-5, 1e-6, dtype="float32",
-                                    mistakes=[(_naive_disc_f32(o, d, c, r), _NAIVE_DISC)],
-                                    dtype_says="float32 inputs give a float32 t: compute in the input dtype, without "
-                                               "converting the inputs (or the result) to float64")],
-                             "b^2 and 4ac cancel for a far sphere: take the discriminant from the "
-                             "perpendicular distance and use the stable root pair; compute in float32.",
-                             weight=2))
+    if robust:
+        # public as written; hidden moved by an axis permutation and sign flips (exact in float32)
+        for _ in range(50):  # a transform under which the textbook discriminant is off by more than 3 rtol
+            T = IDENTITY if public else exact_transform(rng, scales=(1.0,), offset=False)
+            o, d, c, r = (arr(t_point([(0.8, 0, 0)], T), F32), arr(t_dir([(0, 0, -1)], T), F32),
+                          arr(t_point([(0, 0, -1e4)], T), F32), arr([1.0], F32))
+            t_far = truth.sphere_hit(o[0], d[0], c[0], r[0], 1e-3, INF)[0]
+            if abs(_naive_disc_f32(o, d, c, r)[0] - t_far) > 3e-5 * t_far:
+                break
+        else:
+            raise AssertionError("no transform keeps the far small sphere's cancellation")
+        out.append(_case(ex, "far small sphere, float32", [o, d, c, r],
+                         [close("t", [t_far], 1e-5, 1e-6, dtype="float32",
+                                mistakes=[(_naive_disc_f32(o, d, c, r), _NAIVE_DISC)] if public else None,
+                                dtype_says=_SPHERE_DTYPE)],
+                         "b^2 and 4ac cancel for a far sphere: take the discriminant from the "
+                         "perpendicular distance and use the stable root pair; compute in float32.",
+                         weight=2 if public else 1))
+    if public:
         # N rays x M spheres
         args, _ = _sphere_batch(rng, 4)
         o, d = args[0], args[1]
@@ -522,8 +542,10 @@ def _spheres_common(ex, rng, public, robust):
         args, t = _sphere_batch(rng, 24, scale, dt)
         rtol = 1e-4 if dt == F32 else 1e-5
         out.append(_case(ex, f"random rays, scale {scale:.3g}, {np.dtype(dt).name}", args,
-                         [close("t", t, rtol, 1e-6 * scale, mistakes=_sphere_mistakes(*args, 1e-3, INF, robust))],
-                         "Random rays and spheres; the nearest root in (t_min, t_max), inf on a miss."))
+                         [close("t", t, rtol, 1e-6 * scale, mistakes=_sphere_mistakes(*args, 1e-3, INF, robust),
+                                dtype=np.dtype(dt).name if dt == F32 else None, dtype_says=_SPHERE_DTYPE)],
+                         "Random rays and spheres; the nearest root in (t_min, t_max), inf on a miss; "
+                         "float32 inputs give a float32 t."))
     return out
 
 
@@ -547,6 +569,9 @@ _NEAREST_SAYS = {
     "over_rays": "every ray got the same t, the smallest over all rays and spheres: give rays and spheres their "
                  "own axes ((N, 1, 3) against (1, M, 3)) and take the minimum along the sphere axis only (axis=1)",
     "miss_zero": "a ray that hits nothing has index -1: np.argmin gives 0 where every t is inf, so set -1 where t is inf",
+    "tmax_axis": "an array of one value per ray, shape (N,), met the (N, M) ray-sphere array: t_max here is one "
+                 "per ray, give it the sphere axis too (t_max[:, None], or np.asarray(t_max)[..., None] passed on "
+                 "to intersect_sphere)",
     "zero_is_miss": "index 0 (the first sphere) is marked as a miss: mark misses by t = inf (np.isfinite(t)), not "
                     "by index > 0",
 }
@@ -571,7 +596,7 @@ def _nearest_sphere(rng, public):
     out = []
     hint = "For every ray, the smallest t over all spheres and that sphere's index; (inf, -1) on a miss."
 
-    def mk(name, o, d, c, r, kw=None, weight=1.0):
+    def mk(name, o, d, c, r, kw=None, weight=1.0, dtype=None):
         tm = (kw or {}).get("t_max", INF)
         tmax = np.broadcast_to(arr(tm), (len(o),))
         hits = lambda t_min, limit: np.array([[truth.sphere_hit(o[i], d[i], c[j], r[j], t_min, limit(i, j))[0]
@@ -591,8 +616,14 @@ def _nearest_sphere(rng, public):
         given = {"given": {"field": "t", "value": t, "rtol": 1e-5, "atol": 1e-6}}  # index mistakes with t right
         imis += [(np.where(np.isfinite(t), idx, 0), _NEAREST_SAYS["miss_zero"], given),
                  (np.where(idx == 0, -1, idx), _NEAREST_SAYS["zero_is_miss"], given)]
-        return _case(ex, name, [o, d, c, r], [close("t", t, mistakes=tmis, decisive=True), equal("index", idx, mistakes=imis)],
+        case = _case(ex, name, [o, d, c, r], [close("t", t, mistakes=tmis, decisive=True, dtype=dtype, dtype_says=(
+            "float32 rays and spheres give a float32 t: keep intersect_sphere's dtype (np.full(..., np.inf) and "
+            "np.empty are float64 unless given dtype=t.dtype)") if dtype else None), equal("index", idx, mistakes=imis)],
                      hint, kwargs=kw, weight=weight)
+        if np.ndim(tm) == 1:  # a per-ray t_max met the (N, M) hits without its own axis
+            case["crash_says"] = [{"match": f"shapes ({len(o)},{len(c)}) ({len(o)},)", "says": _NEAREST_SAYS["tmax_axis"]},
+                                  {"match": f"shapes ({len(o)},) ({len(o)},{len(c)})", "says": _NEAREST_SAYS["tmax_axis"]}]
+        return case
 
     # the deterministic scenes, public as written and hidden moved by an exact transform
     T = IDENTITY if public else exact_transform(rng)
@@ -617,18 +648,25 @@ def _nearest_sphere(rng, public):
     return out
 
 
-def _normals_field(exp, p, c, r, rtol=1e-5, atol=1e-6):
+_SN_OFF = ("these points are only near their spheres (|p - c| is not exactly r, as for a computed hit point), so "
+           "(p - c) / r is not unit length: normalise the result, normalize((p - c) / r)")
+_SN_DTYPE = "float32 points give float32 normals: compute in the input dtype (or cast the result back)"
+
+
+def _normals_field(exp, p, c, r, rtol=1e-5, atol=1e-6, dtype=None):
+    dt = np.asarray(p).dtype
     p, c = np.broadcast_arrays(np.asarray(p, F64), np.asarray(c, F64))
     r = np.broadcast_to(np.asarray(r, F64), p.shape[:-1])[..., None]
     pc = p - c  # correctly rounded elementwise: the same on any CPU
-    return close("normals", exp, rtol, atol,
-                 mistakes=[(p / r, "the centre was not subtracted: the normal is (p - c) / r, not p / r"),
+    return close("normals", exp, rtol, atol, dtype=dtype, dtype_says=_SN_DTYPE if dtype else None,
+                 mistakes=[(pc / r, _SN_OFF),
+                           (p / r, "the centre was not subtracted: the normal is (p - c) / r, not p / r"),
                            (truth.unit_rows(p), "the centre was not subtracted: the normal is (p - c) / r, not normalize(p)"),
                            ((p + c) / r, "the centre was added: the normal is (p - c) / r, not (p + c) / r"),
                            (truth.unit_rows(pc, axis=0), "each component was divided by the length of that column over "
                                                          "all points (axis 0): divide each p - c by its own length, r")],
                  negated="the normals point inward: the outward normal is (p - c) / r, not (c - p) / r",
-                 unnormalised="divide by the radius once, |p - c| = r so (p - c) / r has unit length")
+                 unnormalised="divide by the radius once (|p - c| is about r) and normalise the result")
 
 
 def _sphere_normals(rng, public):
@@ -645,6 +683,17 @@ def _sphere_normals(rng, public):
         exp = np.array([truth.sphere_normal(p[i], c[i], r[i]) for i in range(n)])
         out.append(_case(ex, f"points on {n} spheres, {np.dtype(dt).name}", [p, c, r],
                          [_normals_field(exp, p, c, r, 1e-5, 1e-5)], hint))
+    # small spheres far from the origin, points rounded to float32: |p - c| / r is off by ~1e-3
+    c = (rng.normal(size=(8, 3)) * 1024).astype(F32)
+    r = np.array([pow2(rng, -6, -4) for _ in range(8)], F32)
+    p = (c.astype(F64) + unit(rng, 8) * r[:, None].astype(F64)).astype(F32)
+    pc = p.astype(F64) - c.astype(F64)  # exact: p and c are float32 of the same magnitude
+    off = np.abs(np.sqrt(dot3(pc, pc)) / r.astype(F64) - 1)
+    assert off.max() > 1e-4, off  # (p - c) / r is visibly not unit length
+    out.append(_case(ex, "points near small far spheres, float32", [p, c, r],
+                     [_normals_field(truth.unit_rows(pc), p, c, r, 1e-5, 1e-5)],
+                     "A computed hit point is only close to its sphere: |p - c| is not exactly r, so normalise "
+                     "(p - c) / r.", weight=2 if public else 1))
     if public:
         c = arr((1, 2, 3)); p = arr([(1, 2, 5), (1, 0, 3), (3, 2, 3)])
         out.append(_case(ex, "one sphere of radius 2, many points", [p, c, arr(2.0)],
@@ -711,12 +760,64 @@ def _tri_mistakes(args, t_min, t_max, watertight):
     return out
 
 
+_TRI_DTYPE = "float32 inputs give float32 t, u and v: compute in the inputs' dtype (or cast the results back)"
+_TRI_ZERO_UV = ("on a miss u = v = 0 as well as t = inf: mask u and v with the hit test too, np.where(hit, u, 0)")
+
+
 def _tri_fields(t, u, v, either=None, rtol=1e-5, atol=1e-6, dtype=None, mistakes=()):
-    return [close("t", t, rtol, atol, either=either, dtype=dtype, decisive=True, mistakes=[(m[0], m[3]) for m in mistakes]),
+    miss = np.isinf(np.asarray(t, F64)) & ~np.asarray(either if either is not None else False, bool)
+    dts = dict(dtype=dtype, dtype_says=_TRI_DTYPE if dtype else None)
+    return [close("t", t, rtol, atol, either=either, decisive=True, mistakes=[(m[0], m[3]) for m in mistakes], **dts),
             close("u", u, 1e-4, 1e-5, where="t", mistakes=[(m[1], m[3]) for m in mistakes],
                   swapped="u and v are swapped: u is the weight of v1 and v the weight of v2 "
-                          "(hit = (1-u-v) v0 + u v1 + v v2)"),
-            close("v", v, 1e-4, 1e-5, where="t", mistakes=[(m[2], m[3]) for m in mistakes])]
+                          "(hit = (1-u-v) v0 + u v1 + v v2)", **dts),
+            close("v", v, 1e-4, 1e-5, where="t", mistakes=[(m[2], m[3]) for m in mistakes], **dts)] + (
+        [prop("u", "zero_on_miss", miss=np.broadcast_to(miss, np.shape(t)).copy(), fields=["u", "v"], says=_TRI_ZERO_UV)]
+        if miss.any() else [])
+
+
+_ROUNDED_ZERO = ("a watertight test needs, in float32, the float64 fallback where an edge function is exactly 0: this "
+                 "ray passes just outside an edge (by about 1e-8 of the triangle), but that edge function rounds to 0 "
+                 "in float32, so recompute it in float64 (the product of two float32 numbers is exact there)")
+# a float32 triangle (ray along -z from the origin) whose edge function U rounds to exactly 0 in
+# float32 while the exact one has the other sign than V and W: a miss, by ~1e-8 in barycentrics
+_ROUNDED_ZERO_TRI = [(-1.8662109375, 3.5517578125, -5.0), (1.77587890625, 0.93310546875, -5.0),
+                     (-5.32763671875, -2.799316167831421, -5.0)]
+
+
+def _edges_f32(o, d, v0, v1, v2):
+    """U, V, W of the watertight test for one pair, in float32 as the chapter writes them (elementwise)."""
+    o, d, v0, v1, v2 = (np.asarray(x, F32) for x in (o, d, v0, v1, v2))
+    kz = int(np.argmax(np.abs(d)))
+    kx, ky = (kz + 1) % 3, (kz + 2) % 3
+    if d[kz] < 0:
+        kx, ky = ky, kx
+    sx, sy = d[kx] / d[kz], d[ky] / d[kz]
+    (ax, ay), (bx, by), (cx, cy) = ((r[kx] - sx * r[kz], r[ky] - sy * r[kz]) for r in (v - o for v in (v0, v1, v2)))
+    return cx * by - cy * bx, ax * cy - ay * cx, bx * ay - by * ax
+
+
+def _rounded_zero_case(ex, rng, public):
+    rays = [((0, 0, 0), (0, 0, -1)), ((0.2, 0.3, -2), (0, 0, -1)), ((1, 1, 0), (0, 0, -1))]
+    tris = [_ROUNDED_ZERO_TRI, TRI, TRI]
+    for _ in range(50):  # the property: exactly a miss, yet one edge function is 0 in float32, the others agree in sign
+        T = IDENTITY if public else exact_transform(rng, scales=(0.5, 1.0, 2.0), offset=False)
+        o, d = arr(t_point([r[0] for r in rays], T), F32), arr(t_dir([r[1] for r in rays], T), F32)
+        v0, v1, v2 = (arr(t_point([tr[j] for tr in tris], T), F32) for j in range(3))
+        tuv = np.array([truth.triangle_hit(o[i], d[i], v0[i], v1[i], v2[i], 0.0, INF)[:3] for i in range(3)])
+        tuv[np.isinf(tuv[:, 0]), 1:] = 0
+        e = [float(x) for x in _edges_f32(o[0], d[0], v0[0], v1[0], v2[0])]
+        if np.isinf(tuv[0, 0]) and min(abs(x) for x in e) == 0 and (min(e) >= 0 or max(e) <= 0) and any(e):
+            break
+    else:
+        raise AssertionError("no transform keeps the rounded zero")
+    rel = v0[0].astype(F64) - o[0]
+    t_plane = dot3(rel, d[0]) / dot3(d[0], d[0])  # exact: the triangle lies in a plane across d
+    mis = [(arr([t_plane, tuv[1, 0], INF]), tuv[:, 1], tuv[:, 2], _ROUNDED_ZERO)] if public else ()
+    return _case(ex, "a rounded zero edge function, float32", [o, d, v0, v1, v2],
+                 _tri_fields(tuv[:, 0], tuv[:, 1], tuv[:, 2], dtype="float32", mistakes=mis),
+                 "In float32 an edge function can round to exactly 0 while its exact sign says miss: recompute "
+                 "those in float64 before the sign test.", weight=2 if public else 1)
 
 
 TRI = arr([(0, 0, -5), (1, 0, -5), (0, 1, -5)])
@@ -793,11 +894,14 @@ def _triangles_common(ex, rng, public, watertight):
                          _tri_fields(tt[..., 0], tt[..., 1], tt[..., 2], mistakes=_tri_mistakes(bargs, default_t_min, INF, watertight)),
                          "Broadcast (N,1,3) rays against (1,M,3) vertices."))
         out.append(_shared_edge_case(ex, rng, watertight, F32))
+    if watertight:
+        out.append(_rounded_zero_case(ex, rng, public))
     batches = [(1.0, F64), (1.0, F32)] if public else [(pow2(rng, -6, 10), [F64, F32][i % 2]) for i in range(LIMITS.hidden_cases)]
     for scale, dt in batches:
         args, t, u, v = _tri_batch(rng, 24, scale, dt)
         out.append(_case(ex, f"random rays, scale {scale:.3g}, {np.dtype(dt).name}", args,
                          _tri_fields(t, u, v, rtol=1e-4 if dt == F32 else 1e-5, atol=1e-6 * scale,
+                                     dtype="float32" if dt == F32 else None,
                                      mistakes=_tri_mistakes(args, default_t_min, INF, watertight) if public else ()),
                          "Random rays and triangles; t = inf on a miss."))
     if not public:
@@ -856,7 +960,7 @@ def _cross_rows(a, b, y_sign=1.0):
                      a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]], -1)
 
 
-def _tri_normals_field(exp, v0, v1, v2, rtol, atol):
+def _tri_normals_field(exp, v0, v1, v2, rtol, atol, dtype=None):
     e1, e2 = np.asarray(v1, F64) - v0, np.asarray(v2, F64) - v0
     mis = [(truth.unit_rows(e1), "that is the direction of the edge v1 - v0, not the normal: take the cross product "
                                  "of the two edges, normalize((v1 - v0) x (v2 - v0))"),
@@ -868,7 +972,8 @@ def _tri_normals_field(exp, v0, v1, v2, rtol, atol):
            (truth.unit_rows(_cross_rows(e1, e2, -1.0)), "the y component of the cross product has its sign flipped: "
                                                         "(a x b)_y = a_z b_x - a_x b_z")]
     return close("normals", exp, rtol, atol, mistakes=mis, negated=_TRI_FLIPPED, unnormalised=_TRI_UNNORM,
-                 nan_where_zero=_TRI_NAN)
+                 nan_where_zero=_TRI_NAN, dtype=dtype,
+                 dtype_says="float32 vertices give float32 normals: compute in the input dtype (or cast back)" if dtype else None)
 
 
 def _triangle_normals(rng, public):
@@ -879,12 +984,17 @@ def _triangle_normals(rng, public):
         dt = [F64, F32][k % 2]
         v = (rng.normal(size=(3, 10, 3)) * pow2(rng, -3, 6)).astype(dt)
         exp = np.array([truth.triangle_normal(v[0, i], v[1, i], v[2, i]) for i in range(10)])
-        out.append(_case(ex, f"10 triangles, {np.dtype(dt).name}", list(v), [_tri_normals_field(exp, *v, 1e-4, 1e-5)], hint))
-    if public:
-        v0 = arr([(0, 0, 0), (0, 0, 0), (1, 1, 1)]); v1 = arr([(1, 0, 0), (2, 0, 0), (1, 1, 1)]); v2 = arr([(0, 1, 0), (4, 0, 0), (1, 1, 1)])
-        out.append(_case(ex, "xy triangle and two degenerate ones", [v0, v1, v2],
-                         [_tri_normals_field([(0, 0, 1), (0, 0, 0), (0, 0, 0)], v0, v1, v2, 1e-5, 1e-6), prop("*", "no_nan")],
-                         "Degenerate triangles (collinear or repeated vertices) get a zero normal, not NaN.", weight=2))
+        out.append(_case(ex, f"10 triangles, {np.dtype(dt).name}", list(v),
+                         [_tri_normals_field(exp, *v, 1e-4, 1e-5)], hint))
+    # public as written; hidden moved by an exact transform (still degenerate, other inputs)
+    T = IDENTITY if public else exact_transform(rng)
+    v0, v1, v2 = (t_point(x, T) for x in ([(0, 0, 0), (0, 0, 0), (1, 1, 1)], [(1, 0, 0), (2, 0, 0), (1, 1, 1)],
+                                          [(0, 1, 0), (4, 0, 0), (1, 1, 1)]))
+    exp = np.array([truth.triangle_normal(v0[i], v1[i], v2[i]) for i in range(3)])
+    out.append(_case(ex, "xy triangle and two degenerate ones", [v0, v1, v2],
+                     [_tri_normals_field(exp, v0, v1, v2, 1e-5, 1e-6), prop("*", "no_nan")],
+                     "Degenerate triangles (collinear or repeated vertices) get a zero normal, not NaN.",
+                     weight=2 if public else 1))
     return out
 
 
@@ -899,7 +1009,7 @@ _INTERP_SAYS = {
 }
 
 
-def _interp_field(exp, n0, n1, n2, u, v, rtol=1e-5, atol=1e-6):
+def _interp_field(exp, n0, n1, n2, u, v, rtol=1e-5, atol=1e-6, dtype=None):
     """Typical mistakes: the weights on the wrong normals (any other order), equal weights, n0
     weighed 1 - u, the nearest vertex's normal, the norm over axis 0."""
     n0, n1, n2, u, v = (np.asarray(x, F64) for x in (n0, n1, n2, u, v))
@@ -914,7 +1024,9 @@ def _interp_field(exp, n0, n1, n2, u, v, rtol=1e-5, atol=1e-6):
     k = np.argmax(np.stack([w, u, v], -1), axis=-1)
     mis.append((np.stack([n0, n1, n2])[k, np.arange(len(k))], _INTERP_SAYS["nearest"]))
     mis.append((truth.unit_rows(w[:, None] * n0 + u[:, None] * n1 + v[:, None] * n2, axis=0), _INTERP_SAYS["axis0"]))
-    return close("normals", exp, rtol, atol, mistakes=mis,
+    return close("normals", exp, rtol, atol, mistakes=mis, dtype=dtype,
+                 dtype_says="float32 normals and barycentrics give float32 normals: compute in the input dtype "
+                            "(or cast back)" if dtype else None,
                  unnormalised="normalise the blend: a mix of unit vectors is shorter than 1")
 
 

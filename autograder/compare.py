@@ -435,6 +435,25 @@ def prop_no_nan(fields, p, case):
     return True, ""
 
 
+def prop_zero_on_miss(got, p, fields, case):
+    """u and v are 0 where the ray misses (``miss``: the expected t is inf) and the answer's t
+    says so too (a wrong t is t's failure, NaN is the no-NaN check's)."""
+    miss = np.asarray(p["miss"], bool)
+    t = np.asarray(fields.get("t"), float) if fields.get("t") is not None else None
+    if t is None or t.shape != miss.shape:
+        return True, ""
+    for k in p["fields"]:
+        g = np.asarray(fields.get(k), float) if fields.get(k) is not None else None
+        if g is None or g.shape != miss.shape:
+            continue  # the field's own check reports the shape
+        bad = miss & np.isposinf(t) & (g != 0) & ~np.isnan(g)
+        if np.any(bad):
+            idx = tuple(np.argwhere(bad)[0])
+            return False, (f"{k} = {fmt(g[idx])} where the ray misses{_where(idx)} ({int(bad.sum())} of "
+                           f"{int((miss & np.isposinf(t)).sum())} misses), expected 0" + _said(p.get("says", "")))
+    return True, ""
+
+
 def prop_shared_edge(got, p, fields, case):
     te = np.asarray(p["t_edge"], float)
     if got.shape != (len(te), 2):
@@ -811,6 +830,7 @@ PROPS = {
     "samples_jittered": prop_samples_jittered,
     "samples_random": prop_samples_random,
     "shared_edge": prop_shared_edge,
+    "zero_on_miss": prop_zero_on_miss,
     "offset_robust": prop_offset_robust,
     "bvh_valid": prop_bvh_valid,
     "traversal_counts": prop_traversal_counts,
@@ -823,7 +843,7 @@ def compare_case(case: dict, fields: dict[str, Any] | None, error: str | None = 
                  notes: list[str] | None = None) -> dict:
     """Score one case: ``{"score": 0..1, "ok": bool, "messages": [...], "info": [...]}``."""
     if error is not None:
-        return {"score": 0.0, "ok": False, "messages": [error], "info": []}
+        return {"score": 0.0, "ok": False, "messages": [error + _said(_crash_cause(case, error))], "info": []}
     partial = EXERCISES[case["exercise"]].partial
     expected_all = {s["field"]: np.asarray(s["value"]) for s in case["expect"] if "value" in s}
     results, checked, messages, info, gate_failed = [], [], [], list(notes or []), []
@@ -886,6 +906,12 @@ def compare_case(case: dict, fields: dict[str, Any] | None, error: str | None = 
     else:
         score = float(all(results))
     return {"score": score, "ok": all(results) and not gate_failed, "messages": messages, "info": info}
+
+
+def _crash_cause(case: dict, error: str) -> str:
+    """The case's ``crash_says`` words whose ``match`` is in the error (a broadcast error between
+    the shapes only one mistake of this case makes), or ''."""
+    return next((c["says"] for c in case.get("crash_says", ()) if c["match"] in error), "")
 
 
 def weighted(results: list[dict], cases: list[dict], points: float) -> float:
