@@ -257,7 +257,9 @@ def _pixel_samples(rng, public):
         if spp > 1:  # named only where its pixels' sets tell it apart from the answer and the other mistakes
             same = lambda a, b: compare.same_pixel_sets(a, b, spp)
             mis = [(v, t) for v, t in mis if not same(v, exp) and not any(same(v, w) and t != u for w, u in mis)]
-        f = (close("samples", exp, 0, 1e-9, mistakes=mis) if spp == 1 else
+        f = (close("samples", exp, 0, 1e-9, mistakes=mis, dtype="float64",
+                   dtype_says="the samples are one float64 array: build them in float64 (np.arange(...) + offsets)")
+             if spp == 1 else
              prop("samples", "per_pixel_set", value=exp, spp=spp,
                   mistakes=[{"value": v, "says": t} for v, t in mis]))
         out.append(_case(ex, f"grid {w}x{h}, spp={spp}", [w, h, spp, "grid"], [f],
@@ -297,6 +299,10 @@ _RAYS_SAYS = {
     "mirror_x": "the image is mirrored left to right: x grows to the right, so s_x = (2x/W - 1) tan(fov/2) aspect",
     "origins": "every ray starts at the world origin: the rays start at the camera, origins = camera.position for each ray",
     "dtype": "return the requested dtype: cast origins and directions with .astype(dtype)",
+    "grid": "these rays go through the grid samples: pass pattern (and seed) on to pixel_samples, "
+            "pixel_samples(width, height, spp, pattern, seed)",
+    "seed": "these rays go through the jittered samples of seed 0: pass seed on to pixel_samples, "
+            "pixel_samples(width, height, spp, pattern, seed)",
     "aspect_ignored": "camera.aspect was not used: when it is set it is the aspect ratio (W / H only when "
                       "camera.aspect is None)",
 }
@@ -357,7 +363,29 @@ def _primary_rays(rng, public):
         close("origins", np.broadcast_to(cam["position"], dirs.shape), 0, 1e-6),
         prop("directions", "per_pixel_set", value=dirs, spp=spp, decisive=True)],
         "Each pixel's spp rays go through its n x n sub-grid points, ordered pixel by pixel."))
+    # pattern and seed are passed on to pixel_samples (bound to the reference): jittered samples
+    # of this seed, not the grid nor another seed's
+    seed = 7 if public else int(rng.integers(1000, 2000))
+    dirs_of = lambda xy: np.array([truth.camera_direction(cam, w, h, x, y) for x, y in xy])
+    dirs = dirs_of(_jittered_samples(w, h, spp, seed))
+    out.append(_case(ex, f"jittered spp=4, seed={seed}", [{"__camera__": cam}, w, h, spp, "jittered", seed], [
+        close("origins", np.broadcast_to(cam["position"], dirs.shape), 0, 1e-6),
+        close("directions", dirs, 0, 1e-6, decisive=True, mistakes=[
+            (dirs_of(xy), _RAYS_SAYS["grid"]), (dirs_of(_jittered_samples(w, h, spp, 0)), _RAYS_SAYS["seed"])],
+              unnormalised="return normalize(s_x right + s_y up + forward)")],
+        "Pass spp, pattern and seed on to pixel_samples: the rays go through its samples, in its order."))
     return out
+
+
+def _jittered_samples(w, h, spp, seed):
+    """pixel_samples(w, h, spp, "jittered", seed) as the chapter builds it: (cell + U[0, 1)) / n per
+    sample (numpy's PCG64 doubles and elementwise arithmetic: the same on any CPU)."""
+    n = int(round(spp ** 0.5))
+    cell = np.stack(np.meshgrid(np.arange(n), np.arange(n), indexing="xy"), -1).reshape(spp, 2)
+    off = (cell + np.random.default_rng(seed).random((h, w, spp, 2))) / n
+    x = np.arange(w, dtype=F64)[None, :, None] + off[..., 0]
+    y = np.arange(h, dtype=F64)[:, None, None] + off[..., 1]
+    return np.stack(np.broadcast_arrays(x, y), -1).reshape(-1, 2)
 
 
 # ---------------------------------------------------------------- 02 spheres
@@ -740,6 +768,13 @@ _TRI_SAYS = {
            "det deletes them; treat only |det| < 1e-7 (or det = 0) as parallel",
 }
 _TRI_SAYS.update(t_ge_0=_TRI_SAYS["t_gt_0"], back_only=_TRI_SAYS["front_only"])
+_TRI_SAYS["eps_arg"] = ("this small triangle (|det| = 5e-7) was hit although the call passes eps = 1e-6: rays with "
+                        "|det| < eps (the eps argument, not a constant) are parallel, a miss")
+_TRI_DEFAULT_T_MIN = {
+    True: "the hit at t = 0.0005 was missed: intersect_triangle's t_min defaults to 0.0 (not 1e-3), any t > 0 counts",
+    False: "a hit at t = 0.0005 counted, but intersect_triangle_mt's t_min defaults to 1e-3: only t > t_min is a hit "
+           "(t_min, not 0)",
+}
 _TRI_VARIANTS = {False: ("abs_t", "no_t_max", "t_gt_0", "t_ge_0", "no_u_plus_v", "front_only", "back_only",
                          "s_reversed", "wrong_edge", "eps"),
                  True: ("abs_t", "no_t_max", "t_gt_0", "t_ge_0", "no_u_plus_v", "front_only", "back_only",
@@ -752,9 +787,10 @@ def _tri_mistakes(args, t_min, t_max, watertight):
     """(t, u, v) of each typical mistake (:data:`_TRI_VARIANTS`) for broadcast rays and triangles."""
     shape = np.broadcast_shapes(*(np.shape(a) for a in args))[:-1]
     flat = [np.broadcast_to(a, shape + (3,)).reshape(-1, 3) for a in args]
+    tmax = np.broadcast_to(np.asarray(t_max, F64), shape).reshape(-1)  # t_max may be one per ray
     out = []
     for variant in _TRI_VARIANTS[watertight]:
-        tuv = np.array([truth.triangle_variant(*(x[i] for x in flat), t_min, t_max, variant)
+        tuv = np.array([truth.triangle_variant(*(x[i] for x in flat), t_min, tmax[i], variant)
                         for i in range(len(flat[0]))]).reshape(shape + (3,))
         out.append((tuv[..., 0], tuv[..., 1], tuv[..., 2], _TRI_SAYS[variant]))
     return out
@@ -851,16 +887,20 @@ def _triangles_common(ex, rng, public, watertight):
     out = []
     default_t_min = 0.0 if watertight else 1e-3
 
-    def tri_case(name, rays, tris, kw, either, hint, T, weight):
+    def tri_case(name, rays, tris, kw, either, hint, T, weight, extra=()):
         """Rays paired with triangles, moved by the exact transform ``T``; truth from mpmath."""
         o, d = t_point([r[0] for r in rays], T), t_dir([r[1] for r in rays], T)
         v0, v1, v2 = (t_point(arr(tris)[:, j] if len(tris) > 1 else arr(tris)[:1, j], T) for j in range(3))
         kw = {key: v * T[2] for key, v in kw.items()}
         t_min, t_max = kw.get("t_min", default_t_min), kw.get("t_max", INF)
         tri = lambda i: [x[i if len(x) > 1 else 0] for x in (v0, v1, v2)]
-        tuv = np.array([truth.triangle_hit(o[i], d[i], *tri(i), t_min, t_max)[:3] for i in range(len(o))])
-        tuv[np.isinf(tuv[:, 0]), 1:] = 0  # u = v = 0 on a miss (not compared there)
-        mis = _tri_mistakes([o, d, v0, v1, v2], t_min, t_max, watertight) if public else ()
+        tmax = np.broadcast_to(np.asarray(t_max, F64), (len(o),))  # t_max may be one per ray
+        tuv = np.array([truth.triangle_hit(o[i], d[i], *tri(i), t_min, tmax[i])[:3] for i in range(len(o))])
+        tuv[np.isinf(tuv[:, 0]), 1:] = 0  # u = v = 0 on a miss
+        # typical mistakes: the variants, or (extra) the case's own [(tuv -> (t, u, v), says)]
+        mis = _tri_mistakes([o, d, v0, v1, v2], t_min, t_max, watertight) if public and not extra else ()
+        if public and extra:
+            mis = [(*f(tuv), says) for f, says in extra]
         return _case(ex, name, [o, d, v0, v1, v2], _tri_fields(tuv[:, 0], tuv[:, 1], tuv[:, 2], either, mistakes=mis), hint,
                      kwargs=kw, weight=weight)
 
@@ -885,6 +925,39 @@ def _triangles_common(ex, rng, public, watertight):
                         [small, sliver, TRI, TRI], {}, None,
                         "Tiny and sliver triangles have a tiny det: treat only det = 0 (or |det| below eps = 1e-7, "
                         "the default) as parallel.", T, 2 if public else 1))
+    row0 = lambda tuv, t, u, v: tuple(np.where(np.arange(len(tuv)) == 0, x, tuv[:, k]) for k, x in enumerate((t, u, v)))
+    # the default t_min: 0.0 for the watertight test, 1e-3 for Moller-Trumbore (a hit at t = 5e-4, no kwargs)
+    T = IDENTITY if public else exact_transform(rng, scales=(0.5, 1.0))
+    t_near = truth.triangle_hit(t_point((0.25, 0.25, -4.9995), T), t_dir((0, 0, -1), T), *(t_point(x, T) for x in TRI), 0.0, INF)
+    out.append(tri_case("a hit at t = 0.0005, default t_min",
+                        [((0.25, 0.25, -4.9995), (0, 0, -1)), ((0.2, 0.3, -2), (0, 0, -1)), ((1, 1, 0), (0, 0, -1))], [TRI], {},
+                        None, "intersect_triangle's t_min defaults to 0.0, intersect_triangle_mt's to 1e-3: keep the "
+                              "defaults of the signature.", T, 1,
+                        extra=[((lambda tuv: row0(tuv, INF, 0.0, 0.0)) if watertight else
+                                (lambda tuv: row0(tuv, *t_near[:3])), _TRI_DEFAULT_T_MIN[watertight])]))
+    # t_max one per ray (it may be an array broadcasting with the result)
+    T = IDENTITY if public else exact_transform(rng)
+    out.append(tri_case("t_max per ray", [((0.25, 0.25, 0), (0, 0, -1)), ((0.25, 0.25, 0), (0, 0, -1)),
+                                          ((0.2, 0.3, -2), (0, 0, -1)), ((1, 1, 0), (0, 0, -1))], [TRI],
+                        {"t_max": arr([4.0, 10.0, 10.0, 10.0])}, None,
+                        "t_max may be one number per ray (an array broadcasting with t): compare t < t_max elementwise.",
+                        T, 1))
+    if not watertight:  # the eps argument: with eps = 1e-6 the small triangle (|det| = 5e-7) is parallel, a miss
+        T = IDENTITY if public else exact_transform(rng, scales=(1.0,), offset=False)
+        c = tri_case("eps given: a small triangle below it", [((2.5e-4, 1e-4, 0), (0, 0, -1)), ((0.2, 0.3, 0), (0, 0, -1)),
+                                                              ((1, 1, 0), (0, 0, -1))], [small, TRI, TRI], {}, None,
+                     "|det| < eps (the eps argument, 1e-7 by default) counts as parallel: a miss.", T, 1,
+                     extra=[(lambda tuv: (tuv[:, 0], tuv[:, 1], tuv[:, 2]), "")])
+        hit = [np.asarray(f["value"]).copy() for f in c["expect"][:3]]  # (t, u, v) with the default eps: row 0 hits
+        assert np.isfinite(hit[0][0])
+        for f, x in zip(c["expect"], hit):
+            f["value"] = np.where(np.arange(3) == 0, INF if f["field"] == "t" else 0.0, x)
+            f.pop("mistakes", None)
+            if public:  # the answer with the default eps (row 0 a hit)
+                f["mistakes"] = [{"value": np.asarray(x, F64), "says": _TRI_SAYS["eps_arg"]}]
+        c["expect"][3:] = [prop("u", "zero_on_miss", miss=np.isinf(c["expect"][0]["value"]), fields=["u", "v"], says=_TRI_ZERO_UV)]
+        c["kwargs"]["eps"] = 1e-6
+        out.append(c)
     if public:
         args, t, u, v = _tri_batch(rng, 5)
         o, d, v0, v1, v2 = args
