@@ -485,12 +485,16 @@ _SPHERE_SAYS = {
                  "for unit directions",
     "c_r_linear": "t1 = c / q uses c = oc.oc - r: the radius must be squared, c = oc.oc - r^2",
 }
+_SPHERE_SAYS["no_disc_mask"] = ("a ray that misses (discriminant < 0) got a hit: np.sqrt(np.maximum(disc, 0)) is 0 "
+                                 "there, so the roots are numbers; mask those rays, np.where(disc >= 0, t, inf)")
+_SPHERE_SAYS["no_disc_mask_stable"] = _SPHERE_SAYS["no_disc_mask"]
 _SPHERE_SAYS["t_gt_0"] = _SPHERE_SAYS["t_ge_0"]
 _SPHERE_SAYS["unit_a_perp"] = _SPHERE_SAYS["unit_a"]
 _SPHERE_VARIANTS = {
-    False: ("oc_reversed", "unit_a", "r_linear", "r_times_two", "double", "half", "abs_near", "t_ge_0", "t_gt_0", "no_t_max"),
+    False: ("oc_reversed", "unit_a", "r_linear", "r_times_two", "double", "half", "abs_near", "t_ge_0", "t_gt_0", "no_t_max",
+            "no_disc_mask"),
     True: ("oc_reversed", "unit_a", "unit_a_perp", "perp_no_a", "c_r_linear", "copysign_swapped", "abs_near",
-           "t_ge_0", "t_gt_0", "no_t_max"),
+           "t_ge_0", "t_gt_0", "no_t_max", "no_disc_mask_stable"),
 }
 
 
@@ -600,6 +604,8 @@ _NEAREST_SAYS = {
     "tmax_axis": "an array of one value per ray, shape (N,), met the (N, M) ray-sphere array: t_max here is one "
                  "per ray, give it the sphere axis too (t_max[:, None], or np.asarray(t_max)[..., None] passed on "
                  "to intersect_sphere)",
+    "tmax_scalar": "t_max here is an array, one value per ray (shape (N,)), not one number: compare it elementwise, "
+                   "with the sphere axis, t_max[:, None]",
     "zero_is_miss": "index 0 (the first sphere) is marked as a miss: mark misses by t = inf (np.isfinite(t)), not "
                     "by index > 0",
 }
@@ -648,9 +654,12 @@ def _nearest_sphere(rng, public):
             "float32 rays and spheres give a float32 t: keep intersect_sphere's dtype (np.full(..., np.inf) and "
             "np.empty are float64 unless given dtype=t.dtype)") if dtype else None), equal("index", idx, mistakes=imis)],
                      hint, kwargs=kw, weight=weight)
-        if np.ndim(tm) == 1:  # a per-ray t_max met the (N, M) hits without its own axis
-            case["crash_says"] = [{"match": f"shapes ({len(o)},{len(c)}) ({len(o)},)", "says": _NEAREST_SAYS["tmax_axis"]},
-                                  {"match": f"shapes ({len(o)},) ({len(o)},{len(c)})", "says": _NEAREST_SAYS["tmax_axis"]}]
+        if np.ndim(tm) == 1:  # a per-ray t_max met the (N, M) hits without its own axis, or was taken for one number
+            n, m = len(o), len(c)
+            case["crash_says"] = [{"match": [f"shapes ({n},{m}) ({n},)", "t_max"], "says": _NEAREST_SAYS["tmax_axis"]},
+                                  {"match": [f"shapes ({n},) ({n},{m})", "t_max"], "says": _NEAREST_SAYS["tmax_axis"]},
+                                  {"match": ["converted to Python scalars", "t_max"], "says": _NEAREST_SAYS["tmax_scalar"]},
+                                  {"match": ["truth value of an array", "t_max"], "says": _NEAREST_SAYS["tmax_scalar"]}]
         return case
 
     # the deterministic scenes, public as written and hidden moved by an exact transform

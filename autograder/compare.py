@@ -909,9 +909,11 @@ def compare_case(case: dict, fields: dict[str, Any] | None, error: str | None = 
 
 
 def _crash_cause(case: dict, error: str) -> str:
-    """The case's ``crash_says`` words whose ``match`` is in the error (a broadcast error between
-    the shapes only one mistake of this case makes), or ''."""
-    return next((c["says"] for c in case.get("crash_says", ()) if c["match"] in error), "")
+    """The case's ``crash_says`` words whose ``match`` (a string, or strings that must all be there)
+    is in the error (a broadcast error between the shapes only one mistake of this case makes, on
+    the line that reads that argument), or ''."""
+    has = lambda m: all(x in error for x in ([m] if isinstance(m, str) else m))
+    return next((c["says"] for c in case.get("crash_says", ()) if has(c["match"])), "")
 
 
 def weighted(results: list[dict], cases: list[dict], points: float) -> float:

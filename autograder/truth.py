@@ -119,7 +119,8 @@ def sphere_variant(o, d, c, r, t_min, t_max, variant):
     a), ``r_linear`` (c = oc.oc - r), ``r_times_two`` (c = oc.oc - 2r), ``c_r_linear`` (only the
     c of t1 = c/q unsquared), ``copysign_swapped`` (q = -(b' + |b'|)), ``double`` / ``half``
     (roots times 2 or 1/2), ``abs_near`` (|near root|), ``t_ge_0`` / ``t_gt_0`` (t >= 0 or t > 0
-    instead of t > t_min), ``no_t_max``."""
+    instead of t > t_min), ``no_t_max``, ``no_disc_mask`` / ``no_disc_mask_stable`` (a negative
+    discriminant clamped to 0 and not masked: the textbook double root -b'/a, or the stable pair)."""
     o, d, c, r = _v(o), _v(d), _v(c), _m(r)
     oc = _sub(c, o) if variant == "oc_reversed" else _sub(o, c)
     a = mp.mpf(1) if variant in ("unit_a", "unit_a_perp") else _dot(d, d)
@@ -133,8 +134,13 @@ def sphere_variant(o, d, c, r, t_min, t_max, variant):
         disc = b * b - a * cc
     if variant == "c_r_linear":
         cc = _dot(oc, oc) - r
-    if disc < 0:
+    if disc < 0 and variant not in ("no_disc_mask", "no_disc_mask_stable"):
         return INF
+    if disc < 0:  # no_disc_mask(_stable): the discriminant clamped to 0 and the miss not masked
+        disc = mp.mpf(0)
+        if variant == "no_disc_mask":  # the textbook roots (-b' -+ 0) / a: the double root
+            t = -b / a
+            return float(t) if t > _m(t_min) and t < _m(t_max) else INF
     s = mp.sqrt(disc)
     q = -(b + abs(b)) if variant == "copysign_swapped" else -(b + (s if b >= 0 else -s))
     if q == 0:
