@@ -299,10 +299,6 @@ _RAYS_SAYS = {
     "mirror_x": "the image is mirrored left to right: x grows to the right, so s_x = (2x/W - 1) tan(fov/2) aspect",
     "origins": "every ray starts at the world origin: the rays start at the camera, origins = camera.position for each ray",
     "dtype": "return the requested dtype: cast origins and directions with .astype(dtype)",
-    "grid": "these rays go through the grid samples: pass pattern (and seed) on to pixel_samples, "
-            "pixel_samples(width, height, spp, pattern, seed)",
-    "seed": "these rays go through the jittered samples of seed 0: pass seed on to pixel_samples, "
-            "pixel_samples(width, height, spp, pattern, seed)",
     "aspect_ignored": "camera.aspect was not used: when it is set it is the aspect ratio (W / H only when "
                       "camera.aspect is None)",
 }
@@ -363,29 +359,15 @@ def _primary_rays(rng, public):
         close("origins", np.broadcast_to(cam["position"], dirs.shape), 0, 1e-6),
         prop("directions", "per_pixel_set", value=dirs, spp=spp, decisive=True)],
         "Each pixel's spp rays go through its n x n sub-grid points, ordered pixel by pixel."))
-    # pattern and seed are passed on to pixel_samples (bound to the reference): jittered samples
-    # of this seed, not the grid nor another seed's
+    # pattern (and seed) are passed on to pixel_samples: the rays go through jittered samples (the
+    # learner's own pixel_samples may be graded with it, so a property, not the reference's draws)
     seed = 7 if public else int(rng.integers(1000, 2000))
-    dirs_of = lambda xy: np.array([truth.camera_direction(cam, w, h, x, y) for x, y in xy])
-    dirs = dirs_of(_jittered_samples(w, h, spp, seed))
     out.append(_case(ex, f"jittered spp=4, seed={seed}", [{"__camera__": cam}, w, h, spp, "jittered", seed], [
-        close("origins", np.broadcast_to(cam["position"], dirs.shape), 0, 1e-6),
-        close("directions", dirs, 0, 1e-6, decisive=True, mistakes=[
-            (dirs_of(xy), _RAYS_SAYS["grid"]), (dirs_of(_jittered_samples(w, h, spp, 0)), _RAYS_SAYS["seed"])],
-              unnormalised="return normalize(s_x right + s_y up + forward)")],
-        "Pass spp, pattern and seed on to pixel_samples: the rays go through its samples, in its order."))
+        close("origins", np.broadcast_to(cam["position"], (w * h * spp, 3)), 0, 1e-6),
+        prop("directions", "rays_jittered", camera=cam, width=w, height=h, spp=spp, decisive=True)],
+        "Pass spp, pattern and seed on to pixel_samples: the rays go through its samples, in its order.",
+        repeat=True))
     return out
-
-
-def _jittered_samples(w, h, spp, seed):
-    """pixel_samples(w, h, spp, "jittered", seed) as the chapter builds it: (cell + U[0, 1)) / n per
-    sample (numpy's PCG64 doubles and elementwise arithmetic: the same on any CPU)."""
-    n = int(round(spp ** 0.5))
-    cell = np.stack(np.meshgrid(np.arange(n), np.arange(n), indexing="xy"), -1).reshape(spp, 2)
-    off = (cell + np.random.default_rng(seed).random((h, w, spp, 2))) / n
-    x = np.arange(w, dtype=F64)[None, :, None] + off[..., 0]
-    y = np.arange(h, dtype=F64)[:, None, None] + off[..., 1]
-    return np.stack(np.broadcast_arrays(x, y), -1).reshape(-1, 2)
 
 
 # ---------------------------------------------------------------- 02 spheres
@@ -810,15 +792,12 @@ _TRI_ZERO_UV = ("on a miss u = v = 0 as well as t = inf: mask u and v with the h
 
 
 def _tri_fields(t, u, v, either=None, rtol=1e-5, atol=1e-6, dtype=None, mistakes=()):
-    miss = np.isinf(np.asarray(t, F64)) & ~np.asarray(either if either is not None else False, bool)
     dts = dict(dtype=dtype, dtype_says=_TRI_DTYPE if dtype else None)
     return [close("t", t, rtol, atol, either=either, decisive=True, mistakes=[(m[0], m[3]) for m in mistakes], **dts),
             close("u", u, 1e-4, 1e-5, where="t", mistakes=[(m[1], m[3]) for m in mistakes],
                   swapped="u and v are swapped: u is the weight of v1 and v the weight of v2 "
-                          "(hit = (1-u-v) v0 + u v1 + v v2)", **dts),
-            close("v", v, 1e-4, 1e-5, where="t", mistakes=[(m[2], m[3]) for m in mistakes], **dts)] + (
-        [prop("u", "zero_on_miss", miss=np.broadcast_to(miss, np.shape(t)).copy(), fields=["u", "v"], says=_TRI_ZERO_UV)]
-        if miss.any() else [])
+                          "(hit = (1-u-v) v0 + u v1 + v v2)", zero_on_miss=_TRI_ZERO_UV, **dts),
+            close("v", v, 1e-4, 1e-5, where="t", mistakes=[(m[2], m[3]) for m in mistakes], zero_on_miss=_TRI_ZERO_UV, **dts)]
 
 
 _ROUNDED_ZERO = ("a watertight test needs, in float32, the float64 fallback where an edge function is exactly 0: this "
@@ -964,7 +943,6 @@ def _triangles_common(ex, rng, public, watertight):
             f.pop("mistakes", None)
             if public:  # the answer with the default eps (row 0 a hit)
                 f["mistakes"] = [{"value": np.asarray(x, F64), "says": _TRI_SAYS["eps_arg"]}]
-        c["expect"][3:] = [prop("u", "zero_on_miss", miss=np.isinf(c["expect"][0]["value"]), fields=["u", "v"], says=_TRI_ZERO_UV)]
         c["kwargs"]["eps"] = 1e-6
         out.append(c)
     if public:

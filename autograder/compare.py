@@ -152,11 +152,28 @@ def check_close(spec, got, fields, expected_all) -> tuple[bool, str]:
     ok |= either & np.isposinf(g)
     bad = mask & ~ok
     if not np.any(bad):
-        return True, ""
+        return _zero_on_miss(spec, g, fields, expected_all)
     idx = tuple(np.argwhere(bad)[0])
     n, m = int(bad.sum()), int(mask.sum())
     lead = f"{name}: {n} of {m} values wrong" if m > 1 else f"{name}: wrong"
     return False, f"{lead}{_where(idx)}: expected {fmt(exp[idx])}, got {fmt(g[idx])}" + _said(diagnose_close(spec, g, exp, bad, mask))
+
+
+def _zero_on_miss(spec, g, fields, expected_all) -> tuple[bool, str]:
+    """A field that must be 0 on a miss (``zero_on_miss``: u and v): checked where the expected t
+    is inf and the answer's t is inf too (a wrong t is t's failure, NaN the no-NaN check's)."""
+    if "zero_on_miss" not in spec or "t" not in expected_all or not fields or fields.get("t") is None:
+        return True, ""
+    te, tg = np.asarray(expected_all["t"], np.float64), np.asarray(fields["t"])
+    if te.shape != g.shape or np.shape(tg) != g.shape or np.asarray(tg).dtype.kind not in "fiu":
+        return True, ""
+    miss = np.isposinf(te) & np.isposinf(np.asarray(tg, np.float64))
+    bad = miss & (g != 0) & ~np.isnan(g)
+    if not np.any(bad):
+        return True, ""
+    idx = tuple(np.argwhere(bad)[0])
+    return False, (f"{spec['field']}: {int(bad.sum())} of {int(miss.sum())} misses have {spec['field']} != 0{_where(idx)}: "
+                   f"got {fmt(g[idx])}, expected 0" + _said(spec["zero_on_miss"]))
 
 
 DIAGNOSIS_SEP = " — "
@@ -428,29 +445,55 @@ def prop_samples_random(got, p, fields, case):
     return True, ""
 
 
+_RAYS_GRID = ("these rays go through the pixels' grid points although the call asks for pattern='jittered': pass "
+              "pattern (and seed) on to pixel_samples, pixel_samples(width, height, spp, pattern, seed)")
+
+
+def _ray_samples(d, cam, w, h):
+    """The pixel positions (x, y) that unit directions ``d`` come from: solve d ~ s_x right + s_y up +
+    forward for (s_x, s_y) and undo s_x = (2x/W - 1) tan aspect, s_y = (1 - 2y/H) tan."""
+    m = np.stack([np.asarray(cam[k], float) for k in ("right", "up", "forward")], -1)
+    abc = np.linalg.solve(m, np.asarray(d, float).T).T
+    sx, sy = abc[:, 0] / abc[:, 2], abc[:, 1] / abc[:, 2]
+    th, aspect = float(cam["tan_half_fov"]), cam["aspect"] or w / h
+    return np.stack([(sx / (th * aspect) + 1) * w / 2, (1 - sy / th) * h / 2], -1)
+
+
+def prop_rays_jittered(got, p, fields, case):
+    """Primary rays through jittered samples: unit length, in front of the camera, and the pixel
+    positions they come from are jittered samples (one per sub-cell of their pixel, not the grid)."""
+    w, h, spp, cam = int(p["width"]), int(p["height"]), int(p["spp"]), p["camera"]
+    if got.shape != (w * h * spp, 3):
+        return False, f"shape {got.shape}, expected {(w * h * spp, 3)}"
+    g = got.astype(float)
+    if not np.all(np.isfinite(g)):
+        return False, "contains NaN or infinity"
+    length = np.sqrt(np.sum(g * g, axis=-1))
+    if np.any(np.abs(length - 1) > 1e-5):
+        k = int(np.argmax(np.abs(length - 1)))
+        return False, f"ray {k} has length {length[k]:.6g}, not 1" + _said("return normalize(s_x right + s_y up + forward)")
+    xy = _ray_samples(g, cam, w, h)
+    again = fields.get("directions#2")
+    if again is not None and not (np.shape(again) == got.shape and np.array_equal(again, got)):
+        return False, "two calls with the same seed gave different rays"
+    n = int(round(spp ** 0.5))
+    grid = np.array([(x + (i + 0.5) / n, y + (j + 0.5) / n) for y in range(h) for x in range(w)
+                     for j in range(n) for i in range(n)])
+    if np.allclose(xy, grid, rtol=0, atol=1e-6):
+        return False, "every ray goes through a grid point of its pixel" + _said(_RAYS_GRID)
+    base = np.floor(grid)
+    off = xy - base
+    off = np.where((off < 0) & (off > -1e-9), 0.0, np.where((off > 1) & (off < 1 + 1e-9), 1.0, off))  # rounding at an edge
+    ok, msg = prop_samples_jittered(base + off, p, {}, case)
+    # the position's causes are pixel_samples' (not this function's): its words are not repeated here
+    return ok, ("the pixel positions these rays come from are not jittered samples: " + msg.split(DIAGNOSIS_SEP)[0]
+                if not ok else "")
+
+
 def prop_no_nan(fields, p, case):
     for k, v in flatten(fields).items():
         if np.asarray(v).dtype.kind == "f" and np.any(np.isnan(v)):
             return False, f"{k} contains NaN" + _said(p.get("says", {}).get(k, ""))  # says: words per field
-    return True, ""
-
-
-def prop_zero_on_miss(got, p, fields, case):
-    """u and v are 0 where the ray misses (``miss``: the expected t is inf) and the answer's t
-    says so too (a wrong t is t's failure, NaN is the no-NaN check's)."""
-    miss = np.asarray(p["miss"], bool)
-    t = np.asarray(fields.get("t"), float) if fields.get("t") is not None else None
-    if t is None or t.shape != miss.shape:
-        return True, ""
-    for k in p["fields"]:
-        g = np.asarray(fields.get(k), float) if fields.get(k) is not None else None
-        if g is None or g.shape != miss.shape:
-            continue  # the field's own check reports the shape
-        bad = miss & np.isposinf(t) & (g != 0) & ~np.isnan(g)
-        if np.any(bad):
-            idx = tuple(np.argwhere(bad)[0])
-            return False, (f"{k} = {fmt(g[idx])} where the ray misses{_where(idx)} ({int(bad.sum())} of "
-                           f"{int((miss & np.isposinf(t)).sum())} misses), expected 0" + _said(p.get("says", "")))
     return True, ""
 
 
@@ -830,7 +873,7 @@ PROPS = {
     "samples_jittered": prop_samples_jittered,
     "samples_random": prop_samples_random,
     "shared_edge": prop_shared_edge,
-    "zero_on_miss": prop_zero_on_miss,
+    "rays_jittered": prop_rays_jittered,
     "offset_robust": prop_offset_robust,
     "bvh_valid": prop_bvh_valid,
     "traversal_counts": prop_traversal_counts,
