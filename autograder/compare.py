@@ -445,8 +445,9 @@ def prop_samples_random(got, p, fields, case):
     return True, ""
 
 
-_RAYS_GRID = ("these rays go through the pixels' grid points although the call asks for pattern='jittered': pass "
-              "pattern (and seed) on to pixel_samples, pixel_samples(width, height, spp, pattern, seed)")
+_RAYS_GRID = ("these rays go through the grid points of their pixels, but the call asks for pattern='jittered': "
+              "either the pattern does not reach pixel_samples (pass pattern and seed on, pixel_samples(width, height, "
+              "spp, pattern, seed)) or pixel_samples' jittered pattern gives the grid")
 
 
 def _ray_samples(d, cam, w, h):
