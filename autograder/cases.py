@@ -414,7 +414,15 @@ SPHERE_EDGES = [
      "Roots beyond t_max are misses."),
     ("oblique hit", (0.5, -0.25, 1), (0.1, 0.2, -1), (1, 1, -6), 1.5, {}, None, False,
      "Solve |o + t d - c|^2 = r^2 for the smallest t > t_min."),
+    ("near root exactly at t_min", (0, 0, -3.5), (0, 0, -1), (0, 0, -5), 1, {"t_min": 0.5}, 2.5, False,
+     "t_min < t < t_max, both strict: a root exactly at t_min is not a hit (the far one is)."),
+    ("near root exactly at t_max", (0, 0, 0), (0, 0, -1), (0, 0, -5), 1, {"t_max": 4.0}, INF, False,
+     "t_min < t < t_max, both strict: a root exactly at t_max is not a hit."),
 ]
+# the answer of every mistake that counts a root exactly at the limit (an inclusive test, or no test of
+# that limit at all): the words must hold for all of them
+_AT_LIMIT = {"t_min": "the root at t = t_min counted: only t > t_min is a hit (t_min, not 0), strictly",
+             "t_max": "the root at t = t_max counted: only t < t_max is a hit, a root at or beyond t_max is a miss"}
 
 _FAR_ROOT = ("you returned the farther of the two roots; the nearest root ahead of t_min is ",
              "(-b - sqrt(D)) / 2a when it is > t_min (else the far root (-b + sqrt(D)) / 2a, the exit)",
@@ -512,11 +520,14 @@ def _spheres_common(ex, rng, public, robust):
         rays = [*zip(os_, ds), (arr(c) + (0, 0, r + 1.5), (0, 0, -1)), (arr(c) + (0, r + 3, 2), (0, 0, -1))]
         k = len(rays)
         args = [t_point([x[0] for x in rays], T), t_dir([x[1] for x in rays], T), t_point([c] * k, T), arr([r * T[2]] * k)]
-        kw = {key: v * T[2] if key == "t_max" else v for key, v in kw.items()}
+        kw = {key: v * T[2] for key, v in kw.items()}  # t_min, t_max: distances scale with the scene
         t_min, t_max = kw.get("t_min", 1e-3), kw.get("t_max", INF)
         ts = [truth.sphere_hit(*(a[i] for a in args), t_min, t_max)[0] for i in range(k)]
         assert np.isfinite(ts[-2]) and ts[-1] == INF
         mis = _sphere_mistakes(*args, t_min, t_max, robust)
+        if "exactly at" in name:  # the root at the limit counted: what each such mistake returns
+            lim = "t_min" if "t_min" in name else "t_max"
+            mis = [(np.where(np.arange(k) == 0, kw[lim], ts), _AT_LIMIT[lim])]
         out.append(_case(ex, name, args, [close("t", ts, either=[either] * (k - 2) + [False] * 2, mistakes=mis)],
                          hint, kwargs=kw, weight=2 if public else 1))
     if public:
@@ -868,12 +879,20 @@ TRI_EDGES = [
      "Hits beyond t_max are misses."),
     ("unnormalised direction", (0.25, 0.25, 0), (0, 0, -0.5), {}, (10, 0.25, 0.25), False,
      "t is in units of the direction's length; do not normalise d."),
+    ("hit exactly at t_min", (0.25, 0.25, 0), (0, 0, -1), {"t_min": 5.0}, (INF, 0, 0), False,
+     "t_min < t < t_max, both strict: a hit exactly at t_min is not a hit."),
+    ("hit exactly at t_max", (0.25, 0.25, 0), (0, 0, -1), {"t_max": 5.0}, (INF, 0, 0), False,
+     "t_min < t < t_max, both strict: a hit exactly at t_max is not a hit."),
 ]
+_TRI_AT_LIMIT = {"t_min": "the hit at t = t_min counted: only t > t_min is a hit (t_min, not 0), strictly",
+                 "t_max": "the hit at t = t_max counted: only t < t_max is a hit, a hit at or beyond t_max is a miss"}
 
 
 def _triangles_common(ex, rng, public, watertight):
     out = []
     default_t_min = 0.0 if watertight else 1e-3
+
+    row0 = lambda tuv, t, u, v: tuple(np.where(np.arange(len(tuv)) == 0, x, tuv[:, k]) for k, x in enumerate((t, u, v)))
 
     def tri_case(name, rays, tris, kw, either, hint, T, weight, extra=()):
         """Rays paired with triangles, moved by the exact transform ``T``; truth from mpmath."""
@@ -894,9 +913,14 @@ def _triangles_common(ex, rng, public, watertight):
 
     for name, o, d, kw, _, either, hint in TRI_EDGES:
         T = IDENTITY if public else exact_transform(rng)
-        # control rays, one hit and one miss: a constant answer never passes a case
-        out.append(tri_case(name, [(o, d), ((0.2, 0.3, -2), (0, 0, -1)), ((1, 1, 0), (0, 0, -1))], [TRI], kw,
-                            [either, False, False], hint, T, 2 if public else 1))
+        # control rays, one hit and one miss: a constant answer never passes a case (the hit beyond t_min)
+        control = ((0.2, 0.3, 2), (0, 0, -1)) if "t_min" in kw and kw["t_min"] > 3 else ((0.2, 0.3, -2), (0, 0, -1))
+        extra = ()
+        if "exactly at" in name:  # the hit at the limit counted: what each such mistake returns
+            lim = "t_min" if "t_min" in name else "t_max"
+            extra = [((lambda tuv, at=kw[lim] * T[2]: row0(tuv, at, 0.25, 0.25)), _TRI_AT_LIMIT[lim])]
+        out.append(tri_case(name, [(o, d), control, ((1, 1, 0), (0, 0, -1))], [TRI], kw,
+                            [either, False, False], hint, T, 2 if public else 1, extra=extra))
     T = IDENTITY if public else exact_transform(rng)
     dv = [(0, 0, -5), (1, 1, -5), (2, 2, -5)]
     out.append(tri_case("degenerate triangle", [((0.5, 0.5, 0), (0, 0, -1)), ((0.2, 0.3, 0), (0, 0, -1)), ((1, 1, 0), (0, 0, -1))],
@@ -913,7 +937,6 @@ def _triangles_common(ex, rng, public, watertight):
                         [small, sliver, TRI, TRI], {}, None,
                         "Tiny and sliver triangles have a tiny det: treat only det = 0 (or |det| below eps = 1e-7, "
                         "the default) as parallel.", T, 2 if public else 1))
-    row0 = lambda tuv, t, u, v: tuple(np.where(np.arange(len(tuv)) == 0, x, tuv[:, k]) for k, x in enumerate((t, u, v)))
     # the default t_min: 0.0 for the watertight test, 1e-3 for Moller-Trumbore (a hit at t = 5e-4, no kwargs)
     T = IDENTITY if public else exact_transform(rng, scales=(0.5, 1.0))
     t_near = truth.triangle_hit(t_point((0.25, 0.25, -4.9995), T), t_dir((0, 0, -1), T), *(t_point(x, T) for x in TRI), 0.0, INF)
