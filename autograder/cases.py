@@ -283,7 +283,8 @@ def _camera(pos, fwd, right, up, thf, aspect=None):
 
 
 _RAYS_SAYS = {
-    "flip": "the image is upside down: pixel rows go top to bottom (y grows downwards), so s_y = (1 - 2y/H) tan(fov/2)",
+    "flip": "the image is upside down: pixel rows go top to bottom (y grows downwards, row 0 first), so "
+            "s_y = (1 - 2y/H) tan(fov/2)",
     "no_aspect": "the image is stretched sideways: multiply s_x by the aspect ratio (camera.aspect, or W / H when "
                  "it is None)",
     "aspect_on_y": "the aspect ratio multiplies s_y instead of s_x: s_x = (2x/W - 1) tan(fov/2) aspect, "
@@ -294,8 +295,8 @@ _RAYS_SAYS = {
     "half_fov": "the field of view is half as wide as it should be: the screen spans [-tan(fov/2), tan(fov/2)], so "
                 "s_x = (2x/W - 1) tan(fov/2) aspect, with the factor 2",
     "no_forward": "the rays lie in the screen plane: add the forward vector, normalize(s_x right + s_y up + forward)",
-    "corners": "the rays go through the pixels' corners (integer x, y), not their centres: use pixel_samples, the "
-               "centre of pixel (x, y) is (x + 0.5, y + 0.5)",
+    "corners": "the rays go through the pixels' corners (integer x, y), not their centres (x + 0.5, y + 0.5), the "
+               "positions pixel_samples gives",
     "mirror_x": "the image is mirrored left to right: x grows to the right, so s_x = (2x/W - 1) tan(fov/2) aspect",
     "origins": "every ray starts at the world origin: the rays start at the camera, origins = camera.position for each ray",
     "dtype": "return the requested dtype: cast origins and directions with .astype(dtype)",
@@ -766,8 +767,9 @@ _TRI_SAYS = {
     "wrong_edge": "u comes out as u + v: both edges start at v0, e1 = v1 - v0 and e2 = v2 - v0",
     "u_is_w": "that u is the weight of v0 (1 - u - v): u weighs v1 and v weighs v2 (hit = (1-u-v) v0 + u v1 + v v2)",
     "no_sz": "t is off by the factor d_z: scale the z components by S_z = 1 / d_z (t = S_z T / det)",
-    "eps": "the small and thin triangles are missed: their det is tiny but not zero, and an epsilon that large on "
-           "det deletes them; treat only |det| < 1e-7 (or det = 0) as parallel",
+    "eps": "the small and thin triangles are missed: their det (and their area) is tiny but not zero, and an epsilon "
+           "that large (on det, or on the area) deletes them; treat only |det| < 1e-7 (or det = 0) as parallel and "
+           "only a zero cross product as degenerate",
 }
 _TRI_SAYS.update(t_ge_0=_TRI_SAYS["t_gt_0"], back_only=_TRI_SAYS["front_only"])
 _TRI_SAYS["eps_arg"] = ("this small triangle (|det| = 5e-7) was hit although the call passes eps = 1e-6: rays with "
