@@ -415,6 +415,8 @@ SPHERE_EDGES = [
      "Roots beyond t_max are misses."),
     ("oblique hit", (0.5, -0.25, 1), (0.1, 0.2, -1), (1, 1, -6), 1.5, {}, None, False,
      "Solve |o + t d - c|^2 = r^2 for the smallest t > t_min."),
+    ("a root at t = 2^-11, default t_min", (0, 0, -4 + 2 ** -11), (0, 0, -1), (0, 0, -5), 1, {}, 2 + 2 ** -11, False,
+     "t_min defaults to 1e-3: a root closer than that is the surface the ray starts on, not a hit."),
     ("near root exactly at t_min", (0, 0, -3.5), (0, 0, -1), (0, 0, -5), 1, {"t_min": 0.5}, 2.5, False,
      "t_min < t < t_max, both strict: a root exactly at t_min is not a hit (the far one is)."),
     ("near root exactly at t_max", (0, 0, 0), (0, 0, -1), (0, 0, -5), 1, {"t_max": 4.0}, INF, False,
@@ -423,7 +425,9 @@ SPHERE_EDGES = [
 # the answer of every mistake that counts a root exactly at the limit (an inclusive test, or no test of
 # that limit at all): the words must hold for all of them
 _AT_LIMIT = {"t_min": "the root at t = t_min counted: only t > t_min is a hit (t_min, not 0), strictly",
-             "t_max": "the root at t = t_max counted: only t < t_max is a hit, a root at or beyond t_max is a miss"}
+             "t_max": "the root at t = t_max counted: only t < t_max is a hit, a root at or beyond t_max is a miss",
+             "default": "a root closer than 1e-3 counted, but t_min defaults to 1e-3: only t > t_min is a hit "
+                        "(t_min, not 0)"}
 
 _FAR_ROOT = ("you returned the farther of the two roots; the nearest root ahead of t_min is ",
              "(-b - sqrt(D)) / 2a when it is > t_min (else the far root (-b + sqrt(D)) / 2a, the exit)",
@@ -513,7 +517,8 @@ def _spheres_common(ex, rng, public, robust):
     out = []
     for name, o, d, c, r, kw, t, either, hint in SPHERE_EDGES:
         # public as written; hidden moved by an exact transform (same edge, other inputs)
-        T = IDENTITY if public else exact_transform(rng)
+        # (a root below the default t_min stays below it: scales of at most 1)
+        T = IDENTITY if public else exact_transform(rng, scales=(0.5, 1.0) if "default t_min" in name else (0.5, 1.0, 2.0, 4.0))
         os_, ds = (o, d) if isinstance(o[0], tuple) else ((o,), (d,))
         hint = hint[robust] if isinstance(hint, tuple) else hint
         # control rays, one hit and one miss: a constant answer never passes a case, and a
@@ -529,6 +534,9 @@ def _spheres_common(ex, rng, public, robust):
         if "exactly at" in name:  # the root at the limit counted: what each such mistake returns
             lim = "t_min" if "t_min" in name else "t_max"
             mis = [(np.where(np.arange(k) == 0, kw[lim], ts), _AT_LIMIT[lim])]
+        if "default t_min" in name:  # the near root counted: t_min 0 (a default of 0, or t > 0)
+            near = truth.sphere_hit(*(a[0] for a in args), 0.0, t_max)[0]
+            mis = [(np.where(np.arange(k) == 0, near, ts), _AT_LIMIT["default"])]
         out.append(_case(ex, name, args, [close("t", ts, either=[either] * (k - 2) + [False] * 2, mistakes=mis)],
                          hint, kwargs=kw, weight=2 if public else 1))
     if public:
@@ -979,6 +987,9 @@ def _triangles_common(ex, rng, public, watertight):
                          _tri_fields(tt[..., 0], tt[..., 1], tt[..., 2], mistakes=_tri_mistakes(bargs, default_t_min, INF, watertight)),
                          "Broadcast (N,1,3) rays against (1,M,3) vertices."))
         out.append(_shared_edge_case(ex, rng, watertight, F32))
+        sargs = [arr((0.25, 0.25, 0)), arr((0, 0, -1)), *TRI]
+        out.append(_case(ex, "one ray, shape (3,)", sargs, _tri_fields(5.0, 0.25, 0.25),
+                         "Broadcast over leading axes: (3,) inputs give scalars (shape ()) t, u, v."))
     if watertight:
         out.append(_rounded_zero_case(ex, rng, public))
     batches = [(1.0, F64), (1.0, F32)] if public else [(pow2(rng, -6, 10), [F64, F32][i % 2]) for i in range(LIMITS.hidden_cases)]
