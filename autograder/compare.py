@@ -451,17 +451,17 @@ _RAYS_GRID = ("these rays go through the grid points of their pixels, but the ca
 
 
 def _ray_samples(d, cam, w, h):
-    """The pixel positions (x, y) that unit directions ``d`` come from: solve d ~ s_x right + s_y up +
-    forward for (s_x, s_y) and undo s_x = (2x/W - 1) tan aspect, s_y = (1 - 2y/H) tan."""
+    """The pixel positions (x, y) that unit directions ``d`` come from (solve d = k (s_x right + s_y up +
+    forward) and undo s_x = (2x/W - 1) tan aspect, s_y = (1 - 2y/H) tan), and k (> 0: ahead)."""
     m = np.stack([np.asarray(cam[k], float) for k in ("right", "up", "forward")], -1)
     abc = np.linalg.solve(m, np.asarray(d, float).T).T
     sx, sy = abc[:, 0] / abc[:, 2], abc[:, 1] / abc[:, 2]
     th, aspect = float(cam["tan_half_fov"]), cam["aspect"] or w / h
-    return np.stack([(sx / (th * aspect) + 1) * w / 2, (1 - sy / th) * h / 2], -1)
+    return np.stack([(sx / (th * aspect) + 1) * w / 2, (1 - sy / th) * h / 2], -1), abc[:, 2]
 
 
 def prop_rays_jittered(got, p, fields, case):
-    """Primary rays through jittered samples: unit length, in front of the camera, and the pixel
+    """Primary rays through jittered samples: unit length, ahead of the camera, and the pixel
     positions they come from are jittered samples (one per sub-cell of their pixel, not the grid)."""
     w, h, spp, cam = int(p["width"]), int(p["height"]), int(p["spp"]), p["camera"]
     if got.shape != (w * h * spp, 3):
@@ -473,7 +473,9 @@ def prop_rays_jittered(got, p, fields, case):
     if np.any(np.abs(length - 1) > 1e-5):
         k = int(np.argmax(np.abs(length - 1)))
         return False, f"ray {k} has length {length[k]:.6g}, not 1" + _said("return normalize(s_x right + s_y up + forward)")
-    xy = _ray_samples(g, cam, w, h)
+    xy, ahead = _ray_samples(g, cam, w, h)
+    if np.any(ahead <= 0):
+        return False, f"ray {int(np.argmax(ahead <= 0))} points away from the camera's forward direction"
     again = fields.get("directions#2")
     if again is not None and not (np.shape(again) == got.shape and np.array_equal(again, got)):
         return False, "two calls with the same seed gave different rays"
