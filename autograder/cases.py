@@ -258,7 +258,9 @@ def _pixel_samples(rng, public):
         if spp > 1:  # named only where its pixels' sets tell it apart from the answer and the other mistakes
             same = lambda a, b: compare.same_pixel_sets(a, b, spp)
             mis = [(v, t) for v, t in mis if not same(v, exp) and not any(same(v, w) and t != u for w, u in mis)]
-        f = (close("samples", exp, 0, 1e-9, mistakes=mis) if spp == 1 else
+        f = (close("samples", exp, 0, 1e-9, mistakes=mis, dtype="float64",
+                   dtype_says="the samples are one float64 array: build them in float64 (np.arange(...) + offsets)")
+             if spp == 1 else
              prop("samples", "per_pixel_set", value=exp, spp=spp,
                   mistakes=[{"value": v, "says": t} for v, t in mis]))
         out.append(_case(ex, f"grid {w}x{h}, spp={spp}", [w, h, spp, "grid"], [f],
@@ -282,7 +284,8 @@ def _camera(pos, fwd, right, up, thf, aspect=None):
 
 
 _RAYS_SAYS = {
-    "flip": "the image is upside down: pixel rows go top to bottom (y grows downwards), so s_y = (1 - 2y/H) tan(fov/2)",
+    "flip": "the image is upside down: pixel rows go top to bottom (y grows downwards, row 0 first), so "
+            "s_y = (1 - 2y/H) tan(fov/2)",
     "no_aspect": "the image is stretched sideways: multiply s_x by the aspect ratio (camera.aspect, or W / H when "
                  "it is None)",
     "aspect_on_y": "the aspect ratio multiplies s_y instead of s_x: s_x = (2x/W - 1) tan(fov/2) aspect, "
@@ -293,11 +296,13 @@ _RAYS_SAYS = {
     "half_fov": "the field of view is half as wide as it should be: the screen spans [-tan(fov/2), tan(fov/2)], so "
                 "s_x = (2x/W - 1) tan(fov/2) aspect, with the factor 2",
     "no_forward": "the rays lie in the screen plane: add the forward vector, normalize(s_x right + s_y up + forward)",
-    "corners": "the rays go through the pixels' corners (integer x, y), not their centres: use pixel_samples, the "
-               "centre of pixel (x, y) is (x + 0.5, y + 0.5)",
+    "corners": "the rays go through the pixels' corners (integer x, y), not their centres (x + 0.5, y + 0.5), the "
+               "positions pixel_samples gives",
     "mirror_x": "the image is mirrored left to right: x grows to the right, so s_x = (2x/W - 1) tan(fov/2) aspect",
     "origins": "every ray starts at the world origin: the rays start at the camera, origins = camera.position for each ray",
     "dtype": "return the requested dtype: cast origins and directions with .astype(dtype)",
+    "aspect_ignored": "camera.aspect was not used: when it is set it is the aspect ratio (W / H only when "
+                      "camera.aspect is None)",
 }
 
 
@@ -314,9 +319,12 @@ def _primary_rays(rng, public):
         for i in range(2):
             f = unit(rng, 1)[0]
             r = normalised(np.cross(f, (0, 1, 0)))
+            w, h = int(rng.integers(2, 7)), int(rng.integers(2, 6))
+            # the second camera has its aspect set (never W / H): camera.aspect must be used
+            aspect = None if i == 0 else float(w / h * rng.choice([0.5, 0.75, 1.5, 2.0]))
             cams.append((f"random camera {i}", _camera(rng.normal(size=3), f, r, np.cross(r, f),
-                                                       float(rng.uniform(0.3, 1.5))),
-                         int(rng.integers(2, 7)), int(rng.integers(2, 6)), ["float64", "float32"][i]))
+                                                       float(rng.uniform(0.3, 1.5)), aspect),
+                         w, h, ["float64", "float32"][i]))
     for name, cam, w, h, dt in cams:
         xy = truth.pixel_centre_grid(w, h, 1)
         ray = lambda c, f=lambda x, y: (x, y): np.array([truth.camera_direction(c, w, h, *f(x, y)) for x, y in xy])
@@ -334,6 +342,8 @@ def _primary_rays(rng, public):
                (ray(cam, lambda x, y: (w - x, y)), _RAYS_SAYS["mirror_x"])]
         if cam["aspect"] is None:
             mis.append((ray({**cam, "aspect": h / w}), _RAYS_SAYS["aspect_inverted"]))
+        else:
+            mis.append((ray({**cam, "aspect": w / h}), _RAYS_SAYS["aspect_ignored"]))
         out.append(_case(ex, name, [{"__camera__": cam}, w, h], [
             close("origins", org, 0, tol, dtype=dt, mistakes=[(np.zeros(org.shape), _RAYS_SAYS["origins"], {"constant": True})],
                   dtype_says=_RAYS_SAYS["dtype"]),
@@ -351,6 +361,14 @@ def _primary_rays(rng, public):
         close("origins", np.broadcast_to(cam["position"], dirs.shape), 0, 1e-6),
         prop("directions", "per_pixel_set", value=dirs, spp=spp, decisive=True)],
         "Each pixel's spp rays go through its n x n sub-grid points, ordered pixel by pixel."))
+    # pattern (and seed) are passed on to pixel_samples: the rays go through jittered samples (the
+    # learner's own pixel_samples may be graded with it, so a property, not the reference's draws)
+    seed = 7 if public else int(rng.integers(1000, 2000))
+    out.append(_case(ex, f"jittered spp=4, seed={seed}", [{"__camera__": cam}, w, h, spp, "jittered", seed], [
+        close("origins", np.broadcast_to(cam["position"], (w * h * spp, 3)), 0, 1e-6),
+        prop("directions", "rays_jittered", camera=cam, width=w, height=h, spp=spp, decisive=True)],
+        "Pass spp, pattern and seed on to pixel_samples: the rays go through its samples, in its order.",
+        repeat=True))
     return out
 
 
@@ -398,7 +416,19 @@ SPHERE_EDGES = [
      "Roots beyond t_max are misses."),
     ("oblique hit", (0.5, -0.25, 1), (0.1, 0.2, -1), (1, 1, -6), 1.5, {}, None, False,
      "Solve |o + t d - c|^2 = r^2 for the smallest t > t_min."),
+    ("a root at t = 2^-11, default t_min", (0, 0, -4 + 2 ** -11), (0, 0, -1), (0, 0, -5), 1, {}, 2 + 2 ** -11, False,
+     "t_min defaults to 1e-3: a root closer than that is the surface the ray starts on, not a hit."),
+    ("near root exactly at t_min", (0, 0, -3.5), (0, 0, -1), (0, 0, -5), 1, {"t_min": 0.5}, 2.5, False,
+     "t_min < t < t_max, both strict: a root exactly at t_min is not a hit (the far one is)."),
+    ("near root exactly at t_max", (0, 0, 0), (0, 0, -1), (0, 0, -5), 1, {"t_max": 4.0}, INF, False,
+     "t_min < t < t_max, both strict: a root exactly at t_max is not a hit."),
 ]
+# the answer of every mistake that counts a root exactly at the limit (an inclusive test, or no test of
+# that limit at all): the words must hold for all of them
+_AT_LIMIT = {"t_min": "the root at t = t_min counted: only t > t_min is a hit (t_min, not 0), strictly",
+             "t_max": "the root at t = t_max counted: only t < t_max is a hit, a root at or beyond t_max is a miss",
+             "default": "a root closer than 1e-3 counted, but t_min defaults to 1e-3: only t > t_min is a hit "
+                        "(t_min, not 0)"}
 
 _FAR_ROOT = ("you returned the farther of the two roots; the nearest root ahead of t_min is ",
              "(-b - sqrt(D)) / 2a when it is > t_min (else the far root (-b + sqrt(D)) / 2a, the exit)",
@@ -451,12 +481,16 @@ _SPHERE_SAYS = {
                  "for unit directions",
     "c_r_linear": "t1 = c / q uses c = oc.oc - r: the radius must be squared, c = oc.oc - r^2",
 }
+_SPHERE_SAYS["no_disc_mask"] = ("a ray that misses (discriminant < 0) got a hit: np.sqrt(np.maximum(disc, 0)) is 0 "
+                                 "there, so the roots are numbers; mask those rays, np.where(disc >= 0, t, inf)")
+_SPHERE_SAYS["no_disc_mask_stable"] = _SPHERE_SAYS["no_disc_mask"]
 _SPHERE_SAYS["t_gt_0"] = _SPHERE_SAYS["t_ge_0"]
 _SPHERE_SAYS["unit_a_perp"] = _SPHERE_SAYS["unit_a"]
 _SPHERE_VARIANTS = {
-    False: ("oc_reversed", "unit_a", "r_linear", "r_times_two", "double", "half", "abs_near", "t_ge_0", "t_gt_0", "no_t_max"),
+    False: ("oc_reversed", "unit_a", "r_linear", "r_times_two", "double", "half", "abs_near", "t_ge_0", "t_gt_0", "no_t_max",
+            "no_disc_mask"),
     True: ("oc_reversed", "unit_a", "unit_a_perp", "perp_no_a", "c_r_linear", "copysign_swapped", "abs_near",
-           "t_ge_0", "t_gt_0", "no_t_max"),
+           "t_ge_0", "t_gt_0", "no_t_max", "no_disc_mask_stable"),
 }
 
 
@@ -476,11 +510,16 @@ def _naive_disc_f32(o, d, c, r):
     return np.where(disc >= 0, t, INF).astype(F64)
 
 
+_SPHERE_DTYPE = ("float32 inputs give a float32 t: compute in the input dtype, without converting the inputs "
+                 "(or the result) to float64")
+
+
 def _spheres_common(ex, rng, public, robust):
     out = []
     for name, o, d, c, r, kw, t, either, hint in SPHERE_EDGES:
         # public as written; hidden moved by an exact transform (same edge, other inputs)
-        T = IDENTITY if public else exact_transform(rng)
+        # (a root below the default t_min stays below it: scales of at most 1)
+        T = IDENTITY if public else exact_transform(rng, scales=(0.5, 1.0) if "default t_min" in name else (0.5, 1.0, 2.0, 4.0))
         os_, ds = (o, d) if isinstance(o[0], tuple) else ((o,), (d,))
         hint = hint[robust] if isinstance(hint, tuple) else hint
         # control rays, one hit and one miss: a constant answer never passes a case, and a
@@ -488,27 +527,42 @@ def _spheres_common(ex, rng, public, robust):
         rays = [*zip(os_, ds), (arr(c) + (0, 0, r + 1.5), (0, 0, -1)), (arr(c) + (0, r + 3, 2), (0, 0, -1))]
         k = len(rays)
         args = [t_point([x[0] for x in rays], T), t_dir([x[1] for x in rays], T), t_point([c] * k, T), arr([r * T[2]] * k)]
-        kw = {key: v * T[2] if key == "t_max" else v for key, v in kw.items()}
+        kw = {key: v * T[2] for key, v in kw.items()}  # t_min, t_max: distances scale with the scene
         t_min, t_max = kw.get("t_min", 1e-3), kw.get("t_max", INF)
         ts = [truth.sphere_hit(*(a[i] for a in args), t_min, t_max)[0] for i in range(k)]
         assert np.isfinite(ts[-2]) and ts[-1] == INF
         mis = _sphere_mistakes(*args, t_min, t_max, robust)
+        if "exactly at" in name:  # the root at the limit counted: what each such mistake returns
+            lim = "t_min" if "t_min" in name else "t_max"
+            mis = [(np.where(np.arange(k) == 0, kw[lim], ts), _AT_LIMIT[lim])]
+        if "default t_min" in name:  # the near root counted: t_min 0 (a default of 0, or t > 0)
+            near = truth.sphere_hit(*(a[0] for a in args), 0.0, t_max)[0]
+            mis = [(np.where(np.arange(k) == 0, near, ts), _AT_LIMIT["default"])]
         out.append(_case(ex, name, args, [close("t", ts, either=[either] * (k - 2) + [False] * 2, mistakes=mis)],
                          hint, kwargs=kw, weight=2 if public else 1))
     if public:
         args = [arr((0, 0, 0)), arr((0, 0, -1)), arr((0, 0, -5)), arr(1.0)]
         out.append(_case(ex, "one ray, shape (3,)", args, [close("t", 4.0, mistakes=_sphere_mistakes(*args, 1e-3, INF, robust))],
                          "Broadcast over leading axes: (3,) inputs give a scalar (shape ()) t."))
-        if robust:
-            o, d, c, r = arr([(0.8, 0, 0)], F32), arr([(0, 0, -1)], F32), arr([(0, 0, -1e4)], F32), arr([1.0], F32)
-            out.append(_case(ex, "far small sphere, float32", [o, d, c, r],
-                             [close("t", [truth.sphere_hit(o[0], d[0], c[0], r[0], 1e-3, INF)[0]], 1e-5, 1e-6, dtype="float32",
-                                    mistakes=[(_naive_disc_f32(o, d, c, r), _NAIVE_DISC)],
-                                    dtype_says="float32 inputs give a float32 t: compute in the input dtype, without "
-                                               "converting the inputs (or the result) to float64")],
-                             "b^2 and 4ac cancel for a far sphere: take the discriminant from the "
-                             "perpendicular distance and use the stable root pair; compute in float32.",
-                             weight=2))
+    if robust:
+        # public as written; hidden moved by an axis permutation and sign flips (exact in float32)
+        for _ in range(50):  # a transform under which the textbook discriminant is off by more than 3 rtol
+            T = IDENTITY if public else exact_transform(rng, scales=(1.0,), offset=False)
+            o, d, c, r = (arr(t_point([(0.8, 0, 0)], T), F32), arr(t_dir([(0, 0, -1)], T), F32),
+                          arr(t_point([(0, 0, -1e4)], T), F32), arr([1.0], F32))
+            t_far = truth.sphere_hit(o[0], d[0], c[0], r[0], 1e-3, INF)[0]
+            if abs(_naive_disc_f32(o, d, c, r)[0] - t_far) > 3e-5 * t_far:
+                break
+        else:
+            raise AssertionError("no transform keeps the far small sphere's cancellation")
+        out.append(_case(ex, "far small sphere, float32", [o, d, c, r],
+                         [close("t", [t_far], 1e-5, 1e-6, dtype="float32",
+                                mistakes=[(_naive_disc_f32(o, d, c, r), _NAIVE_DISC)] if public else None,
+                                dtype_says=_SPHERE_DTYPE)],
+                         "b^2 and 4ac cancel for a far sphere: take the discriminant from the "
+                         "perpendicular distance and use the stable root pair; compute in float32.",
+                         weight=2 if public else 1))
+    if public:
         # N rays x M spheres
         args, _ = _sphere_batch(rng, 4)
         o, d = args[0], args[1]
@@ -523,8 +577,10 @@ def _spheres_common(ex, rng, public, robust):
         args, t = _sphere_batch(rng, 24, scale, dt)
         rtol = 1e-4 if dt == F32 else 1e-5
         out.append(_case(ex, f"random rays, scale {scale:.3g}, {np.dtype(dt).name}", args,
-                         [close("t", t, rtol, 1e-6 * scale, mistakes=_sphere_mistakes(*args, 1e-3, INF, robust))],
-                         "Random rays and spheres; the nearest root in (t_min, t_max), inf on a miss."))
+                         [close("t", t, rtol, 1e-6 * scale, mistakes=_sphere_mistakes(*args, 1e-3, INF, robust),
+                                dtype=np.dtype(dt).name if dt == F32 else None, dtype_says=_SPHERE_DTYPE)],
+                         "Random rays and spheres; the nearest root in (t_min, t_max), inf on a miss; "
+                         "float32 inputs give a float32 t."))
     return out
 
 
@@ -548,6 +604,11 @@ _NEAREST_SAYS = {
     "over_rays": "every ray got the same t, the smallest over all rays and spheres: give rays and spheres their "
                  "own axes ((N, 1, 3) against (1, M, 3)) and take the minimum along the sphere axis only (axis=1)",
     "miss_zero": "a ray that hits nothing has index -1: np.argmin gives 0 where every t is inf, so set -1 where t is inf",
+    "tmax_axis": "an array of one value per ray, shape (N,), met the (N, M) ray-sphere array: t_max here is one "
+                 "per ray, give it the sphere axis too (t_max[:, None], or np.asarray(t_max)[..., None] passed on "
+                 "to intersect_sphere)",
+    "tmax_scalar": "t_max here is an array, one value per ray (shape (N,)), not one number: compare it elementwise, "
+                   "with the sphere axis, t_max[:, None]",
     "zero_is_miss": "index 0 (the first sphere) is marked as a miss: mark misses by t = inf (np.isfinite(t)), not "
                     "by index > 0",
 }
@@ -572,7 +633,7 @@ def _nearest_sphere(rng, public):
     out = []
     hint = "For every ray, the smallest t over all spheres and that sphere's index; (inf, -1) on a miss."
 
-    def mk(name, o, d, c, r, kw=None, weight=1.0):
+    def mk(name, o, d, c, r, kw=None, weight=1.0, dtype=None):
         tm = (kw or {}).get("t_max", INF)
         tmax = np.broadcast_to(arr(tm), (len(o),))
         hits = lambda t_min, limit: np.array([[truth.sphere_hit(o[i], d[i], c[j], r[j], t_min, limit(i, j))[0]
@@ -592,8 +653,17 @@ def _nearest_sphere(rng, public):
         given = {"given": {"field": "t", "value": t, "rtol": 1e-5, "atol": 1e-6}}  # index mistakes with t right
         imis += [(np.where(np.isfinite(t), idx, 0), _NEAREST_SAYS["miss_zero"], given),
                  (np.where(idx == 0, -1, idx), _NEAREST_SAYS["zero_is_miss"], given)]
-        return _case(ex, name, [o, d, c, r], [close("t", t, mistakes=tmis, decisive=True), equal("index", idx, mistakes=imis)],
+        case = _case(ex, name, [o, d, c, r], [close("t", t, mistakes=tmis, decisive=True, dtype=dtype, dtype_says=(
+            "float32 rays and spheres give a float32 t: keep intersect_sphere's dtype (np.full(..., np.inf) and "
+            "np.empty are float64 unless given dtype=t.dtype)") if dtype else None), equal("index", idx, mistakes=imis)],
                      hint, kwargs=kw, weight=weight)
+        if np.ndim(tm) == 1:  # a per-ray t_max met the (N, M) hits without its own axis, or was taken for one number
+            n, m = len(o), len(c)
+            case["crash_says"] = [{"match": [f"shapes ({n},{m}) ({n},)", "t_max"], "says": _NEAREST_SAYS["tmax_axis"]},
+                                  {"match": [f"shapes ({n},) ({n},{m})", "t_max"], "says": _NEAREST_SAYS["tmax_axis"]},
+                                  {"match": ["converted to Python scalars", "t_max"], "says": _NEAREST_SAYS["tmax_scalar"]},
+                                  {"match": ["truth value of an array", "t_max"], "says": _NEAREST_SAYS["tmax_scalar"]}]
+        return case
 
     # the deterministic scenes, public as written and hidden moved by an exact transform
     T = IDENTITY if public else exact_transform(rng)
@@ -618,18 +688,25 @@ def _nearest_sphere(rng, public):
     return out
 
 
-def _normals_field(exp, p, c, r, rtol=1e-5, atol=1e-6):
+_SN_OFF = ("these points are only near their spheres (|p - c| is not exactly r, as for a computed hit point), so "
+           "(p - c) / r is not unit length: normalise the result, normalize((p - c) / r)")
+_SN_DTYPE = "float32 points give float32 normals: compute in the input dtype (or cast the result back)"
+
+
+def _normals_field(exp, p, c, r, rtol=1e-5, atol=1e-6, dtype=None):
+    dt = np.asarray(p).dtype
     p, c = np.broadcast_arrays(np.asarray(p, F64), np.asarray(c, F64))
     r = np.broadcast_to(np.asarray(r, F64), p.shape[:-1])[..., None]
     pc = p - c  # correctly rounded elementwise: the same on any CPU
-    return close("normals", exp, rtol, atol,
-                 mistakes=[(p / r, "the centre was not subtracted: the normal is (p - c) / r, not p / r"),
+    return close("normals", exp, rtol, atol, dtype=dtype, dtype_says=_SN_DTYPE if dtype else None,
+                 mistakes=[(pc / r, _SN_OFF),
+                           (p / r, "the centre was not subtracted: the normal is (p - c) / r, not p / r"),
                            (truth.unit_rows(p), "the centre was not subtracted: the normal is (p - c) / r, not normalize(p)"),
                            ((p + c) / r, "the centre was added: the normal is (p - c) / r, not (p + c) / r"),
                            (truth.unit_rows(pc, axis=0), "each component was divided by the length of that column over "
                                                          "all points (axis 0): divide each p - c by its own length, r")],
                  negated="the normals point inward: the outward normal is (p - c) / r, not (c - p) / r",
-                 unnormalised="divide by the radius once, |p - c| = r so (p - c) / r has unit length")
+                 unnormalised="divide by the radius once (|p - c| is about r) and normalise the result")
 
 
 def _sphere_normals(rng, public):
@@ -646,6 +723,17 @@ def _sphere_normals(rng, public):
         exp = np.array([truth.sphere_normal(p[i], c[i], r[i]) for i in range(n)])
         out.append(_case(ex, f"points on {n} spheres, {np.dtype(dt).name}", [p, c, r],
                          [_normals_field(exp, p, c, r, 1e-5, 1e-5)], hint))
+    # small spheres far from the origin, points rounded to float32: |p - c| / r is off by ~1e-3
+    c = (rng.normal(size=(8, 3)) * 1024).astype(F32)
+    r = np.array([pow2(rng, -6, -4) for _ in range(8)], F32)
+    p = (c.astype(F64) + unit(rng, 8) * r[:, None].astype(F64)).astype(F32)
+    pc = p.astype(F64) - c.astype(F64)  # exact: p and c are float32 of the same magnitude
+    off = np.abs(np.sqrt(dot3(pc, pc)) / r.astype(F64) - 1)
+    assert off.max() > 1e-4, off  # (p - c) / r is visibly not unit length
+    out.append(_case(ex, "points near small far spheres, float32", [p, c, r],
+                     [_normals_field(truth.unit_rows(pc), p, c, r, 1e-5, 1e-5)],
+                     "A computed hit point is only close to its sphere: |p - c| is not exactly r, so normalise "
+                     "(p - c) / r.", weight=2 if public else 1))
     if public:
         c = arr((1, 2, 3)); p = arr([(1, 2, 5), (1, 0, 3), (3, 2, 3)])
         out.append(_case(ex, "one sphere of radius 2, many points", [p, c, arr(2.0)],
@@ -688,10 +776,18 @@ _TRI_SAYS = {
     "wrong_edge": "u comes out as u + v: both edges start at v0, e1 = v1 - v0 and e2 = v2 - v0",
     "u_is_w": "that u is the weight of v0 (1 - u - v): u weighs v1 and v weighs v2 (hit = (1-u-v) v0 + u v1 + v v2)",
     "no_sz": "t is off by the factor d_z: scale the z components by S_z = 1 / d_z (t = S_z T / det)",
-    "eps": "the small and thin triangles are missed: their det is tiny but not zero, and an epsilon that large on "
-           "det deletes them; treat only |det| < 1e-7 (or det = 0) as parallel",
+    "eps": "the small and thin triangles are missed: their det (and their area) is tiny but not zero, and an epsilon "
+           "that large (on det, or on the area) deletes them; treat only |det| < 1e-7 (or det = 0) as parallel and "
+           "only a zero cross product as degenerate",
 }
 _TRI_SAYS.update(t_ge_0=_TRI_SAYS["t_gt_0"], back_only=_TRI_SAYS["front_only"])
+_TRI_SAYS["eps_arg"] = ("this small triangle (|det| = 5e-7) was hit although the call passes eps = 1e-6: rays with "
+                        "|det| < eps (the eps argument, not a constant) are parallel, a miss")
+_TRI_DEFAULT_T_MIN = {
+    True: "the hit at t = 0.0005 was missed: intersect_triangle's t_min defaults to 0.0 (not 1e-3), any t > 0 counts",
+    False: "a hit at t = 0.0005 counted, but intersect_triangle_mt's t_min defaults to 1e-3: only t > t_min is a hit "
+           "(t_min, not 0)",
+}
 _TRI_VARIANTS = {False: ("abs_t", "no_t_max", "t_gt_0", "t_ge_0", "no_u_plus_v", "front_only", "back_only",
                          "s_reversed", "wrong_edge", "eps"),
                  True: ("abs_t", "no_t_max", "t_gt_0", "t_ge_0", "no_u_plus_v", "front_only", "back_only",
@@ -704,20 +800,70 @@ def _tri_mistakes(args, t_min, t_max, watertight):
     """(t, u, v) of each typical mistake (:data:`_TRI_VARIANTS`) for broadcast rays and triangles."""
     shape = np.broadcast_shapes(*(np.shape(a) for a in args))[:-1]
     flat = [np.broadcast_to(a, shape + (3,)).reshape(-1, 3) for a in args]
+    tmax = np.broadcast_to(np.asarray(t_max, F64), shape).reshape(-1)  # t_max may be one per ray
     out = []
     for variant in _TRI_VARIANTS[watertight]:
-        tuv = np.array([truth.triangle_variant(*(x[i] for x in flat), t_min, t_max, variant)
+        tuv = np.array([truth.triangle_variant(*(x[i] for x in flat), t_min, tmax[i], variant)
                         for i in range(len(flat[0]))]).reshape(shape + (3,))
         out.append((tuv[..., 0], tuv[..., 1], tuv[..., 2], _TRI_SAYS[variant]))
     return out
 
 
+_TRI_DTYPE = "float32 inputs give float32 t, u and v: compute in the inputs' dtype (or cast the results back)"
+_TRI_ZERO_UV = ("on a miss u = v = 0 as well as t = inf: mask u and v with the hit test too, np.where(hit, u, 0)")
+
+
 def _tri_fields(t, u, v, either=None, rtol=1e-5, atol=1e-6, dtype=None, mistakes=()):
-    return [close("t", t, rtol, atol, either=either, dtype=dtype, decisive=True, mistakes=[(m[0], m[3]) for m in mistakes]),
+    dts = dict(dtype=dtype, dtype_says=_TRI_DTYPE if dtype else None)
+    return [close("t", t, rtol, atol, either=either, decisive=True, mistakes=[(m[0], m[3]) for m in mistakes], **dts),
             close("u", u, 1e-4, 1e-5, where="t", mistakes=[(m[1], m[3]) for m in mistakes],
                   swapped="u and v are swapped: u is the weight of v1 and v the weight of v2 "
-                          "(hit = (1-u-v) v0 + u v1 + v v2)"),
-            close("v", v, 1e-4, 1e-5, where="t", mistakes=[(m[2], m[3]) for m in mistakes])]
+                          "(hit = (1-u-v) v0 + u v1 + v v2)", zero_on_miss=_TRI_ZERO_UV, **dts),
+            close("v", v, 1e-4, 1e-5, where="t", mistakes=[(m[2], m[3]) for m in mistakes], zero_on_miss=_TRI_ZERO_UV, **dts)]
+
+
+_ROUNDED_ZERO = ("a watertight test needs, in float32, the float64 fallback where an edge function is exactly 0: this "
+                 "ray passes just outside an edge (by about 1e-8 of the triangle), but that edge function rounds to 0 "
+                 "in float32, so recompute it in float64 (the product of two float32 numbers is exact there)")
+# a float32 triangle (ray along -z from the origin) whose edge function U rounds to exactly 0 in
+# float32 while the exact one has the other sign than V and W: a miss, by ~1e-8 in barycentrics
+_ROUNDED_ZERO_TRI = [(-1.8662109375, 3.5517578125, -5.0), (1.77587890625, 0.93310546875, -5.0),
+                     (-5.32763671875, -2.799316167831421, -5.0)]
+
+
+def _edges_f32(o, d, v0, v1, v2):
+    """U, V, W of the watertight test for one pair, in float32 as the chapter writes them (elementwise)."""
+    o, d, v0, v1, v2 = (np.asarray(x, F32) for x in (o, d, v0, v1, v2))
+    kz = int(np.argmax(np.abs(d)))
+    kx, ky = (kz + 1) % 3, (kz + 2) % 3
+    if d[kz] < 0:
+        kx, ky = ky, kx
+    sx, sy = d[kx] / d[kz], d[ky] / d[kz]
+    (ax, ay), (bx, by), (cx, cy) = ((r[kx] - sx * r[kz], r[ky] - sy * r[kz]) for r in (v - o for v in (v0, v1, v2)))
+    return cx * by - cy * bx, ax * cy - ay * cx, bx * ay - by * ax
+
+
+def _rounded_zero_case(ex, rng, public):
+    rays = [((0, 0, 0), (0, 0, -1)), ((0.2, 0.3, -2), (0, 0, -1)), ((1, 1, 0), (0, 0, -1))]
+    tris = [_ROUNDED_ZERO_TRI, TRI, TRI]
+    for _ in range(50):  # the property: exactly a miss, yet one edge function is 0 in float32, the others agree in sign
+        T = IDENTITY if public else exact_transform(rng, scales=(0.5, 1.0, 2.0), offset=False)
+        o, d = arr(t_point([r[0] for r in rays], T), F32), arr(t_dir([r[1] for r in rays], T), F32)
+        v0, v1, v2 = (arr(t_point([tr[j] for tr in tris], T), F32) for j in range(3))
+        tuv = np.array([truth.triangle_hit(o[i], d[i], v0[i], v1[i], v2[i], 0.0, INF)[:3] for i in range(3)])
+        tuv[np.isinf(tuv[:, 0]), 1:] = 0
+        e = [float(x) for x in _edges_f32(o[0], d[0], v0[0], v1[0], v2[0])]
+        if np.isinf(tuv[0, 0]) and min(abs(x) for x in e) == 0 and (min(e) >= 0 or max(e) <= 0) and any(e):
+            break
+    else:
+        raise AssertionError("no transform keeps the rounded zero")
+    rel = v0[0].astype(F64) - o[0]
+    t_plane = dot3(rel, d[0]) / dot3(d[0], d[0])  # exact: the triangle lies in a plane across d
+    mis = [(arr([t_plane, tuv[1, 0], INF]), tuv[:, 1], tuv[:, 2], _ROUNDED_ZERO)] if public else ()
+    return _case(ex, "a rounded zero edge function, float32", [o, d, v0, v1, v2],
+                 _tri_fields(tuv[:, 0], tuv[:, 1], tuv[:, 2], dtype="float32", mistakes=mis),
+                 "In float32 an edge function can round to exactly 0 while its exact sign says miss: recompute "
+                 "those in float64 before the sign test.", weight=2 if public else 1)
 
 
 TRI = arr([(0, 0, -5), (1, 0, -5), (0, 1, -5)])
@@ -744,31 +890,48 @@ TRI_EDGES = [
      "Hits beyond t_max are misses."),
     ("unnormalised direction", (0.25, 0.25, 0), (0, 0, -0.5), {}, (10, 0.25, 0.25), False,
      "t is in units of the direction's length; do not normalise d."),
+    ("hit exactly at t_min", (0.25, 0.25, 0), (0, 0, -1), {"t_min": 5.0}, (INF, 0, 0), False,
+     "t_min < t < t_max, both strict: a hit exactly at t_min is not a hit."),
+    ("hit exactly at t_max", (0.25, 0.25, 0), (0, 0, -1), {"t_max": 5.0}, (INF, 0, 0), False,
+     "t_min < t < t_max, both strict: a hit exactly at t_max is not a hit."),
 ]
+_TRI_AT_LIMIT = {"t_min": "the hit at t = t_min counted: only t > t_min is a hit (t_min, not 0), strictly",
+                 "t_max": "the hit at t = t_max counted: only t < t_max is a hit, a hit at or beyond t_max is a miss"}
 
 
 def _triangles_common(ex, rng, public, watertight):
     out = []
     default_t_min = 0.0 if watertight else 1e-3
 
-    def tri_case(name, rays, tris, kw, either, hint, T, weight):
+    row0 = lambda tuv, t, u, v: tuple(np.where(np.arange(len(tuv)) == 0, x, tuv[:, k]) for k, x in enumerate((t, u, v)))
+
+    def tri_case(name, rays, tris, kw, either, hint, T, weight, extra=()):
         """Rays paired with triangles, moved by the exact transform ``T``; truth from mpmath."""
         o, d = t_point([r[0] for r in rays], T), t_dir([r[1] for r in rays], T)
         v0, v1, v2 = (t_point(arr(tris)[:, j] if len(tris) > 1 else arr(tris)[:1, j], T) for j in range(3))
         kw = {key: v * T[2] for key, v in kw.items()}
         t_min, t_max = kw.get("t_min", default_t_min), kw.get("t_max", INF)
         tri = lambda i: [x[i if len(x) > 1 else 0] for x in (v0, v1, v2)]
-        tuv = np.array([truth.triangle_hit(o[i], d[i], *tri(i), t_min, t_max)[:3] for i in range(len(o))])
-        tuv[np.isinf(tuv[:, 0]), 1:] = 0  # u = v = 0 on a miss (not compared there)
-        mis = _tri_mistakes([o, d, v0, v1, v2], t_min, t_max, watertight) if public else ()
+        tmax = np.broadcast_to(np.asarray(t_max, F64), (len(o),))  # t_max may be one per ray
+        tuv = np.array([truth.triangle_hit(o[i], d[i], *tri(i), t_min, tmax[i])[:3] for i in range(len(o))])
+        tuv[np.isinf(tuv[:, 0]), 1:] = 0  # u = v = 0 on a miss
+        # typical mistakes: the variants, or (extra) the case's own [(tuv -> (t, u, v), says)]
+        mis = _tri_mistakes([o, d, v0, v1, v2], t_min, t_max, watertight) if public and not extra else ()
+        if public and extra:
+            mis = [(*f(tuv), says) for f, says in extra]
         return _case(ex, name, [o, d, v0, v1, v2], _tri_fields(tuv[:, 0], tuv[:, 1], tuv[:, 2], either, mistakes=mis), hint,
                      kwargs=kw, weight=weight)
 
     for name, o, d, kw, _, either, hint in TRI_EDGES:
         T = IDENTITY if public else exact_transform(rng)
-        # control rays, one hit and one miss: a constant answer never passes a case
-        out.append(tri_case(name, [(o, d), ((0.2, 0.3, -2), (0, 0, -1)), ((1, 1, 0), (0, 0, -1))], [TRI], kw,
-                            [either, False, False], hint, T, 2 if public else 1))
+        # control rays, one hit and one miss: a constant answer never passes a case (the hit beyond t_min)
+        control = ((0.2, 0.3, 2), (0, 0, -1)) if "t_min" in kw and kw["t_min"] > 3 else ((0.2, 0.3, -2), (0, 0, -1))
+        extra = ()
+        if "exactly at" in name:  # the hit at the limit counted: what each such mistake returns
+            lim = "t_min" if "t_min" in name else "t_max"
+            extra = [((lambda tuv, at=kw[lim] * T[2]: row0(tuv, at, 0.25, 0.25)), _TRI_AT_LIMIT[lim])]
+        out.append(tri_case(name, [(o, d), control, ((1, 1, 0), (0, 0, -1))], [TRI], kw,
+                            [either, False, False], hint, T, 2 if public else 1, extra=extra))
     T = IDENTITY if public else exact_transform(rng)
     dv = [(0, 0, -5), (1, 1, -5), (2, 2, -5)]
     out.append(tri_case("degenerate triangle", [((0.5, 0.5, 0), (0, 0, -1)), ((0.2, 0.3, 0), (0, 0, -1)), ((1, 1, 0), (0, 0, -1))],
@@ -785,6 +948,37 @@ def _triangles_common(ex, rng, public, watertight):
                         [small, sliver, TRI, TRI], {}, None,
                         "Tiny and sliver triangles have a tiny det: treat only det = 0 (or |det| below eps = 1e-7, "
                         "the default) as parallel.", T, 2 if public else 1))
+    # the default t_min: 0.0 for the watertight test, 1e-3 for Moller-Trumbore (a hit at t = 5e-4, no kwargs)
+    T = IDENTITY if public else exact_transform(rng, scales=(0.5, 1.0))
+    t_near = truth.triangle_hit(t_point((0.25, 0.25, -4.9995), T), t_dir((0, 0, -1), T), *(t_point(x, T) for x in TRI), 0.0, INF)
+    out.append(tri_case("a hit at t = 0.0005, default t_min",
+                        [((0.25, 0.25, -4.9995), (0, 0, -1)), ((0.2, 0.3, -2), (0, 0, -1)), ((1, 1, 0), (0, 0, -1))], [TRI], {},
+                        None, "intersect_triangle's t_min defaults to 0.0, intersect_triangle_mt's to 1e-3: keep the "
+                              "defaults of the signature.", T, 1,
+                        extra=[((lambda tuv: row0(tuv, INF, 0.0, 0.0)) if watertight else
+                                (lambda tuv: row0(tuv, *t_near[:3])), _TRI_DEFAULT_T_MIN[watertight])]))
+    # t_max one per ray (it may be an array broadcasting with the result)
+    T = IDENTITY if public else exact_transform(rng)
+    out.append(tri_case("t_max per ray", [((0.25, 0.25, 0), (0, 0, -1)), ((0.25, 0.25, 0), (0, 0, -1)),
+                                          ((0.2, 0.3, -2), (0, 0, -1)), ((1, 1, 0), (0, 0, -1))], [TRI],
+                        {"t_max": arr([4.0, 10.0, 10.0, 10.0])}, None,
+                        "t_max may be one number per ray (an array broadcasting with t): compare t < t_max elementwise.",
+                        T, 1))
+    if not watertight:  # the eps argument: with eps = 1e-6 the small triangle (|det| = 5e-7) is parallel, a miss
+        T = IDENTITY if public else exact_transform(rng, scales=(1.0,), offset=False)
+        c = tri_case("eps given: a small triangle below it", [((2.5e-4, 1e-4, 0), (0, 0, -1)), ((0.2, 0.3, 0), (0, 0, -1)),
+                                                              ((1, 1, 0), (0, 0, -1))], [small, TRI, TRI], {}, None,
+                     "|det| < eps (the eps argument, 1e-7 by default) counts as parallel: a miss.", T, 1,
+                     extra=[(lambda tuv: (tuv[:, 0], tuv[:, 1], tuv[:, 2]), "")])
+        hit = [np.asarray(f["value"]).copy() for f in c["expect"][:3]]  # (t, u, v) with the default eps: row 0 hits
+        assert np.isfinite(hit[0][0])
+        for f, x in zip(c["expect"], hit):
+            f["value"] = np.where(np.arange(3) == 0, INF if f["field"] == "t" else 0.0, x)
+            f.pop("mistakes", None)
+            if public:  # the answer with the default eps (row 0 a hit)
+                f["mistakes"] = [{"value": np.asarray(x, F64), "says": _TRI_SAYS["eps_arg"]}]
+        c["kwargs"]["eps"] = 1e-6
+        out.append(c)
     if public:
         args, t, u, v = _tri_batch(rng, 5)
         o, d, v0, v1, v2 = args
@@ -794,11 +988,17 @@ def _triangles_common(ex, rng, public, watertight):
                          _tri_fields(tt[..., 0], tt[..., 1], tt[..., 2], mistakes=_tri_mistakes(bargs, default_t_min, INF, watertight)),
                          "Broadcast (N,1,3) rays against (1,M,3) vertices."))
         out.append(_shared_edge_case(ex, rng, watertight, F32))
+        sargs = [arr((0.25, 0.25, 0)), arr((0, 0, -1)), *TRI]
+        out.append(_case(ex, "one ray, shape (3,)", sargs, _tri_fields(5.0, 0.25, 0.25),
+                         "Broadcast over leading axes: (3,) inputs give scalars (shape ()) t, u, v."))
+    if watertight:
+        out.append(_rounded_zero_case(ex, rng, public))
     batches = [(1.0, F64), (1.0, F32)] if public else [(pow2(rng, -6, 10), [F64, F32][i % 2]) for i in range(LIMITS.hidden_cases)]
     for scale, dt in batches:
         args, t, u, v = _tri_batch(rng, 24, scale, dt)
         out.append(_case(ex, f"random rays, scale {scale:.3g}, {np.dtype(dt).name}", args,
                          _tri_fields(t, u, v, rtol=1e-4 if dt == F32 else 1e-5, atol=1e-6 * scale,
+                                     dtype="float32" if dt == F32 else None,
                                      mistakes=_tri_mistakes(args, default_t_min, INF, watertight) if public else ()),
                          "Random rays and triangles; t = inf on a miss."))
     if not public:
@@ -857,7 +1057,7 @@ def _cross_rows(a, b, y_sign=1.0):
                      a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]], -1)
 
 
-def _tri_normals_field(exp, v0, v1, v2, rtol, atol):
+def _tri_normals_field(exp, v0, v1, v2, rtol, atol, dtype=None):
     e1, e2 = np.asarray(v1, F64) - v0, np.asarray(v2, F64) - v0
     mis = [(truth.unit_rows(e1), "that is the direction of the edge v1 - v0, not the normal: take the cross product "
                                  "of the two edges, normalize((v1 - v0) x (v2 - v0))"),
@@ -869,7 +1069,8 @@ def _tri_normals_field(exp, v0, v1, v2, rtol, atol):
            (truth.unit_rows(_cross_rows(e1, e2, -1.0)), "the y component of the cross product has its sign flipped: "
                                                         "(a x b)_y = a_z b_x - a_x b_z")]
     return close("normals", exp, rtol, atol, mistakes=mis, negated=_TRI_FLIPPED, unnormalised=_TRI_UNNORM,
-                 nan_where_zero=_TRI_NAN)
+                 nan_where_zero=_TRI_NAN, dtype=dtype,
+                 dtype_says="float32 vertices give float32 normals: compute in the input dtype (or cast back)" if dtype else None)
 
 
 def _triangle_normals(rng, public):
@@ -880,12 +1081,17 @@ def _triangle_normals(rng, public):
         dt = [F64, F32][k % 2]
         v = (rng.normal(size=(3, 10, 3)) * pow2(rng, -3, 6)).astype(dt)
         exp = np.array([truth.triangle_normal(v[0, i], v[1, i], v[2, i]) for i in range(10)])
-        out.append(_case(ex, f"10 triangles, {np.dtype(dt).name}", list(v), [_tri_normals_field(exp, *v, 1e-4, 1e-5)], hint))
-    if public:
-        v0 = arr([(0, 0, 0), (0, 0, 0), (1, 1, 1)]); v1 = arr([(1, 0, 0), (2, 0, 0), (1, 1, 1)]); v2 = arr([(0, 1, 0), (4, 0, 0), (1, 1, 1)])
-        out.append(_case(ex, "xy triangle and two degenerate ones", [v0, v1, v2],
-                         [_tri_normals_field([(0, 0, 1), (0, 0, 0), (0, 0, 0)], v0, v1, v2, 1e-5, 1e-6), prop("*", "no_nan")],
-                         "Degenerate triangles (collinear or repeated vertices) get a zero normal, not NaN.", weight=2))
+        out.append(_case(ex, f"10 triangles, {np.dtype(dt).name}", list(v),
+                         [_tri_normals_field(exp, *v, 1e-4, 1e-5)], hint))
+    # public as written; hidden moved by an exact transform (still degenerate, other inputs)
+    T = IDENTITY if public else exact_transform(rng)
+    v0, v1, v2 = (t_point(x, T) for x in ([(0, 0, 0), (0, 0, 0), (1, 1, 1)], [(1, 0, 0), (2, 0, 0), (1, 1, 1)],
+                                          [(0, 1, 0), (4, 0, 0), (1, 1, 1)]))
+    exp = np.array([truth.triangle_normal(v0[i], v1[i], v2[i]) for i in range(3)])
+    out.append(_case(ex, "xy triangle and two degenerate ones", [v0, v1, v2],
+                     [_tri_normals_field(exp, v0, v1, v2, 1e-5, 1e-6), prop("*", "no_nan")],
+                     "Degenerate triangles (collinear or repeated vertices) get a zero normal, not NaN.",
+                     weight=2 if public else 1))
     return out
 
 
@@ -900,7 +1106,7 @@ _INTERP_SAYS = {
 }
 
 
-def _interp_field(exp, n0, n1, n2, u, v, rtol=1e-5, atol=1e-6):
+def _interp_field(exp, n0, n1, n2, u, v, rtol=1e-5, atol=1e-6, dtype=None):
     """Typical mistakes: the weights on the wrong normals (any other order), equal weights, n0
     weighed 1 - u, the nearest vertex's normal, the norm over axis 0."""
     n0, n1, n2, u, v = (np.asarray(x, F64) for x in (n0, n1, n2, u, v))
@@ -915,7 +1121,9 @@ def _interp_field(exp, n0, n1, n2, u, v, rtol=1e-5, atol=1e-6):
     k = np.argmax(np.stack([w, u, v], -1), axis=-1)
     mis.append((np.stack([n0, n1, n2])[k, np.arange(len(k))], _INTERP_SAYS["nearest"]))
     mis.append((truth.unit_rows(w[:, None] * n0 + u[:, None] * n1 + v[:, None] * n2, axis=0), _INTERP_SAYS["axis0"]))
-    return close("normals", exp, rtol, atol, mistakes=mis,
+    return close("normals", exp, rtol, atol, mistakes=mis, dtype=dtype,
+                 dtype_says="float32 normals and barycentrics give float32 normals: compute in the input dtype "
+                            "(or cast back)" if dtype else None,
                  unnormalised="normalise the blend: a mix of unit vectors is shorter than 1")
 
 
