@@ -152,7 +152,9 @@ def test_faces_u_v_and_counters_match_reference(kind, method, fn, monkeypatch):
             if kind == "brute":
                 assert np.all(stats.prims_tested == 80) and np.all(stats.nodes_visited == 0)
             else:
-                assert np.all(stats.nodes_visited % 2 == 1) and np.all(stats.prims_tested <= 80)
+                # the four child boxes of every wide node a ray visits, the root's at least
+                assert np.all(stats.nodes_visited % accel.WIDTH == 0) and np.all(stats.nodes_visited >= accel.WIDTH)
+                assert np.all(stats.prims_tested <= 80)
                 assert stats.prims_tested.sum() < 0.3 * 80 * len(o)
             np.testing.assert_array_equal(mi.occluded(o, d, **limits), np.isfinite(t_ref))
             assert len(mi.last_stats.prims_tested) == len(o)
@@ -249,3 +251,163 @@ def test_brute_force_with_fewer_pairs_per_chunk_than_faces(monkeypatch):
     o, d = rays(7, seed=11)
     t, *_ = MeshIntersector(mesh, accel="brute").closest(o, d)
     np.testing.assert_array_equal(t, reference(mesh, o, d)[0])
+
+
+# --- the wide tree and its wave traversal ------------------------------------------------------
+
+def _leaf_faces(wide, leaf):
+    return wide.order[wide.first[leaf]:wide.first[leaf] + wide.count[leaf]]
+
+
+@pytest.mark.parametrize("mesh", [make_mesh("bumpy_sphere", subdivisions=3), make_mesh("icosphere", subdivisions=0),
+                                  Mesh(np.tile(np.eye(3), (7, 1)), np.arange(21).reshape(7, 3))],
+                         ids=["bumpy sphere", "icosahedron", "7 equal triangles"])
+def test_widen_keeps_every_face_once_and_every_box_holds_what_is_below(mesh):
+    """The 4-wide collapse: each face in exactly one leaf, each node and leaf reached from
+    exactly one slot, and each slot's box (float64 and the float32 frame's) holds the boxes of
+    the children below it, or the corners of its leaf's faces; an empty slot is NaN."""
+    mi = MeshIntersector(mesh, accel="bvh")
+    wide, v = mi.wide, mesh.vertices[mesh.faces]
+    assert wide.boxes.shape == (len(wide.child), 6 * accel.WIDTH) and wide.child.shape == (len(wide.boxes), accel.WIDTH)
+    faces = np.concatenate([_leaf_faces(wide, leaf) for leaf in range(len(wide.count))])
+    np.testing.assert_array_equal(np.sort(faces), np.arange(len(mesh.faces)))
+    lo = wide.boxes[:, :12].reshape(-1, 3, 4).transpose(0, 2, 1)      # (M, slot, axis)
+    hi = wide.boxes[:, 12:].reshape(-1, 3, 4).transpose(0, 2, 1)
+    frame = mi._frame(np.array([[0.3, -2.0, 5.0]]))                   # float32, shifted by a camera
+    lo32 = frame.boxes[:12].T.reshape(-1, 3, 4).transpose(0, 2, 1) + frame.centre
+    hi32 = frame.boxes[12:].T.reshape(-1, 3, 4).transpose(0, 2, 1) + frame.centre
+    reached_nodes, reached_leaves = [0], []
+    for m in range(len(wide.child)):
+        for j in range(accel.WIDTH):
+            c = wide.child[m, j]
+            if np.isnan(lo[m, j]).any():                              # an empty slot
+                assert np.isnan(hi[m, j]).all() and np.isnan(lo32[m, j]).all()
+                continue
+            if c >= 0:
+                reached_nodes.append(c)
+                below_lo, below_hi = np.nanmin(lo[c], axis=0), np.nanmax(hi[c], axis=0)
+            else:
+                reached_leaves.append(~c)
+                below = v[_leaf_faces(wide, ~c)].reshape(-1, 3)
+                below_lo, below_hi = below.min(axis=0), below.max(axis=0)
+            assert np.all(lo[m, j] <= below_lo) and np.all(below_hi <= hi[m, j])
+            assert np.all(lo32[m, j] <= lo[m, j]) and np.all(hi[m, j] <= hi32[m, j])   # rounded outwards
+    np.testing.assert_array_equal(np.sort(reached_nodes), np.arange(len(wide.child)))
+    np.testing.assert_array_equal(np.sort(reached_leaves), np.arange(len(wide.count)))
+    assert len(mesh.faces) < 100 or np.mean(~np.isnan(lo[:, :, 0])) > 0.6   # mostly full nodes
+
+
+def test_widen_refuses_what_is_not_a_tree():
+    with pytest.raises(TypeError, match="bvh: expected a BVH"):
+        accel.widen(np.zeros((3, 3)))
+
+
+def _oracle(mesh, o, d, t_min=0.0, t_max=np.inf):
+    """Nearest t over all faces in float64 with the watertight kernel: (t, hit)."""
+    t, _ = reference(mesh, o.astype(np.float64), d.astype(np.float64), t_min=t_min, t_max=t_max)
+    return t, np.isfinite(t)
+
+
+def _adversarial_rays():
+    """Rays on a 2x2x2-segment box mesh (flat, axis-aligned leaf boxes): from points on the
+    planes x, y = -0.5, 0, 0.5 straight down z (two zero components: NaN slabs in a naive test)
+    through vertices and edges, the same with -0.0 components, and rays lying in a face's
+    plane; with an exact expected t for the ones that must hit."""
+    g = np.array([-0.5, -0.25, 0.0, 0.25, 0.5])          # the box spans [-0.5, 0.5]^3
+    x, y = (a.ravel() for a in np.meshgrid(g, g))
+    o = np.stack([x, y, np.full_like(x, 3.0)], axis=1)
+    down = np.tile([0.0, 0.0, -1.0], (len(o), 1))
+    neg_zero = np.tile([-0.0, -0.0, -2.0], (len(o), 1))
+    o_in_plane = np.array([[-3.0, 0.125, 0.5], [-3.0, 0.5, 0.125], [0.0, -3.0, -0.5]])
+    d_in_plane = np.array([[1.0, 0.0, 0.0], [1.0, 0.0, -0.0], [0.0, 1.0, 0.0]])
+    return (np.concatenate([o, o, o_in_plane]), np.concatenate([down, neg_zero, d_in_plane]),
+            np.concatenate([np.full(len(o), 2.5), np.full(len(o), 1.25), [np.nan] * 3]))
+
+
+@pytest.mark.parametrize("dtype", [np.float64, np.float32])
+def test_wave_closest_hit_matches_a_float64_oracle(dtype):
+    """Random rays, rays along axes through shared vertices and edges of flat leaf boxes
+    (-0.0 and zero direction components), rays in a face's plane, and per-ray t_max cut-offs
+    below, at and above the hit: hit or miss as the float64 brute force, t within 1e-12
+    (float64 rays) or 1e-6 (float32 rays) relative, and any hit = closest hit's mask."""
+    box = make_mesh("box", segments=2)
+    o, d, t_exact = _adversarial_rays()
+    mi = MeshIntersector(box, accel="bvh")
+    t, face, _, _ = mi.closest(o.astype(dtype), d.astype(dtype))
+    must = np.isfinite(t_exact)
+    assert np.all(face[must] >= 0)
+    np.testing.assert_allclose(t[must], t_exact[must], rtol=1e-6)
+    tol = 1e-12 if dtype == np.float64 else 1e-6
+    for mesh, (o, d) in ((box, (o, d)), (make_mesh("bumpy_sphere", subdivisions=2), rays(1500, seed=12))):
+        o, d = o.astype(dtype), d.astype(dtype)
+        mi = MeshIntersector(mesh, accel="bvh")
+        t_ref, hit_ref = _oracle(mesh, o, d)
+        t, face, _, _ = mi.closest(o, d)
+        assert np.array_equal(face >= 0, hit_ref) and np.isfinite(t).sum() > 20
+        np.testing.assert_allclose(t[hit_ref], t_ref[hit_ref], rtol=tol)
+        # t_max: half the hit distance (miss), at it (miss: the interval is open), just above (hit)
+        rng = np.random.default_rng(13)
+        t_max = np.where(hit_ref, t_ref, 1.0) * rng.choice([0.5, 1.0, 1.0 + 1e-4], len(o))
+        t_max = t_max.astype(dtype)
+        t_cut, hit_cut = _oracle(mesh, o, d, t_max=t_max.astype(np.float64))
+        t2, face2, _, _ = mi.closest(o, d, t_max=t_max)
+        assert np.array_equal(face2 >= 0, hit_cut) and 0 < hit_cut.sum() < hit_ref.sum()
+        np.testing.assert_array_equal(mi.occluded(o, d, t_max=t_max), face2 >= 0)
+        np.testing.assert_array_equal(mi.occluded(o, d), face >= 0)
+
+
+def _leak_rays(kind, **params):
+    from test_triangle import rays_into_mesh_through_edges_and_vertices
+    mesh = make_mesh(kind, **params)
+    o, d, t_end, _ = rays_into_mesh_through_edges_and_vertices(mesh, kind)
+    return mesh, o, d, t_end
+
+
+@pytest.mark.parametrize("dtype", [np.float64, np.float32])
+@pytest.mark.parametrize("kind,params", [("icosphere", dict(subdivisions=1)), ("box", dict(segments=2)),
+                                         ("torus", dict(major_segments=16, minor_segments=8))],
+                         ids=["icosphere", "box", "torus"])
+def test_wave_traversal_does_not_leak_through_shared_edges_and_vertices(kind, params, dtype):
+    """Rays aimed exactly at shared edges and vertices of closed meshes, from inside them to
+    outside: each must hit before ``t_end``, closest and any hit alike, from one origin each
+    or (for the first hundred) from one shared camera point."""
+    mesh, o, d, t_end = _leak_rays(kind, **params)
+    mi = MeshIntersector(mesh, accel="bvh")
+    o, d, t_end = o.astype(dtype), d.astype(dtype), t_end.astype(dtype)
+    t, face, _, _ = mi.closest(o, d, t_max=t_end)
+    assert np.all(face >= 0), f"{np.sum(face < 0)} of {len(o)} rays leaked"
+    assert np.all(mi.occluded(o, d, t_max=t_end))
+    p = o[:100] + t_end[:100, None] * d[:100]                 # the same points seen from one camera
+    cam = np.array([0.1, 0.2, 4.0], dtype=dtype)
+    to = (p - cam).astype(dtype)
+    _, hit_ref = _oracle(mesh, np.broadcast_to(cam, to.shape), to, t_max=1.0)
+    assert np.all(hit_ref)
+    assert np.all(mi.closest(cam, to, t_max=np.ones(len(to), dtype))[1] >= 0)
+
+
+def test_float64_re_decision_fixes_float32_cracks(monkeypatch):
+    """Without the margins around the float32 pre-test (so float32 alone drops pairs near an
+    edge), rays through shared edges leak; with them, the exact test decides those pairs: none."""
+    mesh, o, d, t_end = _leak_rays("icosphere", subdivisions=1)
+    monkeypatch.setattr(accel, "_BARY_MARGIN", 0.0)
+    monkeypatch.setattr(accel, "_ERROR_FACTOR", 0.0)
+    leaks = np.sum(MeshIntersector(mesh, accel="bvh").closest(o, d, t_max=t_end)[1] < 0)
+    assert leaks > 0.01 * len(o)
+    monkeypatch.undo()
+    assert np.all(MeshIntersector(mesh, accel="bvh").closest(o, d, t_max=t_end)[1] >= 0)
+
+
+def test_far_origins_find_every_hit_of_the_oracle():
+    """Rays from far away (their float32 origins off by far more than a box's rounding) still
+    find every hit of the float64 oracle: the float32 boxes are grown by the origins' reach
+    and the pre-test's margin by float32's error at that distance."""
+    mesh = make_mesh("icosphere", subdivisions=2)
+    rng = np.random.default_rng(14)
+    aim = rng.uniform(-1, 1, (2000, 3))
+    o = aim + rng.normal(0, 1, (2000, 3)) * 1e4
+    d = aim - o
+    t_ref, hit_ref = _oracle(mesh, o, d)
+    mi = MeshIntersector(mesh, accel="bvh")
+    t, face, _, _ = mi.closest(o, d)
+    assert mi._last_frame.pad > 0 and np.array_equal(face >= 0, hit_ref) and hit_ref.mean() > 0.4
+    np.testing.assert_allclose(t[hit_ref], t_ref[hit_ref], rtol=1e-12)
