@@ -8,6 +8,8 @@ from . import engines
 from .timing import measure
 from .workloads import Scale, benchmark_mesh, mesh_rays
 
+OLD = "sah, binary stacks (old)"   # the traversal MeshIntersector ran before the 4-wide wave
+
 
 @dataclass
 class MeshSetup:
@@ -36,7 +38,8 @@ class Context:
         return self.scale.runs
 
     def setup(self, source: str, faces: int) -> MeshSetup:
-        """Mesh, rays, and Embree plus our SAH and median BVH built (builds timed, interleaved)."""
+        """Mesh, rays, and Embree plus our SAH and median BVH built (builds timed, interleaved);
+        the old traversal (:data:`OLD`) walks the SAH engine's binary tree."""
         key = (source, faces)
         if key not in self.cache:
             print(f"  (setting up {source} at ~{faces:,} triangles: mesh, rays, builds)", flush=True)
@@ -49,5 +52,6 @@ class Context:
                 builders["embree"] = lambda: engines.Embree(mesh)
             s.build_times = measure(builders, runs=self.scale.heavy_runs, warmup=0)
             s.engines = {k: t.result for k, t in s.build_times.items()}
+            s.engines[OLD] = engines.BinaryStack(s.engines["sah"])     # the same SAH tree, no build
             self.cache[key] = s
         return self.cache[key]

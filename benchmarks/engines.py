@@ -1,13 +1,16 @@
 """Ray engines behind one interface: ``closest(o, d, t_min) -> (t, face)`` with ``t = inf``
 and ``face = -1`` on a miss, and ``occluded(o, d, t_min, t_max) -> bool``.
 
-Ours (``solutions.accel.MeshIntersector``), Embree (``embreex``), trimesh's pure-numpy ray
-engine, and Mitsuba 3. The optional ones are imported lazily; :func:`missing` says why
+Ours (``solutions.accel.MeshIntersector``: the 4-wide tree walked as a wave), the traversal it
+replaced (the chapter's binary tree with a stack per ray), Embree (``embreex``), trimesh's
+pure-numpy ray engine, and Mitsuba 3. The optional ones are imported lazily; :func:`missing` says why
 one cannot run.
 """
 from __future__ import annotations
 
 import importlib
+import os
+from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 
@@ -39,6 +42,34 @@ class Ours:
 
     def occluded(self, o, d, t_min=0.0, t_max=np.inf):
         return self.isect.occluded(o, d, t_min=t_min, t_max=t_max)
+
+
+class BinaryStack:
+    """What ``MeshIntersector`` ran before the wide tree, kept as a yardstick: the binary SAH
+    tree of an :class:`Ours` walked with a stack per ray (``solutions.bvh.closest_hit``, the
+    chapter's exercise), float64 box tests, one slice of rays per thread."""
+
+    def __init__(self, ours: Ours, threads: int | None = None):
+        from solutions.accel import triangle_corners
+        self.bvh, self.corners = ours.isect.bvh, triangle_corners(ours.isect.mesh)
+        self.threads = threads or os.cpu_count() or 1
+
+    def _walk(self, o, d, t_min, t_max, stop_at_first):
+        from solutions.accel import pair_intersector
+        from solutions.bvh import closest_hit
+        t_max = np.broadcast_to(np.asarray(t_max, np.float64), (len(o),))
+        cuts = np.linspace(0, len(o), self.threads + 1).astype(int)
+        with ThreadPoolExecutor(self.threads) as pool:
+            parts = list(pool.map(lambda s: closest_hit(
+                self.bvh, o[s], d[s], pair_intersector(self.corners, o[s], d[s], t_min=t_min), t_min, t_max[s],
+                stop_at_first=stop_at_first), [slice(a, b) for a, b in zip(cuts[:-1], cuts[1:])]))
+        return np.concatenate([p[0] for p in parts]), np.concatenate([p[1] for p in parts])
+
+    def closest(self, o, d, t_min=0.0):
+        return self._walk(o, d, t_min, np.inf, False)
+
+    def occluded(self, o, d, t_min=0.0, t_max=np.inf):
+        return self._walk(o, d, t_min, t_max, True)[1] >= 0
 
 
 class Embree:

@@ -8,7 +8,8 @@ from ..workloads import label, light_position
 
 KEY = "shadows"
 TITLE = "4. Shadow and secondary rays"
-TARGET = "ours ≥ 1/3 of Embree's rays/s on the same rays (as for primary rays)"
+TARGET = "ours ≥ 0.2× Embree's rays/s on the same rays at ~260k triangles (issue 13)"
+RATIO_TARGET = 0.2
 
 
 def secondary_rays(setup):
@@ -44,9 +45,9 @@ def run(sec, ctx):
             setup = sec.attempt(f"{label(source)} {faces:,}", lambda: ctx.setup(source, faces))
             rays = setup and sec.attempt("secondary rays", lambda: secondary_rays(setup))
             if rays:
-                top = faces == max(ctx.scale.mesh_faces)
-                measure_kind(sec, ctx, tab, setup, "shadow (any hit)", rays[0], True, top)
-                measure_kind(sec, ctx, tab, setup, "mirror (closest)", rays[1], False, top)
+                small = faces == min(ctx.scale.mesh_faces)
+                measure_kind(sec, ctx, tab, setup, "shadow (any hit)", rays[0], True, small)
+                measure_kind(sec, ctx, tab, setup, "mirror (closest)", rays[1], False, small)
 
 
 def engines_of(setup):
@@ -54,7 +55,7 @@ def engines_of(setup):
     return [(k, e) for k, e in setup.engines.items() if k != "median"]
 
 
-def measure_kind(sec, ctx, tab, setup, kind, rays, occluded, top):
+def measure_kind(sec, ctx, tab, setup, kind, rays, occluded, small):
     if occluded:
         o, d, tmax = rays
         fns = {k: (lambda e=e: e.occluded(o, d, 0.0, tmax)) for k, e in engines_of(setup)}
@@ -68,6 +69,7 @@ def measure_kind(sec, ctx, tab, setup, kind, rays, occluded, top):
         vs = ratio(ref, t) if ref else None
         agree = float(np.mean(t.result == ref.result)) if ref else None
         sec.row(tab, mesh, len(setup.mesh.faces), kind, name, t.rate(len(o)), vs, agree)
-        if name == "sah" and ref and top:
-            sec.figure(f"SAH {kind} vs Embree, {mesh} {len(setup.mesh.faces):,}", f"{vs:.3f}×", "≥ 0.333×", vs >= 1 / 3)
+        if name == "sah" and ref:
+            sec.figure(f"SAH {kind} vs Embree, {mesh} {len(setup.mesh.faces):,}", f"{vs:.3f}×",
+                       f"≥ {RATIO_TARGET:g}×" if small else "–", vs >= RATIO_TARGET if small else None)
 

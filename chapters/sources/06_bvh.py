@@ -846,13 +846,109 @@ except ImportError:
     print("embreex not installed: pip install embreex for the Embree check")
 
 # %% [markdown]
+# ## Wider and flatter: a 4-wide tree, walked as a wave
+#
+# Your tree is the one to learn from; the library's `MeshIntersector` (what the renderer uses)
+# walks a different shape of the same tree, for speed in numpy. Two ideas:
+#
+# **Widen the tree.** `accel.widen` collapses the binary SAH tree into one whose nodes have up
+# to four children: each wide node starts as one binary node and opens, three times, its
+# interior child of largest surface area (replacing it by its two children). Every box is one
+# of the binary tree's boxes, so nothing is lost, and the tree is half as deep. A node keeps
+# its four children's boxes in one row of 24 numbers, axis-major (min x of the four children,
+# min y, min z, max x, max y, max z), stored in float32, with the camera's position subtracted
+# once per frame when every ray starts there (then a plane's distance is `box * (1/d)`, one
+# multiply). One gather fetches all four boxes of every ray's node, and the slab test runs on
+# `(4, K)` arrays.
+#
+# **No stacks: a wave.** In a numpy traversal most of the time is bookkeeping, and per-ray
+# stacks are much of it. Instead, every round each walking ray steps to the *nearest* child box
+# it hits; the other children it hits go into one pool shared by all rays. A ray whose step
+# lands in a leaf tests the leaf's triangles and stops. When no ray walks any more, the pool,
+# less the entries that start beyond their ray's best hit so far, is the next wave. Picking the
+# nearest of four children is one integer minimum: the entry distance is a non-negative
+# float32, whose bits, read as an int32, sort like the number, so the child's slot (0–3)
+# fits in the two lowest bits (the cell below shows it).
+#
+# **Float32, decided exactly.** The boxes are rounded outwards, so no box a ray touches is
+# missed. Triangles are first tested in float32 (Möller–Trumbore), which alone would leave
+# cracks at shared edges; a pair goes on to chapter 03's watertight test in the rays' own
+# precision unless float32 says it misses by more than a margin (1e-4 in barycentrics plus a
+# bound on float32's error for that pair). So the hits are exactly those of the watertight
+# test, and it stays watertight (the library's tests aim rays at every shared edge and vertex
+# of closed meshes). Read it with `accel.wide_hits??` and `accel.widen??`.
+
+# %%
+keys_demo = np.array([[2.5], [0.75], [np.nan], [0.7501]], dtype=np.float32)   # entry t of 4 children, one ray
+slots = np.arange(4, dtype=np.int32)[:, None]
+keys = np.where(keys_demo <= np.float32(10), (keys_demo.view(np.int32) & np.int32(-4)) | slots, np.iinfo(np.int32).max)
+print("keys:", keys.ravel(), "-> nearest child: slot", keys.min(axis=0)[0] & 3)
+
+# %% [output]
+# keys: [1075838976 1061158913 2147483647 1061160591] -> nearest child: slot 1
+
+# %% [markdown]
+# The cell below times your binary traversal (`closest_hit` on `build_bvh`'s tree, with the
+# pair intersector of this chapter) and the library's wave on the same 320×240 camera rays at
+# an 80 000-triangle mesh, one thread each, interleaved, five times, and draws the medians
+# with their spread. It also counts the work per ray from both traversals' counters (for the
+# wide tree, `nodes_visited` counts the four child boxes of each node visited) and checks that
+# both find the same triangles.
+
+# %%
+import statistics
+
+wave_mesh = make_mesh("bumpy_sphere", faces=80000)
+wave_cam = orbit_camera(30.0)
+o_w, d_w = primary_rays(wave_cam, 320, 240)
+binary_tree = build_bvh(*triangle_boxes(wave_mesh))
+wide_isect = accel.MeshIntersector(wave_mesh, accel="bvh", threads=1)
+wide = wide_isect.wide
+runs = {"binary tree, stacks (yours)": [], "4-wide tree, a wave (library)": []}
+for _ in range(5):
+    start = time.perf_counter()
+    t_bin, prim_bin, _, _, st_bin = closest_hit(binary_tree, o_w, d_w, mesh_pairs(wave_mesh, o_w, d_w))
+    runs["binary tree, stacks (yours)"].append(time.perf_counter() - start)
+    start = time.perf_counter()
+    t_wide, prim_wide, _, _ = wide_isect.closest(o_w, d_w)
+    runs["4-wide tree, a wave (library)"].append(time.perf_counter() - start)
+st_wide = wide_isect.last_stats
+gains = [b / w for b, w in zip(*runs.values())]
+both_hit = (prim_bin >= 0) & (prim_wide >= 0)
+print(f"{len(wave_mesh.faces)} triangles: {len(binary_tree.count)} binary nodes -> {len(wide.child)} wide nodes"
+      f" ({np.mean(~np.isnan(wide.boxes[:, :4])) * 4:.2f} children each on average), {len(wide.count)} leaves")
+for name, secs in runs.items():
+    print(f"  {name}: {1e3 * statistics.median(secs):.0f} ms median ({1e3 * min(secs):.0f}-{1e3 * max(secs):.0f}),"
+          f" {len(o_w) / statistics.median(secs) / 1e3:.0f}k rays/s")
+print(f"  the wave is {statistics.median(gains):.2f}x faster (median of 5 paired runs; {min(gains):.2f}-{max(gains):.2f})")
+print(f"  boxes tested per ray: {st_bin.nodes_visited.mean():.1f} binary, {st_wide.nodes_visited.mean():.1f} wide;"
+      f" triangles per ray: {st_bin.prims_tested.mean():.1f} and {st_wide.prims_tested.mean():.1f}")
+print(f"  same hit or miss on {np.mean((prim_bin >= 0) == (prim_wide >= 0)):.2%} of rays, same triangle on"
+      f" {np.mean(prim_bin[both_hit] == prim_wide[both_hit]):.2%} of hits, max |dt| {np.max(np.abs(t_bin[both_hit] - t_wide[both_hit]), initial=0):.0e}")
+fig, (ax_t, ax_w) = plt.subplots(1, 2, figsize=(10, 3))
+names = list(runs)
+med = [1e3 * statistics.median(runs[k]) for k in names]
+err = [[m - 1e3 * min(runs[k]) for m, k in zip(med, names)], [1e3 * max(runs[k]) - m for m, k in zip(med, names)]]
+ax_t.barh(names, med, xerr=err, color=["tab:gray", "tab:blue"], capsize=4)
+ax_t.set_xlabel("ms per 320x240 frame (median, bars: min-max of 5)")
+work = {"boxes tested": (st_bin.nodes_visited.mean(), st_wide.nodes_visited.mean()),
+        "triangles tested": (st_bin.prims_tested.mean(), st_wide.prims_tested.mean())}
+x = np.arange(len(work))
+ax_w.bar(x - 0.2, [v[0] for v in work.values()], 0.4, color="tab:gray", label="binary")
+ax_w.bar(x + 0.2, [v[1] for v in work.values()], 0.4, color="tab:blue", label="4-wide")
+ax_w.set_xticks(x, list(work)); ax_w.set_ylabel("per ray (mean)"); ax_w.legend()
+plt.tight_layout(); plt.show()
+
+# %% [markdown]
 # ## How fast is this, next to what you would use instead?
 #
 # Your traversal is the library's: the project's benchmarks (`python -m benchmarks`, see the
 # README) time it against Intel Embree (through `embreex`), Mitsuba 3 and trimesh on meshes of
 # 260 000 and a million triangles, and write `benchmarks/REPORT.md`. The cell shows the
 # figures of its last run and draws the ratios to Embree (Embree, C++ with SIMD, is many times
-# faster: the project set out to reach a third of it). Most of a numpy traversal's time is the
+# faster: the project set out to reach a third of it). `sah` is the library's 4-wide wave;
+# `sah, binary stacks (old)` walks the binary tree with a stack per ray, as your `closest_hit`
+# does, on the same tree and rays. Most of a numpy traversal's time is the
 # bookkeeping of walking every ray at once (stacks, gathers, compaction), which Embree does in
 # registers; the "kernels-only ceiling" is what numpy would reach with no bookkeeping at all,
 # from the same counts of nodes and triangles per ray. Even that stays well below Embree, so a
@@ -894,3 +990,6 @@ else:
 #   thousand tests per ray to under forty.
 # - The cost view: the work per pixel, which the leaf size and the build method trade between
 #   nodes and triangles while the picture stays the same.
+# - The library's fast path: the same tree widened to four children and walked as a wave in
+#   float32, with the watertight test deciding every pair float32 cannot rule out, and its
+#   measured gain over the binary walk.
