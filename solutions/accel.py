@@ -2,6 +2,12 @@
 
 Below :data:`BRUTE_FORCE_MAX_TRIANGLES` testing every ray against every triangle beats
 building and walking a tree (see :func:`measure_crossover` for how it was measured).
+
+The tree is chapter 06's binary SAH tree (:func:`~solutions.bvh.build_bvh`) collapsed to four
+children per node (:func:`widen`) and walked as a wave (:func:`wide_hits`): no stack per ray,
+float32 boxes and a float32 pre-test, and the exact ray-triangle test deciding every pair the
+pre-test cannot rule out. (Chapter 06's own ``closest_hit`` walks the binary tree with a stack
+per ray: the version to learn from.)
 """
 from __future__ import annotations
 
@@ -339,9 +345,12 @@ class MeshIntersector:
     """Closest-hit and any-hit queries on one mesh.
 
     ``accel`` is ``"auto"`` (brute force up to the crossover, BVH above), ``"bvh"`` or
-    ``"brute"``; ``method`` is ``"watertight"`` or ``"mt"`` (Moller-Trumbore). BVH queries
-    on large batches run on ``threads`` threads (default ``os.cpu_count()``, 1: none), one
-    contiguous slice of rays each; numpy releases the GIL in most of the traversal's work."""
+    ``"brute"``; ``method`` is ``"watertight"`` or ``"mt"`` (Moller-Trumbore), the exact test
+    that decides every hit. ``bvh`` is the binary tree (``bvh_method``, ``leaf_size``), ``wide``
+    its 4-wide collapse, which the queries walk (:func:`wide_hits`); ``last_stats`` counts per
+    ray the child boxes tested (four per wide node visited) and the triangles pre-tested. BVH
+    queries on large batches run on ``threads`` threads (default ``os.cpu_count()``, 1: none),
+    one contiguous slice of rays each; numpy releases the GIL in most of the traversal's work."""
 
     def __init__(self, mesh: Mesh, accel: str = "auto", method: str = "watertight",
                  bvh_method: str = "sah", leaf_size: int = 4, threads: int | None = None) -> None:
