@@ -48,9 +48,10 @@ from functools import lru_cache
 
 import numpy as np
 
-from . import truth
+from . import compare, truth
 from .codec import decode, encode
 from .config import CASES_DIR, CHAPTERS, EXERCISES, LIMITS, PUBLIC_SEED
+from .public import case_file, stored_cases  # noqa: F401  (C.case_file: grade.py and the tests use it)
 
 F64, F32 = np.float64, np.float32
 INF = np.inf
@@ -74,9 +75,14 @@ def _named(f, mistakes, says):
         consts = [exp, np.full(exp.shape, INF), np.zeros(exp.shape), np.full(exp.shape, -1.0)]
         if exp.dtype.kind == "b":
             consts += [~exp, np.ones(exp.shape)]  # what an inverted test or a constant answer gives
-        mistakes = [(v, t) for v, t in mistakes if not any(same(v, c) for c in consts)
-                    and not any(same(v, w) and t != u for w, u in mistakes)]
-        f["mistakes"] = [{"value": np.asarray(v, F64 if f["kind"] == "close" else None), "says": t} for v, t in mistakes]
+        # (value, says, extra): extra {"constant": True} keeps a mistake that is itself a constant
+        # answer (origins all zero); {"given": {"field", "value", "rtol", "atol"}} names it only
+        # when that other field of the answer is this (see compare.check_equal)
+        extra = lambda m: m[2] if len(m) > 2 else {}
+        mistakes = [(m[0], m[1], {k: v for k, v in extra(m).items() if k != "constant"}) for m in mistakes
+                    if (extra(m).get("constant") or not any(same(m[0], c) for c in consts)) and not same(m[0], exp)
+                    and not any(same(m[0], w[0]) and m[1] != w[1] for w in mistakes)]
+        f["mistakes"] = [{"value": np.asarray(v, F64 if f["kind"] == "close" else None), "says": t, **x} for v, t, x in mistakes]
     f.update({k: v for k, v in says.items() if v})
     return f
 
@@ -211,6 +217,36 @@ def arr(x, dtype=F64):
 
 # ---------------------------------------------------------------- 01 rays
 
+_GRID_SAYS = {
+    "column_major": "the pixels are ordered column by column: order them row by row, x varying fastest "
+                    "(pixel k is at x = k % W, y = k // W)",
+    "bottom_up": "the rows are ordered from the bottom of the image up: row 0 is the top row (y grows downwards)",
+    "corner": "the samples sit at the corners of their cells, not at the centres: add 0.5, pixel (x, y) has its "
+              "centre at (x + 0.5, y + 0.5) and sub-grid point (i, j) is at (x + (i + 0.5)/n, y + (j + 0.5)/n)",
+    "by_spp": "the sub-grid cells are 1/spp wide instead of 1/n: divide by n = sqrt(spp), (x + (i + 0.5)/n, ...)",
+    "xy_swapped": "the two columns are swapped: each sample is (x, y), x (to the right) first and y (down) second",
+    "sample_major": "the samples are ordered sample by sample over the image: order them pixel by pixel, a "
+                    "pixel's spp samples one after another",
+}
+
+
+def _grid_mistakes(w, h, spp):
+    """Grid samples as typical mistakes give them (see :data:`_GRID_SAYS`)."""
+    n = int(round(spp ** 0.5))
+
+    def grid(order="rows", at=0.5, cell=None, flip=False):
+        cell = cell or n
+        pix = [(x, y) for y in range(h) for x in range(w)] if order == "rows" else [(x, y) for x in range(w) for y in range(h)]
+        return np.array([(x + (i + at) / cell, (h - 1 - y if flip else y) + (j + at) / cell)
+                         for x, y in pix for j in range(n) for i in range(n)], F64)
+
+    exp = grid()
+    return [(grid(order="columns"), _GRID_SAYS["column_major"]), (grid(flip=True), _GRID_SAYS["bottom_up"]),
+            (grid(at=0.0), _GRID_SAYS["corner"]), (grid(cell=spp), _GRID_SAYS["by_spp"]),
+            (exp[:, ::-1].copy(), _GRID_SAYS["xy_swapped"]),
+            (exp.reshape(h * w, spp, 2).transpose(1, 0, 2).reshape(-1, 2).copy(), _GRID_SAYS["sample_major"])]
+
+
 def _pixel_samples(rng, public):
     ex = "pixel_samples"
     out = []
@@ -218,7 +254,13 @@ def _pixel_samples(rng, public):
         (int(rng.integers(5, 8)), int(rng.integers(2, 6)), spp) for spp in (1, int(rng.choice([4, 9])))]  # wider than public
     for w, h, spp in sizes:
         exp = truth.pixel_centre_grid(w, h, spp)
-        f = close("samples", exp, 0, 1e-9) if spp == 1 else prop("samples", "per_pixel_set", value=exp, spp=spp)
+        mis = _grid_mistakes(w, h, spp) if public else []
+        if spp > 1:  # named only where its pixels' sets tell it apart from the answer and the other mistakes
+            same = lambda a, b: compare.same_pixel_sets(a, b, spp)
+            mis = [(v, t) for v, t in mis if not same(v, exp) and not any(same(v, w) and t != u for w, u in mis)]
+        f = (close("samples", exp, 0, 1e-9, mistakes=mis) if spp == 1 else
+             prop("samples", "per_pixel_set", value=exp, spp=spp,
+                  mistakes=[{"value": v, "says": t} for v, t in mis]))
         out.append(_case(ex, f"grid {w}x{h}, spp={spp}", [w, h, spp, "grid"], [f],
                          "Pixel (x, y) has its centre at (x + 0.5, y + 0.5); rows top to bottom, "
                          "x varies fastest, and a pixel's spp samples sit on an n x n sub-grid."))
@@ -239,6 +281,26 @@ def _camera(pos, fwd, right, up, thf, aspect=None):
             "up": list(map(float, up)), "tan_half_fov": float(thf), "aspect": aspect}
 
 
+_RAYS_SAYS = {
+    "flip": "the image is upside down: pixel rows go top to bottom (y grows downwards), so s_y = (1 - 2y/H) tan(fov/2)",
+    "no_aspect": "the image is stretched sideways: multiply s_x by the aspect ratio (camera.aspect, or W / H when "
+                 "it is None)",
+    "aspect_on_y": "the aspect ratio multiplies s_y instead of s_x: s_x = (2x/W - 1) tan(fov/2) aspect, "
+                   "s_y = (1 - 2y/H) tan(fov/2)",
+    "aspect_inverted": "the aspect ratio is H / W: it is width / height, W / H (when camera.aspect is None)",
+    "full_fov": "the field of view is twice too wide: tan_half_fov is already the half-width of the screen at "
+                "distance 1, s = (2x/W - 1) tan(fov/2), not 2 tan(fov/2)",
+    "half_fov": "the field of view is half as wide as it should be: the screen spans [-tan(fov/2), tan(fov/2)], so "
+                "s_x = (2x/W - 1) tan(fov/2) aspect, with the factor 2",
+    "no_forward": "the rays lie in the screen plane: add the forward vector, normalize(s_x right + s_y up + forward)",
+    "corners": "the rays go through the pixels' corners (integer x, y), not their centres: use pixel_samples, the "
+               "centre of pixel (x, y) is (x + 0.5, y + 0.5)",
+    "mirror_x": "the image is mirrored left to right: x grows to the right, so s_x = (2x/W - 1) tan(fov/2) aspect",
+    "origins": "every ray starts at the world origin: the rays start at the camera, origins = camera.position for each ray",
+    "dtype": "return the requested dtype: cast origins and directions with .astype(dtype)",
+}
+
+
 def _primary_rays(rng, public):
     ex = "primary_rays"
     out = []
@@ -257,18 +319,25 @@ def _primary_rays(rng, public):
                          int(rng.integers(2, 7)), int(rng.integers(2, 6)), ["float64", "float32"][i]))
     for name, cam, w, h, dt in cams:
         xy = truth.pixel_centre_grid(w, h, 1)
-        dirs = np.array([truth.camera_direction(cam, w, h, x, y) for x, y in xy])
-        flipped = np.array([truth.camera_direction(cam, w, h, x, h - y) for x, y in xy])
-        square = np.array([truth.camera_direction({**cam, "aspect": 1.0}, w, h, x, y) for x, y in xy])
+        ray = lambda c, f=lambda x, y: (x, y): np.array([truth.camera_direction(c, w, h, *f(x, y)) for x, y in xy])
+        dirs = ray(cam)
         org = np.broadcast_to(cam["position"], dirs.shape)
         tol = 1e-6 if dt == "float64" else 2e-6
-        mis = [(flipped, "the image is upside down: pixel rows go top to bottom (y grows downwards), so "
-                         "s_y = (1 - 2y/H) tan(fov/2)"),
-               (square, "the image is stretched sideways: multiply s_x by the aspect ratio (camera.aspect, "
-                        "or W / H when it is None)")]
+        aspect, th = cam["aspect"] or w / h, cam["tan_half_fov"]
+        mis = [(ray(cam, lambda x, y: (x, h - y)), _RAYS_SAYS["flip"]),
+               (ray({**cam, "aspect": 1.0}), _RAYS_SAYS["no_aspect"]),
+               (ray({**cam, "tan_half_fov": th * aspect, "aspect": 1 / aspect}), _RAYS_SAYS["aspect_on_y"]),
+               (ray({**cam, "tan_half_fov": 2 * th}), _RAYS_SAYS["full_fov"]),
+               (ray({**cam, "tan_half_fov": th / 2}), _RAYS_SAYS["half_fov"]),
+               (ray({**cam, "forward": [0.0, 0.0, 0.0]}), _RAYS_SAYS["no_forward"]),
+               (ray(cam, lambda x, y: (x - 0.5, y - 0.5)), _RAYS_SAYS["corners"]),
+               (ray(cam, lambda x, y: (w - x, y)), _RAYS_SAYS["mirror_x"])]
+        if cam["aspect"] is None:
+            mis.append((ray({**cam, "aspect": h / w}), _RAYS_SAYS["aspect_inverted"]))
         out.append(_case(ex, name, [{"__camera__": cam}, w, h], [
-            close("origins", org, 0, tol, dtype=dt),
-            close("directions", dirs, 0, tol, dtype=dt, decisive=True, mistakes=[m for m in mis if not np.allclose(m[0], dirs)],
+            close("origins", org, 0, tol, dtype=dt, mistakes=[(np.zeros(org.shape), _RAYS_SAYS["origins"], {"constant": True})],
+                  dtype_says=_RAYS_SAYS["dtype"]),
+            close("directions", dirs, 0, tol, dtype=dt, decisive=True, mistakes=mis, dtype_says=_RAYS_SAYS["dtype"],
                   unnormalised="return normalize(s_x right + s_y up + forward)")],
             "s_x = (2x/W - 1) tan(fov/2) aspect, s_y = (1 - 2y/H) tan(fov/2) at pixel centres "
             "(x + 0.5, y + 0.5); direction = normalize(s_x right + s_y up + forward); "
@@ -358,7 +427,53 @@ def _sphere_mistakes(o, d, c, r, t_min, t_max, robust):
     b_zero = np.array([truth.sphere_half_b(ob[i], db[i], cb[i]) == 0 for i in range(len(ob))])
     if robust and b_zero.any():
         out.append((np.where(b_zero, INF, flat).reshape(shape), _SIGN_ZERO))
+    for variant in _SPHERE_VARIANTS[robust]:
+        out.append((np.array([truth.sphere_variant(ob[i], db[i], cb[i], rb[i], t_min, tmax[i], variant)
+                              for i in range(len(ob))]).reshape(shape), _SPHERE_SAYS[variant]))
     return out
+
+
+_SPHERE_SAYS = {
+    "oc_reversed": "the roots have their signs flipped: oc = o - c (from the centre to the ray's origin); "
+                   "with c - o the sign of b changes",
+    "unit_a": "t is wrong for directions that are not unit length: keep a = d.d (the directions are not normalised)",
+    "r_linear": "the radius is not squared: c = oc.oc - r^2",
+    "r_times_two": "c = oc.oc - 2r: the radius must be squared, c = oc.oc - r^2 (r ** 2 or r * r, not r * 2)",
+    "double": "every t is twice too large: the roots are (-b +- sqrt(b^2 - 4ac)) / 2a, with b = 2 oc.d",
+    "half": "every t is half what it should be: with b' = oc.d the roots are (-b' +- sqrt(b'^2 - a c)) / a, not / 2a",
+    "abs_near": "a root behind the ray counts as a hit: |t| turns a negative root positive; keep its sign, only "
+                "t > t_min is a hit",
+    "t_ge_0": "a root at or just after the ray's origin counts as a hit: only t > t_min is a hit (t_min, not 0)",
+    "no_t_max": "a hit beyond t_max was returned: only roots with t < t_max are hits",
+    "copysign_swapped": "np.copysign's arguments are swapped: np.copysign(sqrt(D), b') has the size of sqrt(D) and "
+                        "the sign of b'; np.copysign(b', sqrt(D)) is |b'|",
+    "perp_no_a": "the discriminant is missing its factor a: b'^2 - a c = a (r^2 - |perp|^2), right without a only "
+                 "for unit directions",
+    "c_r_linear": "t1 = c / q uses c = oc.oc - r: the radius must be squared, c = oc.oc - r^2",
+}
+_SPHERE_SAYS["t_gt_0"] = _SPHERE_SAYS["t_ge_0"]
+_SPHERE_SAYS["unit_a_perp"] = _SPHERE_SAYS["unit_a"]
+_SPHERE_VARIANTS = {
+    False: ("oc_reversed", "unit_a", "r_linear", "r_times_two", "double", "half", "abs_near", "t_ge_0", "t_gt_0", "no_t_max"),
+    True: ("oc_reversed", "unit_a", "unit_a_perp", "perp_no_a", "c_r_linear", "copysign_swapped", "abs_near",
+           "t_ge_0", "t_gt_0", "no_t_max"),
+}
+
+
+_NAIVE_DISC = ("b'^2 and a c cancel for this far, small sphere in float32 (the discriminant comes out 0): take it "
+               "from the perpendicular distance, a (r^2 - |oc - (b'/a) d|^2)")
+
+
+def _naive_disc_f32(o, d, c, r):
+    """t with the discriminant b'^2 - a c in float32 (elementwise, correctly rounded: the same on any CPU)."""
+    dot = lambda x, y: x[..., 0] * y[..., 0] + x[..., 1] * y[..., 1] + x[..., 2] * y[..., 2]
+    oc = o - c
+    a, b, cc = dot(d, d), dot(oc, d), dot(oc, oc) - r * r
+    disc = b * b - a * cc
+    q = -(b + np.copysign(np.sqrt(np.maximum(disc, F32(0))), b))
+    near, far = np.minimum(q / a, cc / q), np.maximum(q / a, cc / q)
+    t = np.where(near > 1e-3, near, np.where(far > 1e-3, far, INF))
+    return np.where(disc >= 0, t, INF).astype(F64)
 
 
 def _spheres_common(ex, rng, public, robust):
@@ -387,7 +502,10 @@ def _spheres_common(ex, rng, public, robust):
         if robust:
             o, d, c, r = arr([(0.8, 0, 0)], F32), arr([(0, 0, -1)], F32), arr([(0, 0, -1e4)], F32), arr([1.0], F32)
             out.append(_case(ex, "far small sphere, float32", [o, d, c, r],
-                             [close("t", [truth.sphere_hit(o[0], d[0], c[0], r[0], 1e-3, INF)[0]], 1e-5, 1e-6, dtype="float32")],
+                             [close("t", [truth.sphere_hit(o[0], d[0], c[0], r[0], 1e-3, INF)[0]], 1e-5, 1e-6, dtype="float32",
+                                    mistakes=[(_naive_disc_f32(o, d, c, r), _NAIVE_DISC)],
+                                    dtype_says="float32 inputs give a float32 t: compute in the input dtype, without "
+                                               "converting the inputs (or the result) to float64")],
                              "b^2 and 4ac cancel for a far sphere: take the discriminant from the "
                              "perpendicular distance and use the stable root pair; compute in float32.",
                              weight=2))
@@ -418,6 +536,37 @@ def _intersect_sphere(rng, public):
     return _spheres_common("intersect_sphere", rng, public, robust=True)
 
 
+_NEAREST_SAYS = {
+    "first": "that is the first sphere in index order that the ray hits, not the nearest one: take the "
+             "smallest t over all spheres (np.min / np.argmin along the sphere axis)",
+    "last": "that is the last sphere in index order that the ray hits, not the nearest one: keep a hit only when it "
+            "is nearer than the best so far (t < best)",
+    "farthest": "that is the farthest sphere the ray hits, not the nearest: take the smallest t (np.min / np.argmin)",
+    "no_t_max": "hits beyond t_max are kept: t_max[i] is ray i's limit (or one for all rays): compare t[i, :] "
+                "with it (t_max[:, None]) or pass it to intersect_sphere",
+    "no_t_min": "a hit closer than t_min counts: pass t_min on to intersect_sphere (its default is not your t_min)",
+    "over_rays": "every ray got the same t, the smallest over all rays and spheres: give rays and spheres their "
+                 "own axes ((N, 1, 3) against (1, M, 3)) and take the minimum along the sphere axis only (axis=1)",
+    "miss_zero": "a ray that hits nothing has index -1: np.argmin gives 0 where every t is inf, so set -1 where t is inf",
+    "zero_is_miss": "index 0 (the first sphere) is marked as a miss: mark misses by t = inf (np.isfinite(t)), not "
+                    "by index > 0",
+}
+
+
+def _nearest_of(tt, pick):
+    """(t, index) per ray of the hits ``tt`` (rays x spheres) by a rule: the nearest, or the
+    first, last or farthest hit (what typical mistakes take); (inf, -1) where none."""
+    n, m = tt.shape
+    fin = np.isfinite(tt)
+    if m == 0:
+        return np.full(n, INF), np.full(n, -1)
+    j = {"nearest": np.argmin(tt, axis=1), "first": np.argmax(fin, axis=1),
+         "last": m - 1 - np.argmax(fin[:, ::-1], axis=1),
+         "farthest": np.argmax(np.where(fin, tt, -1.0), axis=1)}[pick]
+    t = tt[np.arange(n), j]
+    return t, np.where(np.isfinite(t), j, -1)
+
+
 def _nearest_sphere(rng, public):
     ex = "nearest_sphere"
     out = []
@@ -426,15 +575,24 @@ def _nearest_sphere(rng, public):
     def mk(name, o, d, c, r, kw=None, weight=1.0):
         tm = (kw or {}).get("t_max", INF)
         tmax = np.broadcast_to(arr(tm), (len(o),))
-        tt = np.array([[truth.sphere_hit(o[i], d[i], c[j], r[j], 1e-3, tmax[i])[0] for j in range(len(c))] for i in range(len(o))])
-        t = tt.min(axis=1) if len(c) else np.full(len(o), INF)
-        idx = np.where(np.isfinite(t), np.argmin(tt, axis=1), -1) if len(c) else np.full(len(o), -1)
-        first = np.argmax(np.isfinite(tt), axis=1) if len(c) else np.zeros(len(o), int)
-        t_first = tt[np.arange(len(o)), first] if len(c) else t
-        says = ("that is the first sphere in index order that the ray hits, not the nearest one: take the "
-                "smallest t over all spheres (np.min / np.argmin along the sphere axis)")
-        return _case(ex, name, [o, d, c, r], [close("t", t, mistakes=[(t_first, says)], decisive=True),
-                                              equal("index", idx, mistakes=[(np.where(np.isfinite(t_first), first, -1), says)])],
+        hits = lambda t_min, limit: np.array([[truth.sphere_hit(o[i], d[i], c[j], r[j], t_min, limit(i, j))[0]
+                                               for j in range(len(c))] for i in range(len(o))]).reshape(len(o), len(c))
+        tt = hits(1e-3, lambda i, j: tmax[i])
+        t, idx = _nearest_of(tt, "nearest")
+        tmis, imis = [], []
+        for pick, tt_, key in [("first", tt, "first"), ("last", tt, "last"), ("farthest", tt, "farthest"),
+                               ("nearest", hits(1e-3, lambda i, j: INF), "no_t_max"),
+                               ("nearest", hits(0.0, lambda i, j: tmax[i]), "no_t_min")] + (
+                [("nearest", hits(1e-3, lambda i, j: tmax[j]), "no_t_max")] if len(c) <= len(o) else []):
+            tv, iv = _nearest_of(tt_, pick)
+            tmis.append((tv, _NEAREST_SAYS[key]))
+            imis.append((iv, _NEAREST_SAYS[key]))
+        if len(c):
+            tmis.append((np.full(len(o), tt.min()), _NEAREST_SAYS["over_rays"]))
+        given = {"given": {"field": "t", "value": t, "rtol": 1e-5, "atol": 1e-6}}  # index mistakes with t right
+        imis += [(np.where(np.isfinite(t), idx, 0), _NEAREST_SAYS["miss_zero"], given),
+                 (np.where(idx == 0, -1, idx), _NEAREST_SAYS["zero_is_miss"], given)]
+        return _case(ex, name, [o, d, c, r], [close("t", t, mistakes=tmis, decisive=True), equal("index", idx, mistakes=imis)],
                      hint, kwargs=kw, weight=weight)
 
     # the deterministic scenes, public as written and hidden moved by an exact transform
@@ -460,10 +618,16 @@ def _nearest_sphere(rng, public):
     return out
 
 
-def _normals_field(exp, p, r, rtol=1e-5, atol=1e-6):
-    r = np.asarray(r, F64)[..., None]
+def _normals_field(exp, p, c, r, rtol=1e-5, atol=1e-6):
+    p, c = np.broadcast_arrays(np.asarray(p, F64), np.asarray(c, F64))
+    r = np.broadcast_to(np.asarray(r, F64), p.shape[:-1])[..., None]
+    pc = p - c  # correctly rounded elementwise: the same on any CPU
     return close("normals", exp, rtol, atol,
-                 mistakes=[(p / r, "the centre was not subtracted: the normal is (p - c) / r, not p / r")],
+                 mistakes=[(p / r, "the centre was not subtracted: the normal is (p - c) / r, not p / r"),
+                           (truth.unit_rows(p), "the centre was not subtracted: the normal is (p - c) / r, not normalize(p)"),
+                           ((p + c) / r, "the centre was added: the normal is (p - c) / r, not (p + c) / r"),
+                           (truth.unit_rows(pc, axis=0), "each component was divided by the length of that column over "
+                                                         "all points (axis 0): divide each p - c by its own length, r")],
                  negated="the normals point inward: the outward normal is (p - c) / r, not (c - p) / r",
                  unnormalised="divide by the radius once, |p - c| = r so (p - c) / r has unit length")
 
@@ -481,11 +645,11 @@ def _sphere_normals(rng, public):
         c, r = c.astype(dt), r.astype(dt)
         exp = np.array([truth.sphere_normal(p[i], c[i], r[i]) for i in range(n)])
         out.append(_case(ex, f"points on {n} spheres, {np.dtype(dt).name}", [p, c, r],
-                         [_normals_field(exp, p, r, 1e-5, 1e-5)], hint))
+                         [_normals_field(exp, p, c, r, 1e-5, 1e-5)], hint))
     if public:
         c = arr((1, 2, 3)); p = arr([(1, 2, 5), (1, 0, 3), (3, 2, 3)])
         out.append(_case(ex, "one sphere of radius 2, many points", [p, c, arr(2.0)],
-                         [_normals_field([(0, 0, 1), (0, -1, 0), (1, 0, 0)], p, arr(2.0))],
+                         [_normals_field([(0, 0, 1), (0, -1, 0), (1, 0, 0)], p, c, arr(2.0))],
                          hint + " Broadcast (3,) and () against (N, 3).", weight=2))
     return out
 
@@ -512,12 +676,48 @@ def _tri_batch(rng, n, scale=1.0, dtype=F64, t_min=1e-3):
     return args, arr(cols[5]), arr(cols[6]), arr(cols[7])
 
 
-def _tri_fields(t, u, v, either=None, rtol=1e-5, atol=1e-6, dtype=None):
-    return [close("t", t, rtol, atol, either=either, dtype=dtype, decisive=True),
-            close("u", u, 1e-4, 1e-5, where="t",
+_TRI_SAYS = {
+    "abs_t": "a triangle behind the ray counts as a hit: |t| turns a negative t positive; keep its sign, only "
+             "t > t_min is a hit",
+    "no_t_max": "a hit beyond t_max was returned: only t < t_max is a hit",
+    "t_gt_0": "a hit closer than t_min counts (the surface the ray starts on): only t > t_min is a hit (t_min, not 0)",
+    "no_u_plus_v": "hits beyond the edge v1-v2 count: a hit also needs u + v <= 1",
+    "front_only": "only one side of the triangle is hit: the test is two-sided, a hit from behind (the other sign of "
+                  "det) counts too",
+    "s_reversed": "s = v0 - o reverses u, v and t: s = o - v0 (from v0 to the ray's origin)",
+    "wrong_edge": "u comes out as u + v: both edges start at v0, e1 = v1 - v0 and e2 = v2 - v0",
+    "u_is_w": "that u is the weight of v0 (1 - u - v): u weighs v1 and v weighs v2 (hit = (1-u-v) v0 + u v1 + v v2)",
+    "no_sz": "t is off by the factor d_z: scale the z components by S_z = 1 / d_z (t = S_z T / det)",
+    "eps": "the small and thin triangles are missed: their det is tiny but not zero, and an epsilon that large on "
+           "det deletes them; treat only |det| < 1e-7 (or det = 0) as parallel",
+}
+_TRI_SAYS.update(t_ge_0=_TRI_SAYS["t_gt_0"], back_only=_TRI_SAYS["front_only"])
+_TRI_VARIANTS = {False: ("abs_t", "no_t_max", "t_gt_0", "t_ge_0", "no_u_plus_v", "front_only", "back_only",
+                         "s_reversed", "wrong_edge", "eps"),
+                 True: ("abs_t", "no_t_max", "t_gt_0", "t_ge_0", "no_u_plus_v", "front_only", "back_only",
+                        "u_is_w", "no_sz", "eps")}
+_TRI_UV_NAN = {k: ("u and v must be numbers where there is no hit: a degenerate triangle has det = 0, so dividing by "
+                "it gives NaN; a zero-area triangle is a miss, return u = v = 0 there") for k in ("u", "v")}
+
+
+def _tri_mistakes(args, t_min, t_max, watertight):
+    """(t, u, v) of each typical mistake (:data:`_TRI_VARIANTS`) for broadcast rays and triangles."""
+    shape = np.broadcast_shapes(*(np.shape(a) for a in args))[:-1]
+    flat = [np.broadcast_to(a, shape + (3,)).reshape(-1, 3) for a in args]
+    out = []
+    for variant in _TRI_VARIANTS[watertight]:
+        tuv = np.array([truth.triangle_variant(*(x[i] for x in flat), t_min, t_max, variant)
+                        for i in range(len(flat[0]))]).reshape(shape + (3,))
+        out.append((tuv[..., 0], tuv[..., 1], tuv[..., 2], _TRI_SAYS[variant]))
+    return out
+
+
+def _tri_fields(t, u, v, either=None, rtol=1e-5, atol=1e-6, dtype=None, mistakes=()):
+    return [close("t", t, rtol, atol, either=either, dtype=dtype, decisive=True, mistakes=[(m[0], m[3]) for m in mistakes]),
+            close("u", u, 1e-4, 1e-5, where="t", mistakes=[(m[1], m[3]) for m in mistakes],
                   swapped="u and v are swapped: u is the weight of v1 and v the weight of v2 "
                           "(hit = (1-u-v) v0 + u v1 + v v2)"),
-            close("v", v, 1e-4, 1e-5, where="t")]
+            close("v", v, 1e-4, 1e-5, where="t", mistakes=[(m[2], m[3]) for m in mistakes])]
 
 
 TRI = arr([(0, 0, -5), (1, 0, -5), (0, 1, -5)])
@@ -560,7 +760,8 @@ def _triangles_common(ex, rng, public, watertight):
         tri = lambda i: [x[i if len(x) > 1 else 0] for x in (v0, v1, v2)]
         tuv = np.array([truth.triangle_hit(o[i], d[i], *tri(i), t_min, t_max)[:3] for i in range(len(o))])
         tuv[np.isinf(tuv[:, 0]), 1:] = 0  # u = v = 0 on a miss (not compared there)
-        return _case(ex, name, [o, d, v0, v1, v2], _tri_fields(tuv[:, 0], tuv[:, 1], tuv[:, 2], either), hint,
+        mis = _tri_mistakes([o, d, v0, v1, v2], t_min, t_max, watertight) if public else ()
+        return _case(ex, name, [o, d, v0, v1, v2], _tri_fields(tuv[:, 0], tuv[:, 1], tuv[:, 2], either, mistakes=mis), hint,
                      kwargs=kw, weight=weight)
 
     for name, o, d, kw, _, either, hint in TRI_EDGES:
@@ -572,7 +773,7 @@ def _triangles_common(ex, rng, public, watertight):
     dv = [(0, 0, -5), (1, 1, -5), (2, 2, -5)]
     out.append(tri_case("degenerate triangle", [((0.5, 0.5, 0), (0, 0, -1)), ((0.2, 0.3, 0), (0, 0, -1)), ((1, 1, 0), (0, 0, -1))],
                         [dv, TRI, TRI], {}, None, "A zero-area triangle never hits and must not give NaN.", T, 2 if public else 1))
-    out[-1]["expect"].append(prop("*", "no_nan"))
+    out[-1]["expect"].append(prop("*", "no_nan", says=_TRI_UV_NAN))
     # small and thin triangles (|det| a few times 1e-7 for unit directions): an epsilon on the
     # determinant much larger than the default deletes them
     # (no offset: the slivers stay representable in float32; no scaling: their det stays as small)
@@ -588,14 +789,17 @@ def _triangles_common(ex, rng, public, watertight):
         args, t, u, v = _tri_batch(rng, 5)
         o, d, v0, v1, v2 = args
         tt = np.array([[truth.triangle_hit(o[i], d[i], v0[j], v1[j], v2[j], 1e-3, INF)[:3] for j in range(4)] for i in range(5)])
-        out.append(_case(ex, "5 rays x 4 triangles (broadcast)", [o[:, None], d[:, None], v0[None, :4], v1[None, :4], v2[None, :4]],
-                         _tri_fields(tt[..., 0], tt[..., 1], tt[..., 2]), "Broadcast (N,1,3) rays against (1,M,3) vertices."))
+        bargs = [o[:, None], d[:, None], v0[None, :4], v1[None, :4], v2[None, :4]]
+        out.append(_case(ex, "5 rays x 4 triangles (broadcast)", bargs,
+                         _tri_fields(tt[..., 0], tt[..., 1], tt[..., 2], mistakes=_tri_mistakes(bargs, default_t_min, INF, watertight)),
+                         "Broadcast (N,1,3) rays against (1,M,3) vertices."))
         out.append(_shared_edge_case(ex, rng, watertight, F32))
     batches = [(1.0, F64), (1.0, F32)] if public else [(pow2(rng, -6, 10), [F64, F32][i % 2]) for i in range(LIMITS.hidden_cases)]
     for scale, dt in batches:
         args, t, u, v = _tri_batch(rng, 24, scale, dt)
         out.append(_case(ex, f"random rays, scale {scale:.3g}, {np.dtype(dt).name}", args,
-                         _tri_fields(t, u, v, rtol=1e-4 if dt == F32 else 1e-5, atol=1e-6 * scale),
+                         _tri_fields(t, u, v, rtol=1e-4 if dt == F32 else 1e-5, atol=1e-6 * scale,
+                                     mistakes=_tri_mistakes(args, default_t_min, INF, watertight) if public else ()),
                          "Random rays and triangles; t = inf on a miss."))
     if not public:
         out.append(_shared_edge_case(ex, rng, watertight, F64, n=128))
@@ -640,6 +844,32 @@ def _intersect_triangle(rng, public):
 
 
 _TRI_FLIPPED = "the normals point the other way: take the cross product in that order, (v1 - v0) x (v2 - v0)"
+_TRI_UNNORM = "normalize the cross product (its length is twice the triangle's area)"
+_TRI_NAN = ("a degenerate triangle has a zero cross product: dividing by its zero length gives NaN; give it a zero "
+            "normal (divide only where the length is > 0)")
+
+
+def _cross_rows(a, b, y_sign=1.0):
+    """a x b per row in elementwise float64 (correctly rounded); ``y_sign=-1`` flips the y component
+    (a typical slip when writing the cross product out)."""
+    a, b = np.asarray(a, F64), np.asarray(b, F64)
+    return np.stack([a[:, 1] * b[:, 2] - a[:, 2] * b[:, 1], y_sign * (a[:, 2] * b[:, 0] - a[:, 0] * b[:, 2]),
+                     a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]], -1)
+
+
+def _tri_normals_field(exp, v0, v1, v2, rtol, atol):
+    e1, e2 = np.asarray(v1, F64) - v0, np.asarray(v2, F64) - v0
+    mis = [(truth.unit_rows(e1), "that is the direction of the edge v1 - v0, not the normal: take the cross product "
+                                 "of the two edges, normalize((v1 - v0) x (v2 - v0))"),
+           (np.array([truth.triangle_normal((0, 0, 0), a, b) for a, b in zip(v1, v2)]),
+            "the vertices were crossed, not the edges: subtract v0 first, (v1 - v0) x (v2 - v0)"),
+           (truth.unit_rows(_cross_rows(e1, e2), axis=0), "each component was divided by the length of that column "
+                                                           "over all triangles (axis 0): normalise each normal by its own "
+                                                           "length (axis=-1)"),
+           (truth.unit_rows(_cross_rows(e1, e2, -1.0)), "the y component of the cross product has its sign flipped: "
+                                                        "(a x b)_y = a_z b_x - a_x b_z")]
+    return close("normals", exp, rtol, atol, mistakes=mis, negated=_TRI_FLIPPED, unnormalised=_TRI_UNNORM,
+                 nan_where_zero=_TRI_NAN)
 
 
 def _triangle_normals(rng, public):
@@ -650,25 +880,42 @@ def _triangle_normals(rng, public):
         dt = [F64, F32][k % 2]
         v = (rng.normal(size=(3, 10, 3)) * pow2(rng, -3, 6)).astype(dt)
         exp = np.array([truth.triangle_normal(v[0, i], v[1, i], v[2, i]) for i in range(10)])
-        out.append(_case(ex, f"10 triangles, {np.dtype(dt).name}", list(v), [close(
-            "normals", exp, 1e-4, 1e-5, negated=_TRI_FLIPPED,
-            unnormalised="normalize the cross product (its length is twice the triangle's area)")], hint))
+        out.append(_case(ex, f"10 triangles, {np.dtype(dt).name}", list(v), [_tri_normals_field(exp, *v, 1e-4, 1e-5)], hint))
     if public:
         v0 = arr([(0, 0, 0), (0, 0, 0), (1, 1, 1)]); v1 = arr([(1, 0, 0), (2, 0, 0), (1, 1, 1)]); v2 = arr([(0, 1, 0), (4, 0, 0), (1, 1, 1)])
         out.append(_case(ex, "xy triangle and two degenerate ones", [v0, v1, v2],
-                         [close("normals", [(0, 0, 1), (0, 0, 0), (0, 0, 0)], negated=_TRI_FLIPPED,
-                                unnormalised="normalize the cross product (its length is twice the triangle's area)"),
-                          prop("*", "no_nan")],
+                         [_tri_normals_field([(0, 0, 1), (0, 0, 0), (0, 0, 0)], v0, v1, v2, 1e-5, 1e-6), prop("*", "no_nan")],
                          "Degenerate triangles (collinear or repeated vertices) get a zero normal, not NaN.", weight=2))
     return out
 
 
+_INTERP_SAYS = {
+    "perm": "the weights sit on the wrong normals: 1 - u - v weighs n0, u weighs n1, v weighs n2",
+    "equal": "the three normals got equal weights: weigh them by the barycentrics, (1 - u - v) n0 + u n1 + v n2",
+    "forgets_v": "the weight of n0 is 1 - u - v, not 1 - u: the three weights sum to 1",
+    "nearest": "that is the normal of the vertex with the largest weight: blend all three, "
+               "normalize((1 - u - v) n0 + u n1 + v n2)",
+    "axis0": "each component was divided by the length of that column over all hits (axis 0): normalise each blend "
+             "by its own length (axis=-1)",
+}
+
+
 def _interp_field(exp, n0, n1, n2, u, v, rtol=1e-5, atol=1e-6):
-    """Wrong weights: u on n0 (and 1 - u - v on n1), or u, v on n0, n1 and the rest on n2."""
-    mis = [np.array([truth.interpolate_normal(a[i], b[i], c[i], u[i], v[i]) for i in range(len(u))])
-           for a, b, c in ((n1, n0, n2), (n2, n0, n1))]
-    says = "the weights sit on the wrong normals: 1 - u - v weighs n0, u weighs n1, v weighs n2"
-    return close("normals", exp, rtol, atol, mistakes=[(m, says) for m in mis],
+    """Typical mistakes: the weights on the wrong normals (any other order), equal weights, n0
+    weighed 1 - u, the nearest vertex's normal, the norm over axis 0."""
+    n0, n1, n2, u, v = (np.asarray(x, F64) for x in (n0, n1, n2, u, v))
+    rows = range(len(u))
+    blend = lambda a, b, c, uu, vv: np.array([truth.interpolate_normal(a[i], b[i], c[i], uu[i], vv[i]) for i in rows])
+    mis = [(blend(a, b, c, u, v), _INTERP_SAYS["perm"])
+           for a, b, c in ((n1, n0, n2), (n2, n0, n1), (n0, n2, n1), (n1, n2, n0), (n2, n1, n0))]
+    third = np.full(len(u), 1 / 3)
+    mis.append((blend(n0, n1, n2, third, third), _INTERP_SAYS["equal"]))
+    w = 1 - u - v
+    mis.append((truth.unit_rows((1 - u)[:, None] * n0 + u[:, None] * n1 + v[:, None] * n2), _INTERP_SAYS["forgets_v"]))
+    k = np.argmax(np.stack([w, u, v], -1), axis=-1)
+    mis.append((np.stack([n0, n1, n2])[k, np.arange(len(k))], _INTERP_SAYS["nearest"]))
+    mis.append((truth.unit_rows(w[:, None] * n0 + u[:, None] * n1 + v[:, None] * n2, axis=0), _INTERP_SAYS["axis0"]))
+    return close("normals", exp, rtol, atol, mistakes=mis,
                  unnormalised="normalise the blend: a mix of unit vectors is shorter than 1")
 
 
@@ -697,22 +944,59 @@ def _interpolate_normals(rng, public):
 
 # ---------------------------------------------------------------- 04 phong, offsets
 
+_AMBIENT_AXIS = ("ka went to the colour channels (ka[j] times channel j): ka holds one value per hit, shape (N,); "
+                 "put the new axis on the channel side, ka[..., None] * albedo")
+
+
+def _ambient_mistakes(albedo, ka):
+    """Colours that typical mistakes give for ``albedo`` (N, 3) and ``ka`` (scalar or (N,))."""
+    k = np.broadcast_to(arr(ka), albedo.shape[:-1])[..., None]
+    grey = ((albedo[..., 0] + albedo[..., 1] + albedo[..., 2]) / 3)[..., None]
+    out = [(albedo, "you returned the albedo: the ambient term is ka * albedo"),
+           (k * grey + 0 * albedo, "the colour turned grey (ka times the mean of the channels): ka * albedo keeps "
+                                  "every channel of the albedo"),
+           (k + 0 * albedo, "you returned ka in every channel: multiply it by the albedo, ka * albedo"),
+           ((1 - k) * albedo, "that is (1 - ka) * albedo: the ambient term is ka * albedo"),
+           (k + albedo, "ka was added to the albedo: the ambient term is the product ka * albedo"),
+           (k * k * albedo, "ka is squared: the ambient term is ka * albedo, with ka once")]
+    if np.ndim(ka) == 1 and len(albedo) >= 3:
+        out.append((arr(ka)[:3][None, :] * albedo, _AMBIENT_AXIS))
+    return out
+
+
 def _ambient(rng, public):
     ex = "ambient"
     out = []
+    mk = lambda albedo, ka: close("colour", arr(ka)[..., None] * albedo if np.ndim(ka) else ka * albedo, 1e-6, 1e-7,
+                                  mistakes=_ambient_mistakes(albedo, ka))
     n = 4
     for k in range(1 if public else LIMITS.hidden_cases):
         albedo = rng.uniform(0, 1, size=(n, 3)); ka = rng.uniform(0, 0.3, size=n)
-        out.append(_case(ex, "per-hit ka (N,)", [albedo, ka], [close("colour", ka[:, None] * albedo, 1e-6, 1e-7)],
+        out.append(_case(ex, "per-hit ka (N,)", [albedo, ka], [mk(albedo, ka)],
                          "ka has shape (N,): broadcast it against albedo (N, 3) with ka[..., None]."))
     if public:
         albedo = arr([(0.9, 0.2, 0.2), (0.1, 0.5, 1.0)])
-        out.append(_case(ex, "scalar ka", [albedo, 0.1], [close("colour", 0.1 * albedo, 1e-6, 1e-7)], "ka * albedo."))
+        out.append(_case(ex, "scalar ka", [albedo, 0.1], [mk(albedo, 0.1)], "ka * albedo."))
+        # as many hits as channels: albedo * ka broadcasts without an error, along the wrong axis
+        albedo = arr([(0.9, 0.2, 0.2), (0.1, 0.5, 1.0), (0.5, 0.75, 0.25)]); ka = arr([0.05, 0.1, 0.25])
+        out.append(_case(ex, "per-hit ka, 3 hits (as many as colour channels)", [albedo, ka], [mk(albedo, ka)],
+                         "ka[i] scales every channel of hit i: ka[..., None] * albedo."))
     return out
 
 
 def _phong_row(n, v, l, light, albedo, kd, ks, sh):
     return truth.phong(n, v, l, light, albedo, kd, ks, sh)
+
+
+_PHONG_MORE = [
+    ("n_dot_v", "the specular term uses N.V in place of R.V: the highlight follows the mirror direction "
+                "R = 2 (N.L) N - L, so use max(R.V, 0)^shininess"),
+    ("no_kd", "the diffuse term is missing kd: kd max(N.L, 0) albedo light"),
+    ("no_ks", "the specular term is missing ks: ks max(R.V, 0)^shininess light"),
+    ("no_light_spec", "the specular term is not multiplied by the light colour: ks max(R.V, 0)^shininess light"),
+    ("times_shininess", "the specular term is multiplied by shininess, not raised to its power: "
+                        "max(R.V, 0) ** shininess"),
+    ("kd_ks_swapped", "kd and ks are swapped: kd weighs the diffuse term, ks the specular one")]
 
 
 def _phong_mistakes(n, v, l, light, albedo, kd, ks, sh):
@@ -740,7 +1024,9 @@ def _phong_mistakes(n, v, l, light, albedo, kd, ks, sh):
                         "(and to a fractional one gives NaN); clamp first, max(R.V, 0)^shininess"),
             (back_zeroed, "the specular term is missing where N.L < 0: the formula keeps ks max(R.V, 0)^shininess "
                           "light whatever the side of the light (skipping lights behind the surface is the renderer's "
-                          "job, not this function's)")]
+                          "job, not this function's)"),
+            *((np.array([truth.phong_mistake(n[i], v[i], l[i], light[i], albedo[i], kd[i], ks[i], sh[i], variant)
+                         for i in rows]), says) for variant, says in _PHONG_MORE)]
 
 
 def _phong(rng, public):
@@ -786,17 +1072,32 @@ def _phong(rng, public):
     return out
 
 
+def _offset_fixed_mistakes(p, n, eps):
+    """Points that typical mistakes give for ``points + eps * normals``."""
+    out = [(p - eps * n, "the points moved against the normal: points + eps * normals"),
+           (p + 0 * n, "the points did not move: return points + eps * normals"),
+           (p + n, "the points moved by the whole normal: scale it by eps, points + eps * normals"),
+           (eps * n + 0 * p, "you returned only the move eps * normals: add it to the points, points + eps * normals"),
+           (p + eps, "eps was added to every coordinate: move along the normal, points + eps * normals"),
+           (p * (1 + eps), "the points were scaled by 1 + eps: move along the normal, points + eps * normals"),
+           (p + 10 * eps * n, "the points moved 10 eps along the normal: move by eps itself, points + eps * normals")]
+    if eps != 1e-3:
+        out.append((p + 1e-3 * n, "the eps argument was ignored (you moved by 0.001): use eps, points + eps * normals"))
+    return out
+
+
 def _offset_fixed(rng, public):
     ex = "offset_fixed"
     out = []
     for k in range(1 if public else LIMITS.hidden_cases):
         p = rng.normal(size=(6, 3)); n = unit(rng, 6)
-        out.append(_case(ex, f"default eps {k}", [p, n], [close("points", p + 1e-3 * n, 1e-9, 1e-12, mistakes=[
-            (p - 1e-3 * n, "the points moved against the normal: points + eps * normals")])],
+        out.append(_case(ex, f"default eps {k}", [p, n], [close("points", p + 1e-3 * n, 1e-9, 1e-12,
+                                                                mistakes=_offset_fixed_mistakes(p, n, 1e-3))],
                          "points + eps * normals, eps = 0.001 by default."))
     if public:
         p = arr([(0, 0, 0), (1, 2, 3)]); n = arr([(0, 1, 0), (0, 0, -1)])
-        out.append(_case(ex, "eps given", [p, n], [close("points", p + 0.5 * n, 1e-9, 1e-12)], "Use the eps argument.", kwargs={"eps": 0.5}))
+        out.append(_case(ex, "eps given", [p, n], [close("points", p + 0.5 * n, 1e-9, 1e-12, mistakes=_offset_fixed_mistakes(p, n, 0.5))],
+                         "Use the eps argument.", kwargs={"eps": 0.5}))
     return out
 
 
@@ -836,11 +1137,27 @@ def _optics_dirs(rng, n, dt=F64):
     return d[keep].astype(dt), nn[keep].astype(dt)
 
 
-def _reflect_field(exp, d, n, rtol=1e-5, atol=1e-6):
+def _reflect_mistakes(d, n):
+    """Directions that typical mistakes give for r = d - 2 (d.n) n (rows of d, n)."""
+    d, n = arr(d), arr(n)
     dn = dot3(d, n)[..., None]
-    return close("directions", exp, rtol, atol,
-                 mistakes=[(d + 2 * dn * n, "the component along n doubled instead of flipping: subtract it twice, "
-                                            "r = d - 2 (d.n) n")],
+    cr = np.stack([d[..., 1] * n[..., 2] - d[..., 2] * n[..., 1], d[..., 2] * n[..., 0] - d[..., 0] * n[..., 2],
+                   d[..., 0] * n[..., 1] - d[..., 1] * n[..., 0]], -1)
+    col = d[0] * n[0]
+    for i in range(1, len(d)):
+        col = col + d[i] * n[i]  # d.n summed over the rays, one number per coordinate
+    return [(d + 2 * dn * n, "the component along n doubled instead of flipping: subtract it twice, r = d - 2 (d.n) n"),
+            (d - 2 * cr, "that is d - 2 (d x n): the reflection takes the dot product d.n, a number, r = d - 2 (d.n) n"),
+            (-d, "you returned -d, straight back along the ray: only the component along n flips, r = d - 2 (d.n) n"),
+            (d - dn * n, "only the component along n was removed (d - (d.n) n lies in the surface): subtract it "
+                         "twice, r = d - 2 (d.n) n"),
+            (d - 4 * dn * n, "that is d - 4 (d.n) n: subtract the component along n twice, not four times"),
+            (d - 2 * col[None] * n, "the dot product was summed over the rays (axis 0), not over x, y, z: d.n is a sum "
+                                    "over the last axis, np.sum(d * n, axis=-1, keepdims=True)")]
+
+
+def _reflect_field(exp, d, n, rtol=1e-5, atol=1e-6):
+    return close("directions", exp, rtol, atol, mistakes=_reflect_mistakes(d, n),
                  negated="you returned -r = 2 (d.n) n - d, which heads back into the surface; r = d - 2 (d.n) n "
                          "(the component along n flips, the rest stays)")
 
@@ -867,14 +1184,28 @@ def _refract_case(name, d, n, eta, hint, weight=1.0, either_margin=0.0):
     either = np.array([r[2] <= either_margin for r in rows])
     mis = _refract_mistakes(d, n, etas, dirs, tir)
     inv_tir = np.array([truth.refract(d[i], n[i], 1 / F64(etas[i]))[1] for i in range(len(d))])
-    fd = close("directions", dirs, 1e-4, 1e-5, mistakes=mis,
-               negated="the wrong components have the opposite sign: the refracted ray must go on through the "
-                       "surface, against n; n faces the incoming ray (d.n < 0), so cos_i = -d.n > 0")
+    fd = close("directions", dirs, 1e-4, 1e-5, mistakes=mis, negated=_REFRACT_NEG)
     if np.any(either):
         fd["where_not"] = either
     fd["decisive"] = True
-    return _case("refract", name, [d, n, eta], [fd, equal("tir", tir, either, decisive=True, mistakes=[(inv_tir, mis[0][1])])],
+    k_tir = np.array([truth.refract_mistake(d[i], n[i], etas[i], "k_no_square")[1] for i in range(len(d))])
+    return _case("refract", name, [d, n, eta], [fd, equal("tir", tir, either, decisive=True,
+                                                          mistakes=[(inv_tir, mis[0][1]), (k_tir, _REFRACT_MORE["k_no_square"])])],
                  hint, weight=weight)
+
+
+_REFRACT_NEG = ("the wrong components have the opposite sign: the refracted ray must go on through the surface, "
+                "against n; n faces the incoming ray (d.n < 0), so cos_i = -d.n > 0")
+_REFRACT_MORE = {
+    "cos_sign": "cos_i has the wrong sign: n faces the incoming ray (d.n < 0), so cos_i = -d.n > 0",
+    "k_no_square": "k is missing the square on eta: k = 1 - eta^2 (1 - cos_i^2)",
+    "no_eta_on_d": "the d term is missing its eta: t = eta d + (eta cos_i - sqrt(k)) n",
+    "plus_sqrt": "sqrt(k) has the wrong sign: t = eta d + (eta cos_i - sqrt(k)) n, which goes on through the surface",
+    "negated": _REFRACT_NEG,
+    "reflect_swapped": "under total internal reflection you returned reflect(n, d): the mirror direction is "
+                       "reflect(d, n) = d - 2 (d.n) n",
+    "no_tir": "NaN under total internal reflection (the square root of a negative k): where k < 0 return the mirror "
+              "direction reflect(d, n), with tir = True"}
 
 
 def _angle(a, b):
@@ -901,9 +1232,12 @@ def _refract_mistakes(d, n, etas, dirs, tir):
                 f"degrees from -n, got {_angle(inv[i], -n64[i]):.1f})")
     eta_text = ("the ray bends the wrong way, as with eta inverted (n2 / n1): " + way +
                 "; eta = n1 / n2 is the index of the medium the ray comes from over the one it enters (air to glass 1 / 1.5)")
+    more = [(np.array([truth.refract_mistake(d[i], n[i], etas[i], v, unit_)[0] for i in range(len(d))]), says)
+            for v, says in _REFRACT_MORE.items() for unit_ in (False, True)]
     return [(inv, eta_text),
             (np.where(tir[:, None], d64, dirs), "under total internal reflection you returned the incoming direction d: "
-                                                 "return the mirror direction reflect(d, n) there (and tir = True)")]
+                                                 "return the mirror direction reflect(d, n) there (and tir = True)"),
+            *more]
 
 
 def _refract(rng, public):
@@ -920,6 +1254,10 @@ def _refract(rng, public):
                                  "Past the critical angle k < 0: tir is True and the direction is the mirror one "
                                  "(exactly at the critical angle either answer is accepted).", weight=3, either_margin=1e-9))
         out.append(_refract_case("eta per ray", d[2:], n[2:], arr([1 / 1.33, 1.1]), hint))
+        d = arr([truth.incidence_dir(a) for a in (0, 30, 60, 80)]); n = arr([(0, 1, 0)] * 4)
+        out.append(_refract_case("glass to air on both sides of the critical angle", d, n, 1.5,
+                                 "Below the critical angle (41.8 degrees for glass to air) the ray refracts, tir False; "
+                                 "beyond it k < 0: tir True and the mirror direction."))
     for k in range(1 if public else LIMITS.hidden_cases):
         dt = [F64, F32][k % 2]
         d, n = _optics_dirs(rng, 16, dt)
@@ -928,6 +1266,31 @@ def _refract(rng, public):
         keep = np.array([r[2] > 1e-3 for r in rows])
         out.append(_refract_case(f"random directions, eta {eta:.3g}, {np.dtype(dt).name}", d[keep], n[keep], eta, hint))
     return out
+
+
+_FRESNEL_UNSQUARED = "the amplitude ratios were averaged without squaring them: R = (rs^2 + rp^2) / 2"
+_FRESNEL_ONE = "only one polarisation: the reflectance is the mean of both, R = (Rs + Rp) / 2"
+_FRESNEL_MORE = [
+    ("cos_t_is_cos_i", "cos_t = cos_i: the transmitted angle comes from Snell's law, "
+                       "cos_t = sqrt(1 - (n1 / n2)^2 (1 - cos_i^2))"),
+    ("eta_not_squared", "n1 / n2 is not squared in Snell's law: sin_t^2 = (n1 / n2)^2 (1 - cos_i^2)"),
+    ("no_square", _FRESNEL_UNSQUARED), ("rs_plus_rp", _FRESNEL_UNSQUARED), ("rs_minus_rp", _FRESNEL_UNSQUARED),
+    ("no_tir", "NaN past the critical angle (the square root of a negative 1 - sin_t^2): there the light is "
+               "totally reflected, R = 1"),
+    ("rs_only", _FRESNEL_ONE), ("rp_only", _FRESNEL_ONE),
+    ("sum", "Rs + Rp is twice the reflectance: R = (Rs + Rp) / 2"),
+    ("tir_zero", "0 under total internal reflection: all the light is reflected there, R = 1")]
+_SCHLICK_R0 = "R0 is not squared: R0 = ((n1 - n2) / (n1 + n2))^2"
+_SCHLICK_MORE = [
+    ("cos_not_complemented", "cos^5 in place of (1 - cos)^5: R = R0 + (1 - R0) (1 - cos)^5"),
+    ("cos_t_eta_inverted", "the transmitted cosine was computed with n2 / n1: sin_t = (n1 / n2) sin_i, so "
+                           "cos_t = sqrt(1 - (n1 / n2)^2 (1 - cos_i^2))"),
+    ("incident_tir", None),
+    ("power_four", "(1 - cos)^4: Schlick's power is 5, R = R0 + (1 - R0) (1 - cos)^5"),
+    ("r0_not_squared", _SCHLICK_R0), ("r0_signed", _SCHLICK_R0),
+    ("r0_times", "that is R0 + R0 (1 - cos)^5: the weight is 1 - R0, R = R0 + (1 - R0) (1 - cos)^5"),
+    ("transmitted_always", "the transmitted cosine was used entering glass too: use it only leaving glass "
+                           "(n1 > n2); entering, use cos_i")]
 
 
 def _fresnel_like(ex, fn, rng, public):
@@ -951,6 +1314,10 @@ def _fresnel_like(ex, fn, rng, public):
             mis.insert(0, ([truth.schlick_incident(c, n1, n2) for c in cos_i], "that is Schlick with the incident cosine; leaving "
                                                                    "glass (n1 > n2) use cos of the transmitted angle, "
                                                                    "and 1 under total internal reflection"))
+        more = _FRESNEL_MORE if ex == "fresnel_dielectric" else _SCHLICK_MORE
+        fm = truth.fresnel_mistake if ex == "fresnel_dielectric" else truth.schlick_mistake
+        # the incident cosine with 1 under total internal reflection: told as the plain incident cosine
+        mis += [([fm(c, n1, n2, v) for c in cos_i], mis[0][1] if v == "incident_tir" else says) for v, says in more]
         return _case(ex, name, [arr(cos_i), n1, n2], [close("reflectance", exp, 1e-5, 1e-6, mistakes=mis)], hint, weight=weight)
 
     if public:
@@ -977,27 +1344,52 @@ def _schlick(rng, public):
 
 # ---------------------------------------------------------------- 06 boxes and BVH
 
+_INVERSE_SIGNED = ("the sign of zero was lost: 1 / -0.0 is -inf (plain 1 / d under np.errstate keeps it; "
+                   "np.where(d == 0, inf, ...) does not)")
+_INVERSE_NEGATED = "every value has the wrong sign: the inverse is 1 / d"
+_INVERSE_DTYPE = ("the result is float64 for float32 directions: compute in the input dtype (a float64 array or "
+                  ".astype(np.float64) in the arithmetic promotes it)")
+
+
+def _inverse_mistakes(d, exp, dt):
+    """Inverses that typical mistakes give for directions ``d`` (expected ``exp``, dtype ``dt``)."""
+    d = arr(d)
+    zero = d == 0
+    fix = "1 / 0.0 is +inf and 1 / -0.0 is -inf: use plain 1 / d under np.errstate(divide='ignore')"
+    out = [(np.where(exp == -INF, INF, exp), _INVERSE_SIGNED),
+           (np.abs(exp), "the sign was lost: 1 / |d| is positive everywhere; the inverse is 1 / d, and 1 / -0.0 is -inf"),
+           (np.where(zero, 0.0, exp), "the zeros got an inverse of 0: " + fix + " (with np.divide(..., where=d != 0), "
+                                      "start out at out=np.copysign(np.inf, d))"),
+           (d, "you returned d itself: the inverse is 1 / d"),
+           (np.where(zero, np.nan, exp), "the zeros got NaN (0 * inf is NaN, and np.sign(0) is 0): " + fix)]
+    for big in (1e6, 1e8, 1e10, 1e12, 1e15, 1e20, 1e30, float(np.finfo(dt).max)):
+        says = f"the zeros got a finite inverse ({big:.3g}): a ray parallel to a slab needs an infinite one; " + fix
+        out += [(np.where(zero, big, exp), says), (np.where(zero, np.copysign(big, d), exp), says)]
+        if big <= 1e30:
+            with np.errstate(divide="ignore"):
+                out.append((1 / (d + 1 / big), says))  # 1 / (d + a tiny number)
+    return out
+
+
 def _safe_inverse(rng, public):
     ex = "safe_inverse"
     out = []
     hint = "1 / d, with +inf for 0.0 and -inf for -0.0 (np.divide with where=, or np.errstate); keep the dtype."
-    signed = "the sign of zero was lost: 1 / -0.0 is -inf (plain 1 / d under np.errstate keeps it; np.where(d == 0, inf, ...) does not)"
     if public:
         d = arr([(0.0, -0.0, 2.0), (-4.0, 0.5, -0.0), (1e-3, -1e-3, 3.0)])
         for dt in (F64, F32):
             dd = d.astype(dt)
             exp = np.array([[truth.inverse(x, dt) for x in row] for row in dd])
             out.append(_case(ex, f"zeros of both signs, {np.dtype(dt).name}", [dd],
-                             [close("inverse", exp, 1e-6, 0, dtype=np.dtype(dt).name, mistakes=[(np.where(exp == -INF, INF, exp), signed)],
-                                    negated="every value has the wrong sign: the inverse is 1 / d")], hint, weight=2))
+                             [close("inverse", exp, 1e-6, 0, dtype=np.dtype(dt).name, mistakes=_inverse_mistakes(dd, exp, dt),
+                                    negated=_INVERSE_NEGATED, dtype_says=_INVERSE_DTYPE)], hint, weight=2))
     for k in range(1 if public else LIMITS.hidden_cases):
         dd = unit(rng, 8)
         dd[rng.random((8, 3)) < 0.3] = 0.0
         dd[rng.random((8, 3)) < 0.15] = -0.0
         exp = np.array([[truth.inverse(x, F64) for x in row] for row in dd])
-        unsigned = np.where(exp == -INF, INF, exp)
-        out.append(_case(ex, f"random directions with zeros {k}", [dd], [close("inverse", exp, 1e-6, 0, mistakes=[(unsigned, signed)],
-                                                                               negated="every value has the wrong sign: the inverse is 1 / d")], hint))
+        out.append(_case(ex, f"random directions with zeros {k}", [dd], [close("inverse", exp, 1e-6, 0, mistakes=_inverse_mistakes(dd, exp, F64),
+                                                                               negated=_INVERSE_NEGATED)], hint))
     return out
 
 
@@ -1011,10 +1403,64 @@ def _aabb_case(name, o, d, lo, hi, hint, kw=None, weight=1.0, dtype=F64):
     hit = np.array([r[0] for r in rows]).reshape(shape)
     te = np.array([r[1] for r in rows]).reshape(shape); tx = np.array([r[2] for r in rows]).reshape(shape)
     te_c, tx_c = np.maximum(te, t_min), np.minimum(tx, t_max)
-    fields = [equal("hit", hit, decisive=True),
-              close("t_enter", np.where(hit, te, INF), 1e-5, 1e-6, where="hit", any_of=[np.where(hit, te_c, INF)]),
-              close("t_exit", np.where(hit, tx, INF), 1e-5, 1e-6, where="hit", any_of=[np.where(hit, tx_c, INF)])]
+    mh, me, mx = _aabb_mistakes(o, inv, lo, hi, t_min, t_max, dtype)
+    # a t_enter that is the expected t_exit (or the other way round) is told as a swap, not named
+    me = [m for m in me if not np.allclose(m[0][hit], tx[hit])]
+    mx = [m for m in mx if not np.allclose(m[0][hit], te[hit])]
+    fields = [equal("hit", hit, decisive=True, mistakes=mh),
+              close("t_enter", np.where(hit, te, INF), 1e-5, 1e-6, where="hit", any_of=[np.where(hit, te_c, INF)], mistakes=me),
+              close("t_exit", np.where(hit, tx, INF), 1e-5, 1e-6, where="hit", any_of=[np.where(hit, tx_c, INF)], mistakes=mx)]
     return _case("intersect_aabb", name, [o, inv, lo, hi], fields, hint, kwargs=kw, weight=weight)
+
+
+_AABB = {
+    "swapped_planes": "the near and far planes of each slab are swapped (enter came from the far planes, exit from the "
+                      "near ones): for inv_d >= 0 the near plane is box_min, for inv_d < 0 it is box_max",
+    "no_swap": "the near and far planes were not swapped for negative direction components: per axis near = "
+               "min(t0, t1) and far = max(t0, t1)",
+    "divides": "t was computed as (box - o) / inv_d: inv_directions is already 1 / d, so multiply, t = (box - o) * inv_d",
+    "exit_max": "exit is the largest far-plane t: the ray leaves the box at the first slab it leaves, exit = the "
+                "minimum over the axes of the far planes",
+    "nan": "0 * inf = NaN (an origin on a slab plane with a zero direction component), and np.maximum / np.minimum "
+           "pass NaN on, so the box is missed: use np.fmax / np.fmin, which ignore NaN (or replace the NaN)",
+    "range": "t_min and t_max were ignored: hit = max(enter, t_min) <= min(exit, t_max)",
+    "no_t_max": "t_max was ignored (a box beyond t_max is no hit): hit = max(enter, t_min) <= min(exit, t_max)",
+    "strict": "a ray that starts inside the box (enter < t_min) was missed: clamp enter first, "
+              "hit = max(enter, t_min) <= min(exit, t_max)",
+    "no_ize": "these rays graze the box edge and rounding makes exit a hair smaller than enter: scale exit by "
+              "1 + 2 gamma(3) (Ize 2013) so they are not missed"}
+
+
+def _aabb_mistakes(o, inv, lo, hi, t_min, t_max, dtype):
+    """(hit, t_enter, t_exit) mistakes of typical slab tests, each computed as the mistaken code
+    does, in the case's dtype (elementwise, correctly rounded: the same on every CPU)."""
+    with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
+        t0, t1 = (lo - o) * inv, (hi - o) * inv
+        sb = np.signbit(inv)
+        near, far = np.where(sb, t1, t0), np.where(sb, t0, t1)
+        eps = np.finfo(dtype).eps / 2
+        ize = dtype(1 + 2 * (3 * eps / (1 - 3 * eps)))
+        tmin, tmax = dtype(t_min), dtype(t_max)
+
+        def run(nr, fr, enter=np.fmax, leave=np.fmin, scale=True, rule="ref"):
+            te = enter(enter(nr[..., 0], nr[..., 1]), nr[..., 2])
+            tx = leave(leave(fr[..., 0], fr[..., 1]), fr[..., 2])
+            tx = tx * ize if scale else tx
+            hit = {"ref": np.maximum(te, tmin) <= np.minimum(tx, tmax), "range": te <= tx,
+                   "no_t_max": np.maximum(te, tmin) <= tx,
+                   "strict": (te > tmin) & (te <= np.minimum(tx, tmax)),
+                   "strict_eq": (te >= tmin) & (te <= np.minimum(tx, tmax))}[rule]
+            return hit, te.astype(F64), tx.astype(F64)
+
+        d0, d1 = (lo - o) / inv, (hi - o) / inv
+        runs = [("swapped_planes", run(far, near)), ("no_swap", run(t0, t1)),
+                ("divides", run(np.where(sb, d1, d0), np.where(sb, d0, d1))),
+                ("exit_max", run(near, far, leave=np.fmax)), ("exit_max", run(near, far, leave=np.maximum)),
+                ("nan", run(near, far, np.maximum, np.minimum)), ("range", run(near, far, rule="range")),
+                ("no_t_max", run(near, far, rule="no_t_max")),
+                ("strict", run(near, far, rule="strict")), ("strict", run(near, far, rule="strict_eq")),
+                ("no_ize", run(near, far, scale=False))]
+    return ([(r[0], _AABB[k]) for k, r in runs], [(r[1], _AABB[k]) for k, r in runs], [(r[2], _AABB[k]) for k, r in runs])
 
 
 def _graze_rays(rng, n, dtype):
@@ -1068,6 +1514,8 @@ def _intersect_aabb(rng, public):
         ctrl = {3.0: ((0, 0, -3), (0, 0, -1)), 7.0: ((0, 0, 5), (0, 0, -1))}.get(
             kw.get("t_max", kw.get("t_min")), ((0, 0, 0), (0, 0, -1))), ((0, 3, 0), (0, 0, -1))
         assert [truth.slab(*c, lo[0], hi[0], kw.get("t_min", 0.0), kw.get("t_max", INF))[0] for c in ctrl] == [True, False]
+        if "t_max" in kw:  # and a box behind the ray: a test that ignores t_min as well as t_max is told apart
+            ctrl += (((0, 0, -8), (0, 0, -1)),)
         # hidden: the same edge moved by an exact transform (axes permuted and flipped, scaled, shifted)
         T = IDENTITY if public else exact_transform(rng)
         a, b = t_point(lo, T), t_point(hi, T)
@@ -1079,6 +1527,7 @@ def _intersect_aabb(rng, public):
             found, glo, ghi = _graze_rays(rng, 8, dt)
             if found:
                 found.append((arr((5, 5, 5), dt), arr((1, 0, 0), dt)))  # and a miss
+                found.append((arr((-1, 0.875, 0.625), dt), arr((1, -0.25, 0), dt)))  # and a clear hit
                 o, d = arr([f[0] for f in found], dt), arr([f[1] for f in found], dt)
                 out.append(_aabb_case(f"{len(found)} rays grazing an edge, {np.dtype(dt).name}", o, d, glo[None], ghi[None],
                                       "These rays touch the box edge exactly; rounding makes exit a hair smaller than "
@@ -1144,6 +1593,13 @@ def _build_bvh(rng, public):
             out.append(_case(ex, name, [a, b], [prop("bvh", "bvh_valid", prim_min=a, prim_max=b, leaf_size=4, method="sah")],
                              "Zero or one primitive, all-equal centroids and duplicates must all build (no endless recursion).",
                              weight=2))
+        # a node below the root whose centroids are all equal (a tree that never splits looks different)
+        others = arr([(5 + i, (i % 3) * 0.5, (i % 2) * 0.5) for i in range(10)])
+        a, b = np.r_[np.zeros((10, 3)), others], np.r_[np.ones((10, 3)), others + 1]
+        out.append(_case(ex, "10 identical boxes beside 10 others", [a, b],
+                         [prop("bvh", "bvh_valid", prim_min=a, prim_max=b, leaf_size=4, method="median")],
+                         "The identical boxes end up in one node: split it by count, its centroids are all equal.",
+                         kwargs={"method": "median", "leaf_size": 4}, weight=2))
     # the leaf rule at its boundary, by design: leaf_size boxes make one leaf, leaf_size + 1 must
     # split, and identical boxes are split by count
     leaf = 3 if public else int(rng.integers(1, 6))
@@ -1209,6 +1665,77 @@ def _ref_counts(bvh, tris, o, d, any_hit=False, t_min=0.0, t_max=None):
     return np.array(res, float)
 
 
+def _walks(bvh, o, d, tt, t_min=0.0, t_max=None, **kw):
+    """(t, prim, nodes, prims) per ray of :func:`truth.walk` with the switches ``kw``, from the
+    rays' t against every triangle ``tt`` (inf on a miss)."""
+    tm = np.broadcast_to(INF if t_max is None else t_max, (len(o),))
+    rows = [truth.walk(bvh, o[i], d[i], lambda p, r=tt[i].tolist(): r[p], t_min, float(tm[i]), **kw) for i in range(len(o))]
+    return tuple(np.array([r[j] for r in rows]) for j in range(4))
+
+
+_NO_PRUNE = ("the counts are those of a walk that never prunes by the best t: test each box against the closest t "
+             "found so far, not t_max, so the subtrees behind a hit are skipped")
+_WALK_COUNTS = {
+    "closest_hit": {
+        "no_prune": ({"prune": False}, _NO_PRUNE),
+        "unordered": ({"ordered": False}, "the counts are those of a walk that always visits the left child first: visit "
+                                          "the nearer child first, so the best t shrinks early and prunes the rest"),
+        "no_prune_unordered": ({"prune": False, "ordered": False}, _NO_PRUNE)},
+    "any_hit": {
+        "no_stop": ({"prune": False, "ordered": False}, "the counts are those of a walk that does not stop at the first "
+                                                        "hit: a shadow ray is done as soon as one primitive is hit in "
+                                                        "(t_min, t_max), leave the loop there"),
+        "no_stop_ordered": ({"prune": False}, "the counts are those of a walk that does not stop at the first hit: a "
+                                              "shadow ray is done as soon as one primitive is hit in (t_min, t_max), "
+                                              "leave the loop there")}}
+
+
+def _walk_counts(ex, bvh, o, d, tt, t_min, t_max):
+    """Mean (nodes, prims) per ray of walks with a typical mistake, and its words: the stats
+    check names that mistake only when a learner's counts match them."""
+    out = {}
+    for name, (kw, says) in _WALK_COUNTS[ex].items():
+        for tm in ((t_max, None) if t_max is not None and not kw.get("prune", True) else (t_max,)):
+            _, _, nv, pt = _walks(bvh, o, d, tt, t_min, tm, **kw)  # without pruning, boxes against t_max or inf
+            out[name + ("" if tm is t_max else "_inf")] = [float(nv.mean()), float(pt.mean()), says]
+    return out
+
+
+_CLOSEST = {
+    "first_hit": "that is the first hit the walk finds, not the nearest: keep walking until the stack is empty, "
+                 "skipping boxes that start beyond the best t so far",
+    "first_prim": "only the first primitive of each leaf was tested: test all of order[first:first + count]",
+    "near_only": "only the nearer child was visited: push both children (the nearer one last, so it is popped first)",
+    "range": "t_min and t_max were ignored: keep only hits with t_min < t < t_max",
+    "keeps_t_max": "a ray that hits nothing in (t_min, t_max) must return t = inf, not t_max",
+    "slot": "prim is the slot in order, not the primitive: report bvh.order[slot]"}
+
+
+def _closest_mistakes(bvh, tris, o, d, tt, t_min, t_max, t, prim):
+    """(t mistakes, prim mistakes) of typical closest-hit walks; each t exact (mpmath) for the
+    triangle the walk picks (the float64 pair test only picks it)."""
+    tm = np.broadcast_to(INF if t_max is None else t_max, (len(o),))
+    ts, ps = [], []
+
+    def add(_, pv, key):
+        tv = [truth.triangle_hit(o[i], d[i], tris[0][q], tris[1][q], tris[2][q], 0, INF)[0] if q >= 0 else INF
+              for i, q in enumerate(pv)]
+        ts.append((arr(tv), _CLOSEST[key])); ps.append((pv, _CLOSEST[key]))
+    for key, kw in (("first_hit", {"stop": "leaf_hit"}), ("first_hit", {"stop": "hit"}),
+                    ("first_prim", {"first_prim_only": True}), ("near_only", {"near_only": True}),
+                    ("near_only", {"near_only": True, "raw_order": True})):
+        tv, pv, _, _ = _walks(bvh, o, d, tt, t_min, t_max, **kw)
+        add(np.where(pv >= 0, tv, INF), pv, key)
+    if t_min > 0 or t_max is not None:
+        near = np.where(tt > 0, tt, INF)
+        pv = np.where(np.isfinite(near.min(axis=1)), np.argmin(near, axis=1), -1)
+        add(near.min(axis=1), pv, "range")
+        ts.append((np.where(prim >= 0, t, tm), _CLOSEST["keeps_t_max"]))
+    slot = np.argsort(np.asarray(bvh["order"]))
+    ps.append((np.where(prim >= 0, slot[np.maximum(prim, 0)], -1), _CLOSEST["slot"]))
+    return ts, ps
+
+
 def _closest_hit(rng, public):
     ex = "closest_hit"
     out = []
@@ -1217,6 +1744,7 @@ def _closest_hit(rng, public):
             "report prim = order[...] (the primitive index), and count the work.")
     for k in ((0, 1) if public else (1,)):  # hidden: one mesh per seed (loop traversals are slow)
         bvh, tris, o, d, tt, uu, vv = _traversal_setup(rng)
+        tt_all = tt
         kw = {} if k == 0 else {"t_min": 0.65, "t_max": _short_t_max(rng, len(o))}
         t_min, t_max = kw.get("t_min", 0.0), kw.get("t_max", INF)
         tt = np.where((tt > t_min) & (tt < np.broadcast_to(t_max, (len(o),))[:, None]), tt, INF)
@@ -1228,12 +1756,42 @@ def _closest_hit(rng, public):
         t, u, v = (arr([e[j] for e in exact]) for j in range(3))
         ref = _ref_counts(bvh, tris, o, d, False, t_min, None if k == 0 else t_max)
         name = f"{len(tris[0])} triangles in layers, {len(o)} rays" + ("" if k == 0 else ", t_min and per-ray t_max")
+        tmx = None if k == 0 else t_max
+        mt, mp = _closest_mistakes(bvh, tris, o, d, tt_all, t_min, tmx, t, prim) if public else ([], [])
+        walks = _walk_counts(ex, bvh, o, d, tt_all, t_min, tmx) if public else {}
         out.append(_case(ex, name, [{"__bvh__": bvh}, o, d, {"__tri_intersector__": {"v0": tris[0], "v1": tris[1], "v2": tris[2]}}],
-                         [close("t", t, 1e-9, 1e-12, decisive=True), equal("prim", prim), close("u", u, 1e-9, 1e-12, where="t"),
-                          close("v", v, 1e-9, 1e-12, where="t"),
+                         [close("t", t, 1e-9, 1e-12, decisive=True, mistakes=mt), equal("prim", prim, mistakes=mp),
+                          close("u", u, 1e-9, 1e-12, where="t"), close("v", v, 1e-9, 1e-12, where="t"),
                           prop("stats", "traversal_counts", ref_nodes=float(ref[:, 0].mean()), ref_prims=float(ref[:, 1].mean()),
-                               n_prims=len(tris[0]), n_nodes=len(bvh["left"]), n_rays=len(o))],
+                               n_prims=len(tris[0]), n_nodes=len(bvh["left"]), n_rays=len(o), walks=walks)],
                          hint, kwargs=kw, weight=3))
+    return out
+
+
+_ANY = {
+    "leaf_box": "a leaf whose box the ray hits was taken for a hit: test its primitives, a hit is a primitive hit "
+                "in (t_min, t_max)",
+    "leaf": "the walk stopped after the first leaf it reached: go on with the other subtrees until a primitive is "
+            "hit (or the stack is empty)",
+    "t_max": "t_max was ignored: a hit beyond t_max (past the light) does not count; count only t_min < t < t_max",
+    "t_min": "hits at t <= t_min were counted: count only t_min < t < t_max",
+    "t_max_min": "every ray used the smallest t_max: t_max is per ray, compare each ray's hits with its own t_max[i]"}
+
+
+def _any_mistakes(bvh, o, d, tt, t_min, t_max):
+    """Hit answers of typical any-hit mistakes (walks that stop too early, ranges mishandled)."""
+    out = []
+    for key, kw in (("leaf_box", {"stop": "leaf_box"}), ("leaf", {"stop": "leaf"}), ("leaf", {"stop": "leaf", "ordered": False})):
+        _, pv, _, _ = _walks(bvh, o, d, tt, t_min, t_max, **kw)
+        tv = _walks(bvh, o, d, tt, t_min, t_max, **kw)[0]
+        out.append(((pv >= 0) | (tv == 0) if key == "leaf_box" else pv >= 0, _ANY[key]))
+    if t_max is not None:
+        tm = np.broadcast_to(t_max, (len(o),))[:, None]
+        out += [(np.any(np.isfinite(tt) & (tt > t_min), axis=1), _ANY["t_max"]),
+                (np.any((tt > t_min) & (tt < np.min(t_max)), axis=1), _ANY["t_max_min"])]
+        if t_min > 0:  # hits from 0 on, with boxes tested from 0 or from t_min
+            out += [(np.any((tt > 0) & (tt < tm), axis=1), _ANY["t_min"]),
+                    (_walks(bvh, o, d, tt, t_min, t_max, stop="hit", accept_min=0.0)[1] >= 0, _ANY["t_min"])]
     return out
 
 
@@ -1249,10 +1807,13 @@ def _any_hit(rng, public):
         hit = np.any((tt > t_min) & (tt < np.broadcast_to(t_max, (len(o),))[:, None]), axis=1)
         ref = _ref_counts(bvh, tris, o, d, True, t_min, None if k == 0 else t_max)
         name = f"{len(tris[0])} triangles in layers, {len(o)} rays" + ("" if k == 0 else ", t_min and per-ray t_max")
+        tmx = None if k == 0 else t_max
+        mis = _any_mistakes(bvh, o, d, tt, t_min, tmx) if public else []
+        walks = _walk_counts(ex, bvh, o, d, tt, t_min, tmx) if public else {}
         out.append(_case(ex, name, [{"__bvh__": bvh}, o, d, {"__tri_intersector__": {"v0": tris[0], "v1": tris[1], "v2": tris[2]}}],
-                         [equal("hit", hit, decisive=True),  # any hit may be found first: a looser limit
+                         [equal("hit", hit, decisive=True, mistakes=mis),  # any hit may be found first: a looser limit
                           prop("stats", "traversal_counts", factor=3.0, ref_nodes=float(ref[:, 0].mean()), ref_prims=float(ref[:, 1].mean()),
-                               n_prims=len(tris[0]), n_nodes=len(bvh["left"]), n_rays=len(o))],
+                               n_prims=len(tris[0]), n_nodes=len(bvh["left"]), n_rays=len(o), walks=walks)],
                          hint, kwargs=kw, weight=3))
     return out
 
@@ -1274,10 +1835,6 @@ def generate(name: str, public: bool, seed: int) -> list[dict]:
     return cases
 
 
-def case_file(chapter: str) -> str:
-    return str(CASES_DIR / f"{chapter}.json")
-
-
 def build(out_dir: str | None = None) -> dict[str, int]:
     """Write every chapter's public cases; returns case counts per chapter."""
     out_dir = out_dir or str(CASES_DIR)
@@ -1295,20 +1852,10 @@ def build(out_dir: str | None = None) -> dict[str, int]:
     return counts
 
 
-@lru_cache(maxsize=None)
-def _load_chapter(path: str, mtime: float) -> dict:
-    with open(path) as f:
-        return json.load(f)
-
-
 def public_cases(name: str) -> list[dict]:
     """The public cases of an exercise, from ``assets/cases`` (generated on the fly if missing)."""
-    path = case_file(EXERCISES[name].chapter)
-    if os.path.exists(path):
-        data = _load_chapter(path, os.path.getmtime(path))
-        if name in data["exercises"]:
-            return decode(data["exercises"][name])
-    return generate(name, True, PUBLIC_SEED)
+    found = stored_cases(name)
+    return found if found is not None else generate(name, True, PUBLIC_SEED)
 
 
 @lru_cache(maxsize=None)

@@ -111,9 +111,60 @@ def sphere_hit(o, d, c, r, t_min, t_max):
     return INF, min(margin, float(min(gaps) / (1 + abs(roots[1]))))
 
 
+def sphere_variant(o, d, c, r, t_min, t_max, variant):
+    """The t that a typical mistake gives (exactly), for the mistake models of the cases.
+
+    Variants: ``oc_reversed`` (oc = c - o), ``unit_a`` (a = 1), ``unit_a_perp`` (a = 1 in the
+    perpendicular-distance discriminant), ``perp_no_a`` (that discriminant without its factor
+    a), ``r_linear`` (c = oc.oc - r), ``r_times_two`` (c = oc.oc - 2r), ``c_r_linear`` (only the
+    c of t1 = c/q unsquared), ``copysign_swapped`` (q = -(b' + |b'|)), ``double`` / ``half``
+    (roots times 2 or 1/2), ``abs_near`` (|near root|), ``t_ge_0`` / ``t_gt_0`` (t >= 0 or t > 0
+    instead of t > t_min), ``no_t_max``."""
+    o, d, c, r = _v(o), _v(d), _v(c), _m(r)
+    oc = _sub(c, o) if variant == "oc_reversed" else _sub(o, c)
+    a = mp.mpf(1) if variant in ("unit_a", "unit_a_perp") else _dot(d, d)
+    b = _dot(oc, d)
+    rr = {"r_linear": r, "r_times_two": 2 * r}.get(variant, r * r)
+    cc = _dot(oc, oc) - rr
+    if variant in ("unit_a_perp", "perp_no_a"):
+        perp = [oc[i] - b / a * d[i] for i in range(3)]
+        disc = r * r - _dot(perp, perp)
+    else:
+        disc = b * b - a * cc
+    if variant == "c_r_linear":
+        cc = _dot(oc, oc) - r
+    if disc < 0:
+        return INF
+    s = mp.sqrt(disc)
+    q = -(b + abs(b)) if variant == "copysign_swapped" else -(b + (s if b >= 0 else -s))
+    if q == 0:
+        return INF  # t0 = 0 and t1 = c/0: neither is a hit in (t_min, t_max)
+    near, far = sorted((q / a, cc / q))
+    k = {"double": 2, "half": mp.mpf(1) / 2}.get(variant, 1)
+    near, far = near * k, far * k
+    if variant == "abs_near":
+        near = abs(near)
+    lo = {"t_ge_0": lambda t: t >= 0, "t_gt_0": lambda t: t > 0}.get(variant, lambda t: t > _m(t_min))
+    hi = INF if variant == "no_t_max" else t_max
+    for t in (near, far):
+        if lo(t) and t < _m(hi):
+            return float(t)
+    return INF
+
+
 def sphere_normal(p, c, r):
     p, c, r = _v(p), _v(c), _m(r)
     return _f([(p[i] - c[i]) / r for i in range(3)])
+
+
+def unit_rows(rows, axis=-1):
+    """Rows of 3-vectors divided by their lengths (``axis=-1``), or each component divided by
+    the length of its column over all rows (``axis=0``: a norm over the wrong axis), exactly."""
+    m = [_v(r) for r in np.asarray(rows, np.float64).reshape(-1, 3)]
+    if axis == 0:
+        cols = [mp.sqrt(sum(r[k] * r[k] for r in m)) for k in range(3)]
+        return np.array([[float(r[k] / cols[k]) if cols[k] != 0 else float("nan") for k in range(3)] for r in m])
+    return np.array([_f(_unit(r)) for r in m])
 
 
 # ---------------------------------------------------------------- triangles
@@ -142,6 +193,40 @@ def triangle_hit(o, d, v0, v1, v2, t_min, t_max):
     if bary >= 0 and _m(t_min) < t < _m(t_max):
         return float(t), float(u), float(v), margin
     return INF, float(u), float(v), margin
+
+
+def triangle_variant(o, d, v0, v1, v2, t_min, t_max, variant):
+    """(t, u, v) that a typical mistake gives (exactly; t = inf and u = v = 0 on a miss).
+
+    Variants: ``abs_t``, ``no_t_max``, ``t_gt_0`` / ``t_ge_0`` (instead of t > t_min),
+    ``no_u_plus_v``, ``front_only`` / ``back_only`` (one sign of det), ``s_reversed`` (s = v0 - o),
+    ``wrong_edge`` (e2 = v2 - v1), ``u_is_w`` (u returned as 1 - u - v), ``no_sz`` (t times the
+    direction's largest component), ``eps`` (|det| < 1e-5 taken as parallel)."""
+    o, d, v0, v1, v2 = _v(o), _v(d), _v(v0), _v(v1), _v(v2)
+    e1, e2, s = _sub(v1, v0), _sub(v2, v0), _sub(o, v0)
+    p = _cross(d, e2)
+    det = _dot(e1, p)
+    area = _dot(_cross(e1, e2), _cross(e1, e2))
+    miss = (INF, 0.0, 0.0)
+    if area == 0 or det == 0 or (variant == "eps" and abs(det) < mp.mpf("1e-5")):
+        return miss
+    if (variant == "front_only" and det < 0) or (variant == "back_only" and det > 0):
+        return miss
+    u, v, t = _dot(s, p) / det, _dot(d, _cross(s, e1)) / det, _dot(e2, _cross(s, e1)) / det
+    if variant == "s_reversed":
+        u, v, t = -u, -v, -t
+    if variant == "wrong_edge":
+        u = u + v  # o + t d = v0 + u' e1 + v (v2 - v1): u' = u + v
+    if variant == "abs_t":
+        t = abs(t)
+    if variant == "no_sz":
+        k = max(range(3), key=lambda i: (abs(d[i]), -i))
+        t = t * d[k]
+    inside = u >= 0 and v >= 0 and (variant == "no_u_plus_v" or u + v <= 1)
+    lo = {"t_gt_0": t > 0, "t_ge_0": t >= 0}.get(variant, t > _m(t_min))
+    if inside and lo and (variant == "no_t_max" or t < _m(t_max)):
+        return float(t), float(1 - u - v if variant == "u_is_w" else u), float(v)
+    return miss
 
 
 def triangle_normal(v0, v1, v2):
@@ -188,6 +273,25 @@ def blinn_phong(n, v, l, light, albedo, kd, ks, shininess):
     return _f([diff * albedo[i] * light[i] + spec * light[i] for i in range(3)])
 
 
+def phong_mistake(n, v, l, light, albedo, kd, ks, shininess, variant):
+    """What Phong with one typical mistake gives: ``"n_dot_v"`` (N.V in place of R.V),
+    ``"no_kd"``, ``"no_ks"``, ``"no_light_spec"`` (the specular term not times the light),
+    ``"times_shininess"`` (ks (R.V) shininess, no power), ``"kd_ks_swapped"``."""
+    n, v, l, light, albedo = _v(n), _v(v), _v(l), _v(light), _v(albedo)
+    kd, ks, sh = _m(kd), _m(ks), _m(shininess)
+    if variant == "kd_ks_swapped":
+        kd, ks = ks, kd
+    nl = _dot(n, l)
+    rv = _dot([2 * nl * n[i] - l[i] for i in range(3)], v)
+    base = _dot(n, v) if variant == "n_dot_v" else rv
+    p = max(base, 0)
+    spec = p * sh if variant == "times_shininess" else (p ** sh if p > 0 else mp.mpf(0))
+    spec *= 1 if variant == "no_ks" else ks
+    diff = (1 if variant == "no_kd" else kd) * max(nl, 0)
+    lit = [1] * 3 if variant == "no_light_spec" else light
+    return _f([diff * albedo[i] * light[i] + spec * lit[i] for i in range(3)])
+
+
 # ---------------------------------------------------------------- optics
 
 def incidence_dir(angle_deg):
@@ -223,6 +327,71 @@ def refract(d, n, eta):
     t = [eta * du[i] + (eta * cos_i - mp.sqrt(k)) * nu[i] for i in range(3)]
     return _f(_unit(t)), False, float(k)
 
+
+def refract_mistake(d, n, eta, variant, normalised=False):
+    """(direction, tir) of the refraction formula with one typical mistake: ``"cos_sign"``
+    (cos_i = d.n), ``"k_no_square"`` (k = 1 - eta (1 - cos_i^2)), ``"no_eta_on_d"`` (t = d + ...),
+    ``"plus_sqrt"`` (+ sqrt(k)), ``"negated"`` (-t), ``"reflect_swapped"`` (reflect(n, d) under
+    total internal reflection), ``"no_tir"`` (NaN under total internal reflection, tir False).
+    ``normalised``: the refracted direction divided by its length, as some learners do."""
+    du, nu, eta = _v(d), _v(n), _m(eta)
+    c = -_dot(du, nu)
+    k = 1 - (eta if variant == "k_no_square" else eta * eta) * (1 - c * c)
+    if k < 0:
+        if variant == "no_tir":
+            return [math.nan] * 3, False
+        if variant == "reflect_swapped":
+            kk = 2 * _dot(nu, du)
+            return _f([nu[i] - kk * du[i] for i in range(3)]), True
+        return reflect(d, n), True
+    ci = -c if variant == "cos_sign" else c
+    a = 1 if variant == "no_eta_on_d" else eta
+    b = eta * ci + (mp.sqrt(k) if variant == "plus_sqrt" else -mp.sqrt(k))
+    t = [a * du[i] + b * nu[i] for i in range(3)]
+    if variant == "negated":
+        t = [-x for x in t]
+    return _f(_unit(t) if normalised else t), False
+
+
+def fresnel_mistake(cos_i, n1, n2, variant):
+    """Exact Fresnel with one typical mistake: ``"cos_t_is_cos_i"`` (no Snell), ``"eta_not_squared"``,
+    ``"no_square"`` (|rs| + |rp| averaged), ``"rs_plus_rp"`` / ``"rs_minus_rp"`` (the amplitude ratios
+    averaged, rp with either sign convention), ``"no_tir"`` (NaN past the critical angle),
+    ``"rs_only"``, ``"rp_only"``, ``"sum"`` (Rs + Rp), ``"tir_zero"``. NaN where it divides 0 by 0."""
+    ci, n1, n2 = _m(cos_i), _m(n1), _m(n2)
+    s2 = (n1 / n2 if variant == "eta_not_squared" else (n1 / n2) ** 2) * (1 - ci * ci)
+    if s2 >= 1:
+        return {"no_tir": math.nan, "tir_zero": 0.0}.get(variant, 1.0)
+    ct = ci if variant == "cos_t_is_cos_i" else mp.sqrt(1 - s2)
+    ds, dp = n1 * ci + n2 * ct, n1 * ct + n2 * ci
+    if ds == 0 or dp == 0:
+        return math.nan
+    rs, rp = (n1 * ci - n2 * ct) / ds, (n1 * ct - n2 * ci) / dp
+    return float({"no_square": (abs(rs) + abs(rp)) / 2, "rs_plus_rp": (rs + rp) / 2, "rs_minus_rp": (rs - rp) / 2,
+                  "rs_only": rs * rs, "rp_only": rp * rp, "sum": rs * rs + rp * rp}.get(variant, (rs * rs + rp * rp) / 2))
+
+
+def schlick_mistake(cos_i, n1, n2, variant):
+    """Schlick with one typical mistake: ``"cos_not_complemented"`` (cos^5), ``"cos_t_eta_inverted"``
+    (the transmitted cosine with n2 / n1, 1 where that has none), ``"incident_tir"`` (the incident
+    cosine, 1 under total internal reflection), ``"power_four"``, ``"r0_not_squared"`` (|n1 - n2| /
+    (n1 + n2)), ``"r0_signed"`` ((n1 - n2) / (n1 + n2)), ``"r0_times"`` (r0 + r0 (1 - c)^5),
+    ``"transmitted_always"`` (the transmitted cosine entering glass too)."""
+    ci, n1, n2 = _m(cos_i), _m(n1), _m(n2)
+    r0 = ((n1 - n2) / (n1 + n2)) ** 2
+    if variant == "r0_not_squared":
+        r0 = abs(n1 - n2) / (n1 + n2)
+    elif variant == "r0_signed":
+        r0 = (n1 - n2) / (n1 + n2)
+    eta = n2 / n1 if variant == "cos_t_eta_inverted" else n1 / n2
+    s2 = eta * eta * (1 - ci * ci)
+    if s2 >= 1:
+        return 1.0
+    c = mp.sqrt(1 - s2) if n1 > n2 or variant == "transmitted_always" else ci
+    if variant == "incident_tir":
+        c = ci
+    x = c if variant == "cos_not_complemented" else 1 - c
+    return float(r0 + (r0 if variant == "r0_times" else 1 - r0) * x ** (4 if variant == "power_four" else 5))
 
 def fresnel(cos_i, n1, n2):
     ci, n1, n2 = _m(cos_i), _m(n1), _m(n2)
@@ -368,4 +537,75 @@ def traverse(bvh: dict, o, d, intersect_one, any_hit=False, t_max=math.inf):
         ent = [np.inf if e is None else e for e in ent]
         near, far = (c[0], c[1]) if ent[0] <= ent[1] else (c[1], c[0])
         stack.extend([far, near])
+    return t_best, prim, nodes, tested
+
+
+def _box_range(o, inv, lo, hi, t0, t1):
+    """Entry distance of a ray into a box within [t0, t1], or None; plain floats, NaN-safe."""
+    a, b = t0, t1
+    for i in range(3):
+        if inv[i] == math.inf or inv[i] == -math.inf:
+            if not (lo[i] <= o[i] <= hi[i]):
+                return None
+            continue
+        s0, s1 = (lo[i] - o[i]) * inv[i], (hi[i] - o[i]) * inv[i]
+        a, b = max(a, min(s0, s1)), min(b, max(s0, s1))
+    return a if a <= b * (1 + 1e-12) else None
+
+
+def _slab_enter(o, inv, lo, hi):
+    """The unclipped entry t of a slab test (NaN from 0 * inf ignored), hit or not."""
+    e = -math.inf
+    for i in range(3):
+        s0, s1 = (lo[i] - o[i]) * inv[i], (hi[i] - o[i]) * inv[i]
+        near = s1 if math.copysign(1.0, inv[i]) < 0 else s0
+        e = e if near != near else max(e, near)
+    return e
+
+
+def walk(bvh: dict, o, d, hits, t_min=0.0, t_max=math.inf, prune=True, ordered=True, near_only=False,
+         first_prim_only=False, stop=None, raw_order=False, accept_min=None):
+    """A BVH walk of one ray with typical traversal mistakes as switches (boxes tested in
+    [t_min, best t], or [t_min, t_max] without ``prune``; children left first without
+    ``ordered``; only the nearer child with ``near_only``; only a leaf's first primitive).
+    ``raw_order``: the nearer child by its unclipped slab entry; ``accept_min``: hits counted from
+    there, not from t_min. ``hits(p)`` is primitive p's t. ``stop``: None (the nearest hit), ``"hit"`` (the first
+    primitive hit), ``"leaf_hit"`` (the first leaf with a hit), ``"leaf"`` (the first leaf whose
+    box is hit, whatever its primitives give), ``"leaf_box"`` (that leaf's box taken for a hit: t = 0).
+    Returns (t, prim, nodes_visited, prims_tested)."""
+    o = [float(x) for x in o]
+    inv = [math.copysign(math.inf, x) if x == 0 else 1.0 / x for x in map(float, d)]
+    lo, hi = _as_lists(bvh)
+    left, first, count, order = (np.asarray(bvh[k]).tolist() for k in ("left", "first", "count", "order"))
+    t_best, prim, nodes, tested = float(t_max), -1, 0, 0
+    stack = [0] if len(order) else []
+    while stack:
+        k = stack.pop()
+        nodes += 1
+        limit = t_best if prune else float(t_max)
+        if _box_range(o, inv, lo[k], hi[k], t_min, limit) is None:
+            continue
+        if count[k] > 0 or left[k] < 0:
+            if stop == "leaf_box":
+                return 0.0, -1, nodes, tested
+            ps = order[first[k]:first[k] + count[k]]
+            for p in ps[:1] if first_prim_only else ps:
+                tested += 1
+                t = hits(int(p))
+                if (t_min if accept_min is None else accept_min) < t < t_best:
+                    t_best, prim = t, int(p)
+                    if stop == "hit":
+                        return t_best, prim, nodes, tested
+            if stop == "leaf" or (stop == "leaf_hit" and prim >= 0):
+                return t_best, prim, nodes, tested
+            continue
+        c = [int(left[k]), int(left[k]) + 1]
+        if ordered and raw_order:  # nearer by the slab entry, whether the box is hit or not
+            ent = [_slab_enter(o, inv, lo[j], hi[j]) for j in c]
+            c = c if ent[0] <= ent[1] else c[::-1]
+        elif ordered:
+            ent = [_box_range(o, inv, lo[j], hi[j], t_min, limit) for j in c]
+            ent = [math.inf if e is None else e for e in ent]
+            c = c if ent[0] <= ent[1] else c[::-1]
+        stack.extend([c[0]] if near_only else [c[1], c[0]])
     return t_best, prim, nodes, tested
