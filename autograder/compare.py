@@ -135,10 +135,8 @@ def check_close(spec, got, fields, expected_all) -> tuple[bool, str]:
     if msg:
         return False, msg
     if spec.get("dtype") and got.dtype != np.dtype(spec["dtype"]):
-        # dtype_says names a promotion (a wider result than the inputs): said only for one
-        wider = got.dtype.kind == "f" and got.dtype.itemsize > np.dtype(spec["dtype"]).itemsize
         return False, (f"{name}: dtype {got.dtype}, expected {spec['dtype']} (compute in the input dtype)"
-                       + _said(spec.get("dtype_says", "") if wider else ""))
+                       + _said(spec.get("dtype_says", "")))   # its words must hold for any other dtype
     g = got.astype(np.float64)
     mask = _compared(spec, expected_all)
     if "where_not" in spec:
