@@ -963,16 +963,36 @@ def _ambient_mistakes(albedo, ka):
     return out
 
 
+def _dtype_says(what):
+    """Words for a float64 answer to float32 inputs (a field's ``dtype_says``): true of every
+    answer with that dtype, whatever made it float64."""
+    return (f"the result is float64 for float32 {what}: compute in the input dtype (a float64 array, np.zeros "
+            "without dtype= or .astype(np.float64) in the arithmetic promotes it; np.empty_like or "
+            ".astype(input.dtype) keeps it)")
+
+
 def _ambient(rng, public):
     ex = "ambient"
     out = []
-    mk = lambda albedo, ka: close("colour", arr(ka)[..., None] * albedo if np.ndim(ka) else ka * albedo, 1e-6, 1e-7,
-                                  mistakes=_ambient_mistakes(albedo, ka))
+
+    def mk(albedo, ka):
+        dt = albedo.dtype.name if albedo.dtype == F32 else None
+        a64, k64 = albedo.astype(F64), arr(ka)
+        return close("colour", k64[..., None] * a64 if np.ndim(ka) else ka * a64, 1e-6, 1e-7,
+                     mistakes=_ambient_mistakes(a64, k64 if np.ndim(ka) else ka), dtype=dt,
+                     dtype_says=_dtype_says("albedo") if dt else None)
     n = 4
     for k in range(1 if public else LIMITS.hidden_cases):
         albedo = rng.uniform(0, 1, size=(n, 3)); ka = rng.uniform(0, 0.3, size=n)
-        out.append(_case(ex, "per-hit ka (N,)", [albedo, ka], [mk(albedo, ka)],
-                         "ka has shape (N,): broadcast it against albedo (N, 3) with ka[..., None]."))
+        if not public and k == 1:  # a float32 batch: the colours keep the input dtype
+            albedo, ka = albedo.astype(F32), ka.astype(F32)
+        out.append(_case(ex, "per-hit ka (N,)" + (", float32" if albedo.dtype == F32 else ""), [albedo, ka],
+                         [mk(albedo, ka)], "ka has shape (N,): broadcast it against albedo (N, 3) with ka[..., None]."))
+    if public:
+        albedo = rng.uniform(0, 1, size=(n, 3)).astype(F32); ka = rng.uniform(0, 0.3, size=n).astype(F32)
+        out.append(_case(ex, "float32 albedo and ka", [albedo, ka], [mk(albedo, ka)],
+                         "float32 inputs give float32 colours: compute in the input dtype (the course's rule, so "
+                         "float32 and float64 renders can be compared)."))
     if public:
         albedo = arr([(0.9, 0.2, 0.2), (0.1, 0.5, 1.0)])
         out.append(_case(ex, "scalar ka", [albedo, 0.1], [mk(albedo, 0.1)], "ka * albedo."))
@@ -1088,8 +1108,16 @@ def _offset_fixed_mistakes(p, n, eps):
 def _offset_fixed(rng, public):
     ex = "offset_fixed"
     out = []
-    for k in range(1 if public else LIMITS.hidden_cases):
+    for k in range(2 if public else LIMITS.hidden_cases):
         p = rng.normal(size=(6, 3)); n = unit(rng, 6)
+        if k == 1:  # a float32 scene stays float32 (the chapter: keep the dtype of points)
+            p, n = p.astype(F32), n.astype(F32)
+            p64, n64 = p.astype(F64), n.astype(F64)
+            out.append(_case(ex, "default eps, float32", [p, n],
+                             [close("points", p64 + 1e-3 * n64, 1e-6, 1e-7, dtype="float32",
+                                    mistakes=_offset_fixed_mistakes(p64, n64, 1e-3), dtype_says=_dtype_says("points"))],
+                             "Keep the dtype of points: a float32 scene stays float32."))
+            continue
         out.append(_case(ex, f"default eps {k}", [p, n], [close("points", p + 1e-3 * n, 1e-9, 1e-12,
                                                                 mistakes=_offset_fixed_mistakes(p, n, 1e-3))],
                          "points + eps * normals, eps = 0.001 by default."))
@@ -1386,9 +1414,13 @@ def _safe_inverse(rng, public):
         dd = unit(rng, 8)
         dd[rng.random((8, 3)) < 0.3] = 0.0
         dd[rng.random((8, 3)) < 0.15] = -0.0
-        exp = np.array([[truth.inverse(x, F64) for x in row] for row in dd])
-        out.append(_case(ex, f"random directions with zeros {k}", [dd], [close("inverse", exp, 1e-6, 0, mistakes=_inverse_mistakes(dd, exp, F64),
-                                                                               negated=_INVERSE_NEGATED)], hint))
+        dt = F32 if not public and k == 1 else F64  # a hidden float32 batch: the dtype is kept there too
+        dd = dd.astype(dt)
+        exp = np.array([[truth.inverse(x, dt) for x in row] for row in dd])
+        extra = {"dtype": "float32", "dtype_says": _INVERSE_DTYPE} if dt == F32 else {}
+        out.append(_case(ex, f"random directions with zeros {k}" + (", float32" if dt == F32 else ""), [dd],
+                         [close("inverse", exp, 1e-6, 0, mistakes=_inverse_mistakes(dd, exp, dt),
+                                negated=_INVERSE_NEGATED, **extra)], hint))
     return out
 
 
