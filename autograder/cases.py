@@ -1151,6 +1151,30 @@ def _offset_robust(rng, public):
     d = normalised(tangent + (0.01 * np.where(np.arange(8) % 2, -1.0, 1.0))[:, None] * n)
     out.append(_case(ex, "grazing rays, float64", [p, n, d], [prop("points", "offset_robust", scale=0.0)],
                      hint + " Move along the normal: a ray that grazes the surface barely leaves it.", weight=2 if public else 1))
+    # directions exactly perpendicular to the normal (dot = 0 in any order of summation: the
+    # products cancel exactly), with a control leaving on each side; axes permuted and flipped
+    T = IDENTITY if public else exact_transform(rng)
+    n0 = arr([(0, 0, 1), (0.6, 0.8, 0), (0, 0.6, -0.8), (0.8, 0, 0.6), (0, 0, 1), (0.6, 0.8, 0)])
+    d0 = arr([(1, 0, 0), (-0.8, 0.6, 0), (0, 0.8, 0.6), (0.6, 0, -0.8), (0.6, 0, 0.8), (-0.6, -0.8, 0)])
+    n, d = t_dir(n0, T), t_dir(d0, T)
+    for dt in ((F64, F32) if public else ([F64, F32][int(rng.integers(2))],)):
+        p = (rng.uniform(0.5, 2, size=(6, 3)) * (1.0 if public else pow2(rng, -8, 8))).astype(dt)
+        out.append(_case(ex, f"directions perpendicular to the normal, {np.dtype(dt).name}",
+                         [p, n.astype(dt), d.astype(dt)], [prop("points", "offset_robust", scale=0.0)],
+                         hint + " dot(normals, directions) = 0 counts as the normal's side: move along +n.",
+                         weight=2 if public else 1))
+    # points with every coordinate negative (the size of the move is a magnitude)
+    p = -rng.uniform(0.5, 4, size=(8, 3)) * (1.0 if public else pow2(rng, -8, 8))
+    p[::2] *= arr([-1, 1, 1])  # and control points with one positive coordinate
+    n = unit(rng, 8); d = unit(rng, 8)
+    out.append(_case(ex, "points with every coordinate negative, float64", [p, n, d],
+                     [prop("points", "offset_robust", scale=0.0)], hint + " The size is max(|p|), a magnitude.",
+                     weight=2 if public else 1))
+    if not public:  # the scale argument, as in the public case: a small point on a big object
+        s = pow2(rng, 10, 16)
+        p = rng.normal(size=(8, 3)) * (s / 2 ** 20); n = unit(rng, 8); d = unit(rng, 8)
+        out.append(_case(ex, f"scene scale {s / 2 ** 20:.3g}, float64, object scale {s:g}", [p, n, d],
+                         [prop("points", "offset_robust", scale=s)], hint, kwargs={"scale": s}))
     return out
 
 

@@ -479,17 +479,21 @@ def _offset_points(got, p, case):
     mag = np.maximum(np.abs(pts.astype(float)).max(axis=-1), float(p.get("scale") or 0.0))
     delta = got.astype(float) - pts.astype(float)
     along = np.sum(delta * n.astype(float), axis=-1)
-    side = np.sign(np.sum(d.astype(float) * n.astype(float), axis=-1))
+    dn = np.sum(d.astype(float) * n.astype(float), axis=-1)
+    side = np.where(dn < 0, -1.0, 1.0)  # dot = 0 counts as the normal's side (the spec: outward when >= 0)
     dist = np.linalg.norm(delta, axis=-1)
     for i in range(len(pts)):
         if np.all(got[i] == pts[i]):
-            return False, f"point {i}: the offset point equals the hit point in {dt} (the move was rounded away)"
+            return False, (f"point {i}: the offset point equals the hit point in {dt} (the move was rounded away)"
+                           + _said(_offset_perpendicular_cause(got, pts, dn, p, case)))
         if np.sign(along[i]) != side[i]:
             moved = np.sign(along)[dist > 0]
+            wrong = (np.sign(along) != side) & (dist > 0)
             cause = ("every point moved along +n: move along -n where the ray goes through the surface "
                      "(dot(directions, normals) < 0)" if np.all(moved > 0) else
                      "every point moved to the side the ray does not leave on: the sign is reversed, move along "
-                     "sign(dot(directions, normals)) * normals" if np.all(moved == -side[dist > 0]) else "")
+                     "sign(dot(directions, normals)) * normals" if np.all(moved == -side[dist > 0]) else
+                     _offset_negative_size_cause(wrong, pts))
             return False, (f"point {i}: moved to the {'front' if along[i] > 0 else 'back'} of the surface, but the ray "
                            f"leaves on the {'front' if side[i] > 0 else 'back'}" + _said(cause))
         if abs(along[i]) < u * mag[i]:
@@ -500,6 +504,34 @@ def _offset_points(got, p, case):
                            f"max(|p|, scale) = {mag[i]:.3g}; thin objects would leak light"
                            + _said(_offset_big_cause(dist, u, mag)))
     return True, ""
+
+
+@_safe
+def _offset_perpendicular_cause(got, pts, dn, p, case):
+    """The points that did not move are exactly those whose direction is perpendicular to the
+    normal (dot = 0), and every other point is right."""
+    still = np.all(got == pts, axis=-1)
+    if not np.array_equal(still, dn == 0):
+        return ""
+    rest = ~still
+    if rest.any():
+        sub = {**case, "args": [np.asarray(a)[rest] for a in case["args"][:3]] + list(case["args"][3:])}
+        ok, _ = _offset_points(got[rest], p, sub)
+        if not ok:
+            return ""
+    return ("the points whose direction is perpendicular to the normal (dot = 0) did not move, and only those: "
+            "dot = 0 counts as the normal's side (outward when dot(normals, directions) >= 0); np.sign(0) is 0, "
+            "np.where(dot < 0, -1, 1) is not")
+
+
+@_safe
+def _offset_negative_size_cause(wrong, pts):
+    """The points moved to the wrong side are exactly those whose coordinates are all negative."""
+    neg = np.all(pts.astype(float) < 0, axis=-1)
+    if neg.any() and np.array_equal(wrong, neg):
+        return ("the points that moved to the wrong side are exactly those whose coordinates are all negative: the "
+                "size of the move went negative there; size it by the magnitude, np.max(np.abs(points), axis=-1)")
+    return ""
 
 
 @_safe
