@@ -1204,7 +1204,10 @@ def _reflect_mistakes(d, n):
                          "twice, r = d - 2 (d.n) n"),
             (d - 4 * dn * n, "that is d - 4 (d.n) n: subtract the component along n twice, not four times"),
             (d - 2 * col[None] * n, "the dot product was summed over the rays (axis 0), not over x, y, z: d.n is a sum "
-                                    "over the last axis, np.sum(d * n, axis=-1, keepdims=True)")]
+                                    "over the last axis, np.sum(d * n, axis=-1, keepdims=True)"),
+            (d - 2 * (col[0] + col[1] + col[2]) * n,
+             "one number, d.n summed over every ray, was used for all rays (np.sum without axis): d.n is one "
+             "number per ray, np.sum(d * n, axis=-1, keepdims=True)")]
 
 
 def _reflect_field(exp, d, n, rtol=1e-5, atol=1e-6):
@@ -1309,6 +1312,21 @@ def _refract(rng, public):
         out.append(_refract_case("glass to air on both sides of the critical angle", d, n, 1.5,
                                  "Below the critical angle (41.8 degrees for glass to air) the ray refracts, tir False; "
                                  "beyond it k < 0: tir True and the mirror direction."))
+    # d and n only nearly unit length (the function normalises them): lengths 1 +- 2^-7, exact
+    T = IDENTITY if public else exact_transform(rng)
+    d0 = arr([truth.incidence_dir(a) for a in (0, 30, 60, 30, 60)]); n0 = arr([(0, 1, 0)] * 5)
+    dl, nl = arr([1 + 2 ** -7, 1 - 2 ** -7, 1 + 2 ** -7, 1, 1 - 2 ** -7]), arr([1 - 2 ** -7, 1, 1 + 2 ** -7, 1 + 2 ** -7, 1])
+    d, n = t_dir(d0, T) * dl[:, None], t_dir(n0, T) * nl[:, None]
+    etas = arr([1 / 1.5, 1 / 1.5, 1 / 1.5, 1.5, 1.5])
+    rows = [truth.refract_normalising(d[i], n[i], etas[i]) for i in range(5)]
+    dirs, tir = np.array([r[0] for r in rows]), np.array([r[1] for r in rows])
+    says = ("d or n is not unit length here, and the answer is the formula's on them as given: normalise d and n "
+            "first (a computed normal is only nearly unit length)")
+    raw = [np.array([truth.refract_normalising(d[i], n[i], etas[i], True, u)[0] for i in range(5)]) for u in (False, True)]
+    out.append(_case("refract", "d and n only nearly unit length", [d, n, etas],
+                     [close("directions", dirs, 1e-4, 1e-5, decisive=True, mistakes=[(raw[0], says), (raw[1], says)]),
+                      equal("tir", tir, decisive=True)],
+                     "refract normalises d and n itself: a caller may pass vectors that are only close to unit length."))
     for k in range(1 if public else LIMITS.hidden_cases):
         dt = [F64, F32][k % 2]
         d, n = _optics_dirs(rng, 16, dt)
@@ -1330,7 +1348,11 @@ _FRESNEL_MORE = [
                "totally reflected, R = 1"),
     ("rs_only", _FRESNEL_ONE), ("rp_only", _FRESNEL_ONE),
     ("sum", "Rs + Rp is twice the reflectance: R = (Rs + Rp) / 2"),
-    ("tir_zero", "0 under total internal reflection: all the light is reflected there, R = 1")]
+    ("tir_zero", "0 under total internal reflection: all the light is reflected there, R = 1"),
+    ("sin_is_cos", "sin_t^2 was computed from cos_i^2: Snell's law gives sin_t^2 = (n1 / n2)^2 sin_i^2 = "
+                   "(n1 / n2)^2 (1 - cos_i^2)"),
+    ("clamp_only", "NaN at grazing incidence past the critical angle (cos_i = cos_t = 0 gives 0 / 0): mask total "
+                   "internal reflection, R = 1 where sin_t^2 >= 1, rather than rely on clamping cos_t to 0")]
 _SCHLICK_R0 = "R0 is not squared: R0 = ((n1 - n2) / (n1 + n2))^2"
 _SCHLICK_MORE = [
     ("cos_not_complemented", "cos^5 in place of (1 - cos)^5: R = R0 + (1 - R0) (1 - cos)^5"),
@@ -1341,7 +1363,9 @@ _SCHLICK_MORE = [
     ("r0_not_squared", _SCHLICK_R0), ("r0_signed", _SCHLICK_R0),
     ("r0_times", "that is R0 + R0 (1 - cos)^5: the weight is 1 - R0, R = R0 + (1 - R0) (1 - cos)^5"),
     ("transmitted_always", "the transmitted cosine was used entering glass too: use it only leaving glass "
-                           "(n1 > n2); entering, use cos_i")]
+                           "(n1 > n2); entering, use cos_i"),
+    ("sin_is_cos", "sin_t^2 was computed from cos_i^2: Snell's law gives sin_t^2 = (n1 / n2)^2 sin_i^2 = "
+                   "(n1 / n2)^2 (1 - cos_i^2)")]
 
 
 def _fresnel_like(ex, fn, rng, public):
@@ -1377,10 +1401,14 @@ def _fresnel_like(ex, fn, rng, public):
         out.append(mk("inside glass, below the critical angle", [1.0, 0.95, 0.85, crit_cos + 0.01], 1.5, 1.0, weight=3))
         out.append(mk("inside glass, beyond the critical angle", [crit_cos - 0.01, 0.5, 0.2, 0.0, 1.0], 1.5, 1.0, weight=3))
     for k in range(1 if public else LIMITS.hidden_cases):
-        n1, n2 = [(1.0, 1.5), (1.33, 1.0), (1.0, 2.4), (1.5, 1.33)][int(rng.integers(4))]
+        # hidden: the first batch leaves the denser medium (the transmitted cosine, total internal reflection)
+        pairs = [(1.0, 1.5), (1.33, 1.0), (1.0, 2.4), (1.5, 1.33)] if public or k else [(1.33, 1.0), (1.5, 1.33)]
+        n1, n2 = pairs[int(rng.integers(len(pairs)))]
         cos_i = rng.uniform(0, 1, 12)
         crit = math.sqrt(max(0.0, 1 - (n2 / n1) ** 2)) if n1 > n2 else -1
         cos_i = cos_i[np.abs(cos_i - crit) > 1e-3]
+        if not public and n1 > n2:
+            cos_i = np.r_[cos_i, 0.0]  # and grazing incidence, beyond the critical angle
         out.append(mk(f"random angles, n1={n1}, n2={n2}", cos_i, n1, n2))
     return out
 

@@ -359,8 +359,10 @@ def fresnel_mistake(cos_i, n1, n2, variant):
     averaged, rp with either sign convention), ``"no_tir"`` (NaN past the critical angle),
     ``"rs_only"``, ``"rp_only"``, ``"sum"`` (Rs + Rp), ``"tir_zero"``. NaN where it divides 0 by 0."""
     ci, n1, n2 = _m(cos_i), _m(n1), _m(n2)
-    s2 = (n1 / n2 if variant == "eta_not_squared" else (n1 / n2) ** 2) * (1 - ci * ci)
+    s2 = (n1 / n2 if variant == "eta_not_squared" else (n1 / n2) ** 2) * (ci * ci if variant == "sin_is_cos" else 1 - ci * ci)
     if s2 >= 1:
+        if variant == "clamp_only":  # cos_t clamped to 0, no mask: rs = 1, rp = -1, but 0 / 0 at cos_i = 0
+            return math.nan if ci == 0 else 1.0
         return {"no_tir": math.nan, "tir_zero": 0.0}.get(variant, 1.0)
     ct = ci if variant == "cos_t_is_cos_i" else mp.sqrt(1 - s2)
     ds, dp = n1 * ci + n2 * ct, n1 * ct + n2 * ci
@@ -384,7 +386,7 @@ def schlick_mistake(cos_i, n1, n2, variant):
     elif variant == "r0_signed":
         r0 = (n1 - n2) / (n1 + n2)
     eta = n2 / n1 if variant == "cos_t_eta_inverted" else n1 / n2
-    s2 = eta * eta * (1 - ci * ci)
+    s2 = eta * eta * (ci * ci if variant == "sin_is_cos" else 1 - ci * ci)
     if s2 >= 1:
         return 1.0
     c = mp.sqrt(1 - s2) if n1 > n2 or variant == "transmitted_always" else ci
@@ -609,3 +611,19 @@ def walk(bvh: dict, o, d, hits, t_min=0.0, t_max=math.inf, prune=True, ordered=T
             c = c if ent[0] <= ent[1] else c[::-1]
         stack.extend([c[0]] if near_only else [c[1], c[0]])
     return t_best, prim, nodes, tested
+
+
+def refract_normalising(d, n, eta, raw=False, unit_result=True):
+    """(direction, tir) of refraction for a ``d`` and ``n`` that need not be unit length:
+    normalised first (the exercise's spec), or with ``raw`` the formula on them as given (a
+    typical mistake; ``unit_result``: its result divided by its length, as some learners do)."""
+    du, nu, eta = _v(d), _v(n), _m(eta)
+    if not raw:
+        du, nu = _unit(du), _unit(nu)
+    cos_i = -_dot(du, nu)
+    k = 1 - eta * eta * (1 - cos_i * cos_i)
+    if k < 0:
+        kk = 2 * _dot(du, nu)
+        return _f([du[i] - kk * nu[i] for i in range(3)]), True
+    t = [eta * du[i] + (eta * cos_i - mp.sqrt(k)) * nu[i] for i in range(3)]
+    return _f(_unit(t) if unit_result else t), False
