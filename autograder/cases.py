@@ -1211,7 +1211,9 @@ def _reflect_mistakes(d, n):
 
 
 def _reflect_field(exp, d, n, rtol=1e-5, atol=1e-6):
+    f32 = np.asarray(d).dtype == F32
     return close("directions", exp, rtol, atol, mistakes=_reflect_mistakes(d, n),
+                 dtype="float32" if f32 else None, dtype_says=_dtype_says("directions") if f32 else None,
                  negated="you returned -r = 2 (d.n) n - d, which heads back into the surface; r = d - 2 (d.n) n "
                          "(the component along n flips, the rest stays)")
 
@@ -1238,7 +1240,9 @@ def _refract_case(name, d, n, eta, hint, weight=1.0, either_margin=0.0):
     either = np.array([r[2] <= either_margin for r in rows])
     mis = _refract_mistakes(d, n, etas, dirs, tir)
     inv_tir = np.array([truth.refract(d[i], n[i], 1 / F64(etas[i]))[1] for i in range(len(d))])
-    fd = close("directions", dirs, 1e-4, 1e-5, mistakes=mis, negated=_REFRACT_NEG)
+    f32 = np.asarray(d).dtype == F32
+    fd = close("directions", dirs, 1e-4, 1e-5, mistakes=mis, negated=_REFRACT_NEG, dtype="float32" if f32 else None,
+               dtype_says=_dtype_says("directions") if f32 else None)
     if np.any(either):
         fd["where_not"] = either
     fd["decisive"] = True
@@ -1510,6 +1514,8 @@ _AABB = {
     "no_t_max": "t_max was ignored (a box beyond t_max is no hit): hit = max(enter, t_min) <= min(exit, t_max)",
     "strict": "a ray that starts inside the box (enter < t_min) was missed: clamp enter first, "
               "hit = max(enter, t_min) <= min(exit, t_max)",
+    "lt": "a ray that only touches the box (max(enter, t_min) equal to min(exit, t_max)) was missed: boundaries "
+          "count, hit = max(enter, t_min) <= min(exit, t_max), with <=",
     "no_ize": "these rays graze the box edge and rounding makes exit a hair smaller than enter: scale exit by "
               "1 + 2 gamma(3) (Ize 2013) so they are not missed"}
 
@@ -1532,7 +1538,8 @@ def _aabb_mistakes(o, inv, lo, hi, t_min, t_max, dtype):
             hit = {"ref": np.maximum(te, tmin) <= np.minimum(tx, tmax), "range": te <= tx,
                    "no_t_max": np.maximum(te, tmin) <= tx,
                    "strict": (te > tmin) & (te <= np.minimum(tx, tmax)),
-                   "strict_eq": (te >= tmin) & (te <= np.minimum(tx, tmax))}[rule]
+                   "strict_eq": (te >= tmin) & (te <= np.minimum(tx, tmax)),
+                   "lt": np.maximum(te, tmin) < np.minimum(tx, tmax)}[rule]
             return hit, te.astype(F64), tx.astype(F64)
 
         d0, d1 = (lo - o) / inv, (hi - o) / inv
@@ -1542,7 +1549,7 @@ def _aabb_mistakes(o, inv, lo, hi, t_min, t_max, dtype):
                 ("nan", run(near, far, np.maximum, np.minimum)), ("range", run(near, far, rule="range")),
                 ("no_t_max", run(near, far, rule="no_t_max")),
                 ("strict", run(near, far, rule="strict")), ("strict", run(near, far, rule="strict_eq")),
-                ("no_ize", run(near, far, scale=False))]
+                ("no_ize", run(near, far, scale=False)), ("lt", run(near, far, rule="lt"))]
     return ([(r[0], _AABB[k]) for k, r in runs], [(r[1], _AABB[k]) for k, r in runs], [(r[2], _AABB[k]) for k, r in runs])
 
 
@@ -1591,10 +1598,15 @@ def _intersect_aabb(rng, public):
          "-0.0 gives inv_d = -inf; 0 * -inf = NaN again; the box is still hit."),
         ("t_max before the box", (0, 0, 0), (0, 0, -1), {"t_max": 3.0}, "enter > t_max: a miss."),
         ("t_min beyond the box", (0, 0, 0), (0, 0, -1), {"t_min": 7.0}, "exit < t_min: a miss."),
+        # touching rays: max(enter, t_min) == min(exit, t_max) exactly, so only <= counts them
+        ("leaving from a face of the box (enter = exit = 0)", (1, 0, -5), (1, 0, 0), {},
+         "The ray starts on the box's face and leaves at once: max(enter, t_min) = exit = 0, still a hit (<=)."),
+        ("t_max exactly at the entry", (0, 0, 0), (0, 0, -1), {"t_max": 4.0},
+         "enter = t_max: the box is touched at t_max, a hit (boundaries count, <=)."),
     ]
     for name, o, d, kw, h in edges:
         # control rays, one hit and one miss: a constant answer never passes a case
-        ctrl = {3.0: ((0, 0, -3), (0, 0, -1)), 7.0: ((0, 0, 5), (0, 0, -1))}.get(
+        ctrl = {3.0: ((0, 0, -3), (0, 0, -1)), 4.0: ((0, 0, -3), (0, 0, -1)), 7.0: ((0, 0, 5), (0, 0, -1))}.get(
             kw.get("t_max", kw.get("t_min")), ((0, 0, 0), (0, 0, -1))), ((0, 3, 0), (0, 0, -1))
         assert [truth.slab(*c, lo[0], hi[0], kw.get("t_min", 0.0), kw.get("t_max", INF))[0] for c in ctrl] == [True, False]
         if "t_max" in kw:  # and a box behind the ray: a test that ignores t_min as well as t_max is told apart
@@ -1605,8 +1617,8 @@ def _intersect_aabb(rng, public):
         rays_o, rays_d = t_point([o, *(c[0] for c in ctrl)], T), t_dir([d, *(c[1] for c in ctrl)], T)
         kw = {key: v * T[2] for key, v in kw.items()}
         out.append(_aabb_case(name, rays_o, rays_d, np.minimum(a, b), np.maximum(a, b), h, kw, weight=2 if public else 1))
-    if public:
-        for dt in (F64, F32):
+    for dt in ((F64, F32) if public else (F32,)):  # hidden too: grazing rays are the chapter's point
+        if True:
             found, glo, ghi = _graze_rays(rng, 8, dt)
             if found:
                 found.append((arr((5, 5, 5), dt), arr((1, 0, 0), dt)))  # and a miss
@@ -1615,7 +1627,8 @@ def _intersect_aabb(rng, public):
                 out.append(_aabb_case(f"{len(found)} rays grazing an edge, {np.dtype(dt).name}", o, d, glo[None], ghi[None],
                                       "These rays touch the box edge exactly; rounding makes exit a hair smaller than "
                                       "enter. Scale exit by 1 + 2 gamma(3) (Ize 2013) so they are not missed.",
-                                      weight=3, dtype=dt))
+                                      weight=3 if public else 1, dtype=dt))
+    if public:
         o = arr([(0, 0, 0), (0.5, 0.5, 0)]); d = arr([(0, 0, -1), (0.1, -0.2, -1)])
         blo = arr([(-1, -1, -6), (0, 0, -3), (5, 5, -5)]); bhi = blo + 1.5
         out.append(_aabb_case("2 rays x 3 boxes (broadcast)", o[:, None], d[:, None], blo[None], bhi[None],
