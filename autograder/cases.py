@@ -1708,7 +1708,23 @@ def _build_bvh(rng, public):
                          [prop("bvh", "bvh_valid", prim_min=a, prim_max=b, leaf_size=leaf, method="median")],
                          "A node with at most leaf_size primitives is a leaf; a node with more is split, by count when "
                          "its centroids are all equal.", kwargs={"method": "median", "leaf_size": leaf}, weight=2))
+    # a bad argument: the chapter promises a ValueError for an unknown method (and for leaf_size
+    # < 1, not graded: a builder that does not check it splits forever, and its time-out would
+    # cost the learner every case after it)
+    a, b = _boxes(rng, 8)
+    bad = "bisect" if public else str(rng.choice(["middle", "surface", "sweep", "object"]))
+    out.append(_raises(_case(ex, f"an unknown method ({bad!r})", [a, b], [],
+                             "A method other than 'sah' or 'median' is a ValueError (check it before building).",
+                             kwargs={"method": bad, "leaf_size": 4}), "ValueError",
+                       "the method was not checked: raise ValueError for a method other than 'sah' or 'median', "
+                       "before building"))
     return out
+
+
+def _raises(case, exc, says):
+    """``case`` expecting the call to raise ``exc`` (see :func:`autograder.compare.compare_raises`)."""
+    case["raises"], case["raises_says"] = exc, says
+    return case
 
 
 def _layers(rng, per_layer=30, layers=10):

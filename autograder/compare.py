@@ -623,7 +623,7 @@ def validate_bvh(b, pmin, pmax, leaf_size, method):
             slots[first[k]:first[k] + count[k]] += 1
             if count[k] > leaf_size:
                 return (f"leaf {k} holds {count[k]} primitives, more than leaf_size = {leaf_size}"
-                        + _said(_bvh_big_leaf_cause(k, prims, pmin, pmax, leaf_size)))
+                        + _said(_bvh_big_leaf_cause(k, prims, pmin, pmax, leaf_size, b)))
             if len(prims) and (np.any(lo[k] > pmin[prims].min(0)) or np.any(hi[k] < pmax[prims].max(0))):
                 return f"leaf {k}: its box does not contain its primitives" + _said(_bvh_box_cause(b, k, prims, pmin, pmax))
             continue
@@ -664,17 +664,45 @@ def _bvh_repeat_cause(b):
     return ""
 
 
+def _bvh_sizes(b):
+    """Primitives under each node (leaves' counts summed up the tree)."""
+    left, count = np.asarray(b["left"]), np.asarray(b["count"])
+    return {k: int(sum(count[j] for j in _subtree(left, count, k) if count[j] > 0 or left[j] < 0))
+            for k in range(len(left))}
+
+
+def _one_bin(cent, lo, hi, bins=16):
+    """Whether centroids ``cent`` all fall in one of ``bins`` bins along the widest axis of the box."""
+    ax = int(np.argmax(hi - lo))
+    length = hi[ax] - lo[ax]
+    if length <= 0:
+        return True
+    idx = np.minimum(((cent[:, ax] - lo[ax]) * (bins / length)).astype(int), bins - 1)
+    return bool(np.all(idx == idx[0]))
+
+
 @_safe
-def _bvh_big_leaf_cause(k, prims, pmin, pmax, leaf_size):
+def _bvh_big_leaf_cause(k, prims, pmin, pmax, leaf_size, b=None):
     cent = (pmin[prims] + pmax[prims]) / 2
     equal = bool(np.all(cent == cent[:1]))
     plus1 = len(prims) == leaf_size + 1
     if k == 0 and len(prims) == len(pmin):  # one leaf of everything: a tree that never splits looks the same
         return "" if equal or plus1 else ("the root was never split: split every node with more than leaf_size "
                                           "primitives in two, along the widest centroid axis")
-    if plus1 and not equal:
-        return ("a node with leaf_size + 1 primitives must be split: make a leaf only when it holds at most "
-                "leaf_size (count <= leaf_size)")
+    if not equal and b is not None:
+        sizes = _bvh_sizes(b)
+        leaves = set(_bvh_leaves(b))
+        big = [sizes[j] for j in leaves if sizes[j] > leaf_size]
+        split_plus1 = any(sizes[j] == leaf_size + 1 for j in sizes if j not in leaves)
+        # the leaf rule off by one: every leaf too big holds leaf_size + 1, and no node of leaf_size + 1 is split
+        if plus1 and all(x == leaf_size + 1 for x in big) and not split_plus1:
+            return ("a node with leaf_size + 1 primitives must be split: make a leaf only when it holds at most "
+                    "leaf_size (count <= leaf_size)")
+        box_lo, box_hi = pmin[prims].min(0), pmax[prims].max(0)
+        if _one_bin(cent, box_lo, box_hi):
+            return ("its centroids all fall in one of 16 bins along the widest axis, so no cut between bins "
+                    "separates them, and it was made a leaf: split such a node by count (half and half)")
+        return ""
     if equal and not plus1:
         return ("their centroids are all equal, so no axis separates them: split such a node by count (half and "
                 "half), as the chapter says")
@@ -851,9 +879,28 @@ PROPS = {
 
 # ---------------------------------------------------------------- one case
 
+def compare_raises(case: dict, fields: dict[str, Any] | None, error: str | None) -> dict | None:
+    """A case that expects an exception (``"raises": "ValueError"``, the spec's promise for bad
+    arguments, ``"raises_says"`` the words when none is raised): it passes when the call raised
+    that exception type. None for any other case."""
+    want = case.get("raises")
+    if not want:
+        return None
+    if error is not None and (error == want or error.startswith(want + ":") or error.startswith(want + " ")):
+        return {"score": 1.0, "ok": True, "messages": [], "info": []}
+    if error is not None:
+        msg = f"expected a {want}, got {error}"
+    else:
+        msg = f"expected a {want}, but the call returned a result" + _said(case.get("raises_says", ""))
+    return {"score": 0.0, "ok": False, "messages": [msg], "info": []}
+
+
 def compare_case(case: dict, fields: dict[str, Any] | None, error: str | None = None,
                  notes: list[str] | None = None) -> dict:
     """Score one case: ``{"score": 0..1, "ok": bool, "messages": [...], "info": [...]}``."""
+    raised = compare_raises(case, fields, error)
+    if raised is not None:
+        return raised
     if error is not None:
         return {"score": 0.0, "ok": False, "messages": [error], "info": []}
     partial = EXERCISES[case["exercise"]].partial
