@@ -1790,8 +1790,9 @@ _NO_PRUNE = ("the counts are those of a walk that never prunes by the best t: te
 _WALK_COUNTS = {
     "closest_hit": {
         "no_prune": ({"prune": False}, _NO_PRUNE),
-        "unordered": ({"ordered": False}, "the counts are those of a walk that always visits the left child first: visit "
-                                          "the nearer child first, so the best t shrinks early and prunes the rest"),
+        "unordered": ({"ordered": False}, "the counts are those of a walk that does not visit the nearer child first "
+                                          "(always the left one first, or the farther one, cost about the same): "
+                                          "visit the nearer child first, so the best t shrinks early and prunes the rest"),
         "no_prune_unordered": ({"prune": False, "ordered": False}, _NO_PRUNE)},
     "any_hit": {
         "no_stop": ({"prune": False, "ordered": False}, "the counts are those of a walk that does not stop at the first "
@@ -1799,7 +1800,10 @@ _WALK_COUNTS = {
                                                         "(t_min, t_max), leave the loop there"),
         "no_stop_ordered": ({"prune": False}, "the counts are those of a walk that does not stop at the first hit: a "
                                               "shadow ray is done as soon as one primitive is hit in (t_min, t_max), "
-                                              "leave the loop there")}}
+                                              "leave the loop there"),
+        "no_stop_pruned": ({}, "the counts are those of a walk that does not stop at the first hit: a "
+                               "shadow ray is done as soon as one primitive is hit in (t_min, t_max), "
+                               "leave the loop there")}}
 
 
 def _walk_counts(ex, bvh, o, d, tt, t_min, t_max):
@@ -1820,6 +1824,9 @@ _CLOSEST = {
     "near_only": "only the nearer child was visited: push both children (the nearer one last, so it is popped first)",
     "range": "t_min and t_max were ignored: keep only hits with t_min < t < t_max",
     "keeps_t_max": "a ray that hits nothing in (t_min, t_max) must return t = inf, not t_max",
+    "no_t_min": "hits at t <= t_min were kept: keep only hits with t_min < t < t_max",
+    "no_t_max": "hits at t >= t_max were kept (the per-ray t_max was ignored): start each ray's search from its "
+                "own t_max, keep only hits with t_min < t < t_max",
     "slot": "prim is the slot in order, not the primitive: report bvh.order[slot]"}
 
 
@@ -1842,6 +1849,15 @@ def _closest_mistakes(bvh, tris, o, d, tt, t_min, t_max, t, prim):
         near = np.where(tt > 0, tt, INF)
         pv = np.where(np.isfinite(near.min(axis=1)), np.argmin(near, axis=1), -1)
         add(near.min(axis=1), pv, "range")
+        tmc = tm[:, None]
+        for key, ok in (("no_t_min", (tt > 0) & (tt < tmc)), ("no_t_max", tt > t_min)):
+            sel = np.where(ok, tt, INF)
+            pv = np.where(np.isfinite(sel.min(axis=1)), np.argmin(sel, axis=1), -1)
+            add(sel.min(axis=1), pv, key)
+        tv, pv, _, _ = _walks(bvh, o, d, tt, t_min, t_max, accept_min=0.0)  # boxes from t_min, hits from 0
+        add(np.where(pv >= 0, tv, INF), pv, "no_t_min")
+        tv, pv, _, _ = _walks(bvh, o, d, tt, t_min, None)  # the search from inf
+        add(np.where(pv >= 0, tv, INF), pv, "no_t_max")
         ts.append((np.where(prim >= 0, t, tm), _CLOSEST["keeps_t_max"]))
     slot = np.argsort(np.asarray(bvh["order"]))
     ps.append((np.where(prim >= 0, slot[np.maximum(prim, 0)], -1), _CLOSEST["slot"]))
@@ -1880,6 +1896,9 @@ def _closest_hit(rng, public):
     return out
 
 
+_ANY_NONE = ("every ray was reported as a miss, as when no ray's range (t_min, t_max[i]) holds a hit: check that "
+             "t_min and each ray's own t_max reach the test in their places (t_min first, then t_max; t_max may be "
+             "one value per ray)")
 _ANY = {
     "leaf_box": "a leaf whose box the ray hits was taken for a hit: test its primitives, a hit is a primitive hit "
                 "in (t_min, t_max)",
@@ -1907,6 +1926,23 @@ def _any_mistakes(bvh, o, d, tt, t_min, t_max):
     return out
 
 
+def _overlapping(rng, n_tris=160, n_rays=30):
+    """Big triangles at random depths and tilts that every ray (but a few misses beside them)
+    crosses, their boxes all overlapping in depth: a closest-hit walk cannot prune (every box
+    starts before the nearest hit), an any-hit walk is done at its first leaf."""
+    z = rng.uniform(-14, -2, size=(n_tris, 3))
+    xy = arr([(-6, -6), (6, -6), (0, 6)]) + rng.uniform(-0.5, 0.5, size=(n_tris, 3, 2))
+    t = np.concatenate([xy, z[..., None]], axis=-1)
+    v0, v1, v2 = t[:, 0], t[:, 1], t[:, 2]
+    pmin = np.minimum(np.minimum(v0, v1), v2); pmax = np.maximum(np.maximum(v0, v1), v2)
+    bvh = truth.median_bvh(pmin, pmax, 4)
+    o = np.c_[rng.uniform(-1, 1, (n_rays, 2)), np.full(n_rays, 1.0)]
+    o[::7, :2] = 20.0  # beside the triangles: misses
+    d = np.c_[rng.uniform(-0.05, 0.05, (n_rays, 2)), np.full(n_rays, -1.0)]
+    tt = truth.triangles_hit_np(o[:, None], d[:, None], v0[None], v1[None], v2[None])[0]
+    return bvh, (v0, v1, v2), o, d, tt
+
+
 def _any_hit(rng, public):
     ex = "any_hit"
     out = []
@@ -1923,10 +1959,26 @@ def _any_hit(rng, public):
         mis = _any_mistakes(bvh, o, d, tt, t_min, tmx) if public else []
         walks = _walk_counts(ex, bvh, o, d, tt, t_min, tmx) if public else {}
         out.append(_case(ex, name, [{"__bvh__": bvh}, o, d, {"__tri_intersector__": {"v0": tris[0], "v1": tris[1], "v2": tris[2]}}],
-                         [equal("hit", hit, decisive=True, mistakes=mis),  # any hit may be found first: a looser limit
+                         [equal("hit", hit, decisive=True, mistakes=mis, none_says=_ANY_NONE),  # any hit may be found first: a looser limit
                           prop("stats", "traversal_counts", factor=3.0, ref_nodes=float(ref[:, 0].mean()), ref_prims=float(ref[:, 1].mean()),
                                n_prims=len(tris[0]), n_nodes=len(bvh["left"]), n_rays=len(o), walks=walks)],
                          hint, kwargs=kw, weight=3))
+    # after the layered cases (their draws stay those of the public cases)
+    bvh, tris, o, d, tt = _overlapping(rng)
+    hit = np.any(np.isfinite(tt) & (tt > 0), axis=1)
+    ref = _ref_counts(bvh, tris, o, d, True)
+    # a walk may test a leaf's primitives all at once: the limits allow a whole leaf per ray
+    _, _, lnv, lpt = _walks(bvh, o, d, tt, 0.0, None, stop="leaf_hit")
+    ref = np.maximum(ref, np.c_[lnv, lpt])
+    walks = _walk_counts(ex, bvh, o, d, tt, 0.0, None) if public else {}
+    out.append(_case(ex, f"{len(tris[0])} overlapping triangles, {len(o)} rays (stop at the first hit)",
+                     [{"__bvh__": bvh}, o, d, {"__tri_intersector__": {"v0": tris[0], "v1": tris[1], "v2": tris[2]}}],
+                     [equal("hit", hit, decisive=True, none_says=_ANY_NONE),
+                      prop("stats", "traversal_counts", factor=3.0, ref_nodes=float(ref[:, 0].mean()),
+                           ref_prims=float(ref[:, 1].mean()), n_prims=len(tris[0]), n_nodes=len(bvh["left"]),
+                           n_rays=len(o), walks=walks)],
+                     hint + " Here every box overlaps the others in depth: only stopping at the first hit saves work.",
+                     weight=2))
     return out
 
 

@@ -266,6 +266,8 @@ def diagnose_equal(spec, g, exp, bad) -> str:
         return said
     if exp.dtype.kind == "b" and exp.size >= 4 and np.all(bad) and exp.any() and not exp.all():
         return "every answer is the opposite of the expected one (the test is inverted)"
+    if exp.dtype.kind == "b" and spec.get("none_says") and exp.any() and not g.any():
+        return spec["none_says"]  # the field's words for an answer with no True at all
     return ""
 
 
