@@ -1381,6 +1381,15 @@ def _fresnel_like(ex, fn, rng, public):
             "transmitted angle, and return 1 under total internal reflection.")
 
     def mk(name, cos_i, n1, n2, weight=1.0):
+        if np.ndim(n1) or np.ndim(n2):  # per-element indices (fresnel_dielectric: arrays that broadcast)
+            rows = list(zip(*(np.broadcast_to(x, np.shape(cos_i)).tolist() for x in (cos_i, n1, n2))))
+            exp = [fn(c, a, b)[0] for c, a, b in rows]
+            mis = [([fn(c, b, a)[0] for c, a, b in rows], "that is the reflectance with n1 and n2 swapped: n1 is the "
+                                                         "medium the ray comes from, n2 the one it enters")]
+            mis += [([truth.fresnel_mistake(c, a, b, v) for c, a, b in rows], says) for v, says in _FRESNEL_MORE]
+            return _case(ex, name, [arr(cos_i), arr(n1), arr(n2)], [close("reflectance", exp, 1e-5, 1e-6, mistakes=mis)],
+                         hint + " n1 and n2 may be arrays (one per element): compute elementwise, no Python if.",
+                         weight=weight)
         exp = [fn(c, n1, n2)[0] for c in cos_i]
         mis = [([fn(c, n2, n1)[0] for c in cos_i], "that is the reflectance with n1 and n2 swapped: n1 is the "
                                                   "medium the ray comes from, n2 the one it enters")]
@@ -1414,6 +1423,14 @@ def _fresnel_like(ex, fn, rng, public):
         if not public and n1 > n2:
             cos_i = np.r_[cos_i, 0.0]  # and grazing incidence, beyond the critical angle
         out.append(mk(f"random angles, n1={n1}, n2={n2}", cos_i, n1, n2))
+    if ex == "fresnel_dielectric":  # the spec: n1 and n2 are numbers or arrays that broadcast
+        pairs = arr([(1.0, 1.5), (1.5, 1.0), (1.0, 2.4), (1.33, 1.0), (1.5, 1.33), (1.5, 1.0)])
+        if not public:
+            pairs = pairs[rng.permutation(len(pairs))]
+        cos_i = arr([0.9, 0.95, 0.5, 0.3, 0.7, 0.0]) if public else rng.uniform(0.05, 1, 6)
+        crit = np.sqrt(np.maximum(0.0, 1 - (pairs[:, 1] / pairs[:, 0]) ** 2))
+        cos_i = np.where(np.abs(cos_i - crit) > 1e-3, cos_i, cos_i + 0.01)
+        out.append(mk("n1 and n2 per element (arrays)", cos_i, pairs[:, 0], pairs[:, 1]))
     return out
 
 
@@ -1708,22 +1725,28 @@ def _build_bvh(rng, public):
                          [prop("bvh", "bvh_valid", prim_min=a, prim_max=b, leaf_size=leaf, method="median")],
                          "A node with at most leaf_size primitives is a leaf; a node with more is split, by count when "
                          "its centroids are all equal.", kwargs={"method": "median", "leaf_size": leaf}, weight=2))
-    # a bad argument: the chapter promises a ValueError for an unknown method (and for leaf_size
-    # < 1, not graded: a builder that does not check it splits forever, and its time-out would
-    # cost the learner every case after it)
-    a, b = _boxes(rng, 8)
-    bad = "bisect" if public else str(rng.choice(["middle", "surface", "sweep", "object"]))
-    out.append(_raises(_case(ex, f"an unknown method ({bad!r})", [a, b], [],
-                             "A method other than 'sah' or 'median' is a ValueError (check it before building).",
-                             kwargs={"method": bad, "leaf_size": 4}), "ValueError",
-                       "the method was not checked: raise ValueError for a method other than 'sah' or 'median', "
-                       "before building"))
+    # a bad argument: the chapter promises a ValueError for an unknown method. Hidden only (a
+    # public case's reference answer is its return value), and the error must name the method
+    # or its value (so that any ValueError, "not in my table" say, does not pass). leaf_size < 1
+    # is not graded: a builder that does not check it splits forever, and its time-out would
+    # cost the learner every case after it.
+    if not public:
+        a, b = _boxes(rng, 8)
+        bad = str(rng.choice(["middle", "surface", "sweep", "object"]))
+        out.append(_raises(_case(ex, "an unknown method", [a, b], [],
+                                 "A method other than 'sah' or 'median' is a ValueError (check it before building).",
+                                 kwargs={"method": bad, "leaf_size": 4}), "ValueError",
+                           "the method was not checked: raise ValueError for a method other than 'sah' or 'median', "
+                           "before building", match=["method", bad]))
     return out
 
 
-def _raises(case, exc, says):
-    """``case`` expecting the call to raise ``exc`` (see :func:`autograder.compare.compare_raises`)."""
+def _raises(case, exc, says, match=None):
+    """``case`` expecting the call to raise ``exc`` whose message has one of the words ``match``
+    (see :func:`autograder.compare.compare_raises`)."""
     case["raises"], case["raises_says"] = exc, says
+    if match:
+        case["raises_match"] = list(match)
     return case
 
 

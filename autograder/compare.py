@@ -883,13 +883,18 @@ PROPS = {
 
 def compare_raises(case: dict, fields: dict[str, Any] | None, error: str | None) -> dict | None:
     """A case that expects an exception (``"raises": "ValueError"``, the spec's promise for bad
-    arguments, ``"raises_says"`` the words when none is raised): it passes when the call raised
-    that exception type. None for any other case."""
+    arguments, ``"raises_says"`` the words when none is raised, ``"raises_match"`` words of which
+    the error must name one, case-insensitive): it passes when the call raised that exception
+    type. None for any other case."""
     want = case.get("raises")
     if not want:
         return None
+    words = [w.lower() for w in case.get("raises_match", ())]
     if error is not None and (error == want or error.startswith(want + ":") or error.startswith(want + " ")):
-        return {"score": 1.0, "ok": True, "messages": [], "info": []}
+        if not words or any(w in error.lower() for w in words):
+            return {"score": 1.0, "ok": True, "messages": [], "info": []}
+        return {"score": 0.0, "ok": False, "info": [],
+                "messages": [f"expected a {want} that names the bad argument, got {error}"]}
     if error is not None:
         msg = f"expected a {want}, got {error}"
     else:
