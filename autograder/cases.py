@@ -1060,8 +1060,12 @@ def _phong(rng, public):
         lc, al = b(light, (rows, 3)), b(albedo, (rows, 3))
         kd_, ks_, sh_ = b(kd, (rows,)), b(ks, (rows,)), b(sh, (rows,))
         exp = np.array([_phong_row(n[i], v[i], l[i], lc[i], al[i], kd_[i], ks_[i], sh_[i]) for i in range(rows)])
+        f32 = np.asarray(n).dtype == F32  # float32 inputs: float32 colours (checked once the values are right)
+        c64 = lambda x: np.asarray(x, F64)
         return _case(ex, name, [n, v, l, light, albedo, kd, ks, sh],
-                     [close("colour", exp, 1e-4, 1e-6, mistakes=_phong_mistakes(n, v, l, lc, al, kd_, ks_, sh_))],
+                     [close("colour", exp, 1e-4, 1e-6, dtype="float32" if f32 else None, dtype_last=f32,
+                            dtype_says=_dtype_says("inputs") if f32 else None,
+                            mistakes=_phong_mistakes(*(c64(x) for x in (n, v, l, lc, al, kd_, ks_, sh_))))],
                      hint, weight=weight)
 
     if public:
@@ -1086,8 +1090,17 @@ def _phong(rng, public):
         n = unit(rng, 12)
         v = unit(rng, 12); v = np.where((dot3(v, n) < 0)[:, None], -v, v)
         l = unit(rng, 12)
-        out.append(mk(f"random hits {k}", n, v, l, rng.uniform(0.2, 1, size=(12, 3)), rng.uniform(0, 1, size=(12, 3)),
-                      rng.uniform(0.2, 0.9, 12), rng.uniform(0, 0.6, 12), rng.uniform(2, 60, 12)))
+        args = [n, v, l, rng.uniform(0.2, 1, size=(12, 3)), rng.uniform(0, 1, size=(12, 3)),
+                rng.uniform(0.2, 0.9, 12), rng.uniform(0, 0.6, 12), rng.uniform(2, 60, 12)]
+        if not public and k == 1:  # a hidden float32 batch
+            args = [a.astype(F32) for a in args]
+        out.append(mk(f"random hits {k}" + (", float32" if args[0].dtype == F32 else ""), *args))
+    if public:  # after the other draws: float32 inputs give float32 colours
+        n = unit(rng, 8); v = unit(rng, 8); v = np.where((dot3(v, n) < 0)[:, None], -v, v); l = unit(rng, 8)
+        args = [n, v, l, rng.uniform(0.2, 1, size=(8, 3)), rng.uniform(0, 1, size=(8, 3)),
+                rng.uniform(0.2, 0.9, 8), rng.uniform(0, 0.6, 8), rng.uniform(2, 60, 8)]
+        out.append(mk("random hits, float32", *(a.astype(F32) for a in args),
+                      hint="float32 inputs give float32 colours: compute in the input dtype."))
     return out
 
 
@@ -1324,11 +1337,12 @@ def _refract(rng, public):
     etas = arr([1 / 1.5, 1 / 1.5, 1 / 1.5, 1.5, 1.5])
     rows = [truth.refract_normalising(d[i], n[i], etas[i]) for i in range(5)]
     dirs, tir = np.array([r[0] for r in rows]), np.array([r[1] for r in rows])
-    says = ("d or n is not unit length here, and the answer is the formula's on them as given: normalise d and n "
-            "first (a computed normal is only nearly unit length)")
-    raw = [np.array([truth.refract_normalising(d[i], n[i], etas[i], True, u)[0] for i in range(5)]) for u in (False, True)]
+    says = ("d or n is not unit length here, and the answer is the formula's with d, n or both as given: normalise "
+            "both d and n first (a computed normal is only nearly unit length)")
+    raw = [np.array([truth.refract_normalising(d[i], n[i], etas[i], r, u)[0] for i in range(5)])
+           for r in (True, "d", "n") for u in (False, True)]
     out.append(_case("refract", "d and n only nearly unit length", [d, n, etas],
-                     [close("directions", dirs, 1e-4, 1e-5, decisive=True, mistakes=[(raw[0], says), (raw[1], says)]),
+                     [close("directions", dirs, 1e-4, 1e-5, decisive=True, mistakes=[(m, says) for m in raw]),
                       equal("tir", tir, decisive=True)],
                      "refract normalises d and n itself: a caller may pass vectors that are only close to unit length."))
     for k in range(1 if public else LIMITS.hidden_cases):

@@ -133,8 +133,8 @@ def check_close(spec, got, fields, expected_all) -> tuple[bool, str]:
     msg = _check_shape(name, got, exp)
     if msg:
         return False, msg
-    if spec.get("dtype") and got.dtype != np.dtype(spec["dtype"]):
-        return False, f"{name}: dtype {got.dtype}, expected {spec['dtype']} (compute in the input dtype)" + _said(spec.get("dtype_says", ""))
+    if spec.get("dtype") and not spec.get("dtype_last") and got.dtype != np.dtype(spec["dtype"]):
+        return False, _dtype_message(spec, got)
     g = got.astype(np.float64)
     mask = _compared(spec, expected_all)
     if "where_not" in spec:
@@ -152,11 +152,20 @@ def check_close(spec, got, fields, expected_all) -> tuple[bool, str]:
     ok |= either & np.isposinf(g)
     bad = mask & ~ok
     if not np.any(bad):
+        if spec.get("dtype") and spec.get("dtype_last") and got.dtype != np.dtype(spec["dtype"]):
+            return False, _dtype_message(spec, got)  # the values are right: only the dtype is wrong
         return True, ""
     idx = tuple(np.argwhere(bad)[0])
     n, m = int(bad.sum()), int(mask.sum())
     lead = f"{name}: {n} of {m} values wrong" if m > 1 else f"{name}: wrong"
     return False, f"{lead}{_where(idx)}: expected {fmt(exp[idx])}, got {fmt(g[idx])}" + _said(diagnose_close(spec, g, exp, bad, mask))
+
+
+def _dtype_message(spec, got) -> str:
+    """A close field's wrong dtype; its ``dtype_says`` only for a float64 answer (the words say so).
+    With ``dtype_last`` the dtype is checked after the values, so a wrong answer is told its values."""
+    says = spec.get("dtype_says", "") if got.dtype == np.float64 or not spec.get("dtype_last") else ""
+    return f"{spec['field']}: dtype {got.dtype}, expected {spec['dtype']} (compute in the input dtype)" + _said(says)
 
 
 DIAGNOSIS_SEP = " — "
@@ -495,7 +504,7 @@ def _offset_points(got, p, case):
                      "(dot(directions, normals) < 0)" if np.all(moved > 0) else
                      "every point moved to the side the ray does not leave on: the sign is reversed, move along "
                      "sign(dot(directions, normals)) * normals" if np.all(moved == -side[dist > 0]) else
-                     _offset_negative_size_cause(wrong, pts))
+                     _offset_negative_size_cause(wrong, pts) or _offset_perpendicular_side_cause(wrong, dn))
             return False, (f"point {i}: moved to the {'front' if along[i] > 0 else 'back'} of the surface, but the ray "
                            f"leaves on the {'front' if side[i] > 0 else 'back'}" + _said(cause))
         if abs(along[i]) < u * mag[i]:
@@ -524,6 +533,17 @@ def _offset_perpendicular_cause(got, pts, dn, p, case):
     return ("the points whose direction is perpendicular to the normal (dot = 0) did not move, and only those: "
             "dot = 0 counts as the normal's side (outward when dot(normals, directions) >= 0); np.sign(0) is 0, "
             "np.where(dot < 0, -1, 1) is not")
+
+
+@_safe
+def _offset_perpendicular_side_cause(wrong, dn):
+    """The points moved to the wrong side are exactly those whose direction is perpendicular
+    to the normal."""
+    if (dn == 0).any() and np.array_equal(wrong, dn == 0):
+        return ("the points whose direction is perpendicular to the normal (dot = 0) moved along -n, and only those: "
+                "dot = 0 counts as the normal's side (outward when dot(normals, directions) >= 0), so move along "
+                "+n there: np.where(dot < 0, -1, 1)")
+    return ""
 
 
 @_safe

@@ -618,8 +618,8 @@ def refract_normalising(d, n, eta, raw=False, unit_result=True):
     normalised first (the exercise's spec), or with ``raw`` the formula on them as given (a
     typical mistake; ``unit_result``: its result divided by its length, as some learners do)."""
     du, nu, eta = _v(d), _v(n), _m(eta)
-    if not raw:
-        du, nu = _unit(du), _unit(nu)
+    if raw is not True:  # raw "d" / "n": only that one left as given
+        du, nu = (du if raw == "d" else _unit(du)), (nu if raw == "n" else _unit(nu))
     cos_i = -_dot(du, nu)
     k = 1 - eta * eta * (1 - cos_i * cos_i)
     if k < 0:
