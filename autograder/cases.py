@@ -1164,11 +1164,15 @@ def _offset_robust(rng, public):
     d = normalised(tangent + (0.01 * np.where(np.arange(8) % 2, -1.0, 1.0))[:, None] * n)
     out.append(_case(ex, "grazing rays, float64", [p, n, d], [prop("points", "offset_robust", scale=0.0)],
                      hint + " Move along the normal: a ray that grazes the surface barely leaves it.", weight=2 if public else 1))
-    # directions exactly perpendicular to the normal (dot = 0 in any order of summation: the
-    # products cancel exactly), with a control leaving on each side; axes permuted and flipped
+    # directions exactly perpendicular to the normal: d = (n_y, -n_x, 0) and the like, so d.n
+    # is a*b - b*a + 0 = 0 in any order of summation; normals with no zero component; a control
+    # leaving on each side; axes permuted and flipped
     T = IDENTITY if public else exact_transform(rng)
-    n0 = arr([(0, 0, 1), (0.6, 0.8, 0), (0, 0.6, -0.8), (0.8, 0, 0.6), (0, 0, 1), (0.6, 0.8, 0)])
-    d0 = arr([(1, 0, 0), (-0.8, 0.6, 0), (0, 0.8, 0.6), (0.6, 0, -0.8), (0.6, 0, 0.8), (-0.6, -0.8, 0)])
+    n0 = arr([(0.48, 0.64, 0.6), (0.36, -0.48, 0.8), (-0.6, 0.48, 0.64), (0.8, 0.36, -0.48), (0.48, 0.64, 0.6),
+              (0.36, -0.48, 0.8)])
+    d0 = np.stack([n0[:, 1], -n0[:, 0], 0 * n0[:, 0]], -1)
+    d0[2], d0[3] = (0, n0[2, 2], -n0[2, 1]), (n0[3, 2], 0, -n0[3, 0])
+    d0[4], d0[5] = n0[4], -n0[5]  # controls: straight out, straight in
     n, d = t_dir(n0, T), t_dir(d0, T)
     for dt in ((F64, F32) if public else ([F64, F32][int(rng.integers(2))],)):
         p = (rng.uniform(0.5, 2, size=(6, 3)) * (1.0 if public else pow2(rng, -8, 8))).astype(dt)
@@ -1862,8 +1866,8 @@ _CLOSEST = {
     "range": "t_min and t_max were ignored: keep only hits with t_min < t < t_max",
     "keeps_t_max": "a ray that hits nothing in (t_min, t_max) must return t = inf, not t_max",
     "no_t_min": "hits at t <= t_min were kept: keep only hits with t_min < t < t_max",
-    "no_t_max": "hits at t >= t_max were kept (the per-ray t_max was ignored): start each ray's search from its "
-                "own t_max, keep only hits with t_min < t < t_max",
+    "no_t_max": "hits at t >= t_max were kept: start each ray's search from its own t_max, keep only hits with "
+                "t_min < t < t_max",
     "slot": "prim is the slot in order, not the primitive: report bvh.order[slot]"}
 
 
@@ -1933,9 +1937,9 @@ def _closest_hit(rng, public):
     return out
 
 
-_ANY_NONE = ("every ray was reported as a miss, as when no ray's range (t_min, t_max[i]) holds a hit: check that "
-             "t_min and each ray's own t_max reach the test in their places (t_min first, then t_max; t_max may be "
-             "one value per ray)")
+_ANY_NONE = ("every ray was reported as a miss, though some hit in (t_min, t_max): no hit was accepted at all, as "
+             "when the range is empty for every ray (t_max passed where t_min goes, or one t_max for all rays) or a "
+             "box test never passes; check that t_min and each ray's own t_max reach the tests in their places")
 _ANY = {
     "leaf_box": "a leaf whose box the ray hits was taken for a hit: test its primitives, a hit is a primitive hit "
                 "in (t_min, t_max)",

@@ -162,9 +162,11 @@ def check_close(spec, got, fields, expected_all) -> tuple[bool, str]:
 
 
 def _dtype_message(spec, got) -> str:
-    """A close field's wrong dtype; its ``dtype_says`` only for a float64 answer (the words say so).
+    """A close field's wrong dtype, with its ``dtype_says`` (words about a float64 answer only for one).
     With ``dtype_last`` the dtype is checked after the values, so a wrong answer is told its values."""
-    says = spec.get("dtype_says", "") if got.dtype == np.float64 or not spec.get("dtype_last") else ""
+    says = spec.get("dtype_says", "")
+    if says.startswith("the result is float64") and got.dtype != np.float64:
+        says = ""  # those words are about a float64 answer only
     return f"{spec['field']}: dtype {got.dtype}, expected {spec['dtype']} (compute in the input dtype)" + _said(says)
 
 
@@ -494,6 +496,8 @@ def _offset_points(got, p, case):
     side = np.where(dn < 0, -1.0, 1.0)  # dot = 0 counts as the normal's side (the spec: outward when >= 0)
     dist = np.linalg.norm(delta, axis=-1)
     for i in range(len(pts)):
+        if not np.all(np.isfinite(got[i])):
+            return False, f"point {i}: {fmt(got[i])}, not a finite point"
         if np.all(got[i] == pts[i]):
             return False, (f"point {i}: the offset point equals the hit point in {dt} (the move was rounded away)"
                            + _said(_offset_perpendicular_cause(got, pts, dn, p, case)))
@@ -504,7 +508,7 @@ def _offset_points(got, p, case):
                      "(dot(directions, normals) < 0)" if np.all(moved > 0) else
                      "every point moved to the side the ray does not leave on: the sign is reversed, move along "
                      "sign(dot(directions, normals)) * normals" if np.all(moved == -side[dist > 0]) else
-                     _offset_negative_size_cause(wrong, pts) or _offset_perpendicular_side_cause(wrong, dn))
+                     _offset_negative_size_cause(wrong, pts, along, dist) or _offset_perpendicular_side_cause(wrong, dn, along, dist))
             return False, (f"point {i}: moved to the {'front' if along[i] > 0 else 'back'} of the surface, but the ray "
                            f"leaves on the {'front' if side[i] > 0 else 'back'}" + _said(cause))
         if abs(along[i]) < u * mag[i]:
@@ -536,10 +540,10 @@ def _offset_perpendicular_cause(got, pts, dn, p, case):
 
 
 @_safe
-def _offset_perpendicular_side_cause(wrong, dn):
+def _offset_perpendicular_side_cause(wrong, dn, along, dist):
     """The points moved to the wrong side are exactly those whose direction is perpendicular
-    to the normal."""
-    if (dn == 0).any() and np.array_equal(wrong, dn == 0):
+    to the normal, and they moved along the normal (-n)."""
+    if (dn == 0).any() and np.array_equal(wrong, dn == 0) and np.all(np.abs(along[wrong]) > 0.9 * dist[wrong]):
         return ("the points whose direction is perpendicular to the normal (dot = 0) moved along -n, and only those: "
                 "dot = 0 counts as the normal's side (outward when dot(normals, directions) >= 0), so move along "
                 "+n there: np.where(dot < 0, -1, 1)")
@@ -547,10 +551,11 @@ def _offset_perpendicular_side_cause(wrong, dn):
 
 
 @_safe
-def _offset_negative_size_cause(wrong, pts):
-    """The points moved to the wrong side are exactly those whose coordinates are all negative."""
+def _offset_negative_size_cause(wrong, pts, along, dist):
+    """The points moved to the wrong side are exactly those whose coordinates are all negative,
+    and they moved along the normal."""
     neg = np.all(pts.astype(float) < 0, axis=-1)
-    if neg.any() and np.array_equal(wrong, neg):
+    if neg.any() and np.array_equal(wrong, neg) and np.all(np.abs(along[wrong]) > 0.9 * dist[wrong]):
         return ("the points that moved to the wrong side are exactly those whose coordinates are all negative: the "
                 "size of the move went negative there; size it by the magnitude, np.max(np.abs(points), axis=-1)")
     return ""
