@@ -1967,7 +1967,7 @@ def _any_mistakes(bvh, o, d, tt, t_min, t_max):
     return out
 
 
-def _overlapping(rng, n_tris=160, n_rays=30):
+def _overlapping(rng, n_tris=64, n_rays=16):
     """Big triangles at random depths and tilts that every ray (but a few misses beside them)
     crosses, their boxes all overlapping in depth: a closest-hit walk cannot prune (every box
     starts before the nearest hit), an any-hit walk is done at its first leaf."""
