@@ -1911,7 +1911,7 @@ def _closest_hit(rng, public):
     hint = ("Walk the tree with a per-ray stack, nearer child first: skip nodes whose box the ray misses or enters "
             "beyond the current closest t, test the primitives order[first:first + count] of leaves, keep the nearest t in (t_min, t_max); "
             "report prim = order[...] (the primitive index), and count the work.")
-    for k in ((0, 1) if public else (1,)):  # hidden: one mesh per seed (loop traversals are slow)
+    for k in (0, 1):  # hidden too: the full-range case tells a farther-first walk by its counts
         bvh, tris, o, d, tt, uu, vv = _traversal_setup(rng)
         tt_all = tt
         kw = {} if k == 0 else {"t_min": 0.65, "t_max": _short_t_max(rng, len(o))}
