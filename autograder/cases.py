@@ -1172,16 +1172,36 @@ def _ambient_mistakes(albedo, ka):
     return out
 
 
+def _dtype_says(what):
+    """Words for a float64 answer to float32 inputs (a field's ``dtype_says``): true of every
+    answer with that dtype, whatever made it float64."""
+    return (f"the result is float64 for float32 {what}: compute in the input dtype (a float64 array, np.zeros "
+            "without dtype= or .astype(np.float64) in the arithmetic promotes it; np.empty_like or "
+            ".astype(input.dtype) keeps it)")
+
+
 def _ambient(rng, public):
     ex = "ambient"
     out = []
-    mk = lambda albedo, ka: close("colour", arr(ka)[..., None] * albedo if np.ndim(ka) else ka * albedo, 1e-6, 1e-7,
-                                  mistakes=_ambient_mistakes(albedo, ka))
+
+    def mk(albedo, ka):
+        dt = albedo.dtype.name if albedo.dtype == F32 else None
+        a64, k64 = albedo.astype(F64), arr(ka)
+        return close("colour", k64[..., None] * a64 if np.ndim(ka) else ka * a64, 1e-6, 1e-7,
+                     mistakes=_ambient_mistakes(a64, k64 if np.ndim(ka) else ka), dtype=dt,
+                     dtype_says=_dtype_says("albedo") if dt else None)
     n = 4
     for k in range(1 if public else LIMITS.hidden_cases):
         albedo = rng.uniform(0, 1, size=(n, 3)); ka = rng.uniform(0, 0.3, size=n)
-        out.append(_case(ex, "per-hit ka (N,)", [albedo, ka], [mk(albedo, ka)],
-                         "ka has shape (N,): broadcast it against albedo (N, 3) with ka[..., None]."))
+        if not public and k == 1:  # a float32 batch: the colours keep the input dtype
+            albedo, ka = albedo.astype(F32), ka.astype(F32)
+        out.append(_case(ex, "per-hit ka (N,)" + (", float32" if albedo.dtype == F32 else ""), [albedo, ka],
+                         [mk(albedo, ka)], "ka has shape (N,): broadcast it against albedo (N, 3) with ka[..., None]."))
+    if public:
+        albedo = rng.uniform(0, 1, size=(n, 3)).astype(F32); ka = rng.uniform(0, 0.3, size=n).astype(F32)
+        out.append(_case(ex, "float32 albedo and ka", [albedo, ka], [mk(albedo, ka)],
+                         "float32 inputs give float32 colours: compute in the input dtype (the course's rule, so "
+                         "float32 and float64 renders can be compared)."))
     if public:
         albedo = arr([(0.9, 0.2, 0.2), (0.1, 0.5, 1.0)])
         out.append(_case(ex, "scalar ka", [albedo, 0.1], [mk(albedo, 0.1)], "ka * albedo."))
@@ -1249,8 +1269,12 @@ def _phong(rng, public):
         lc, al = b(light, (rows, 3)), b(albedo, (rows, 3))
         kd_, ks_, sh_ = b(kd, (rows,)), b(ks, (rows,)), b(sh, (rows,))
         exp = np.array([_phong_row(n[i], v[i], l[i], lc[i], al[i], kd_[i], ks_[i], sh_[i]) for i in range(rows)])
+        f32 = np.asarray(n).dtype == F32  # float32 inputs: float32 colours (checked once the values are right)
+        c64 = lambda x: np.asarray(x, F64)
         return _case(ex, name, [n, v, l, light, albedo, kd, ks, sh],
-                     [close("colour", exp, 1e-4, 1e-6, mistakes=_phong_mistakes(n, v, l, lc, al, kd_, ks_, sh_))],
+                     [close("colour", exp, 1e-4, 1e-6, dtype="float32" if f32 else None, dtype_last=f32,
+                            dtype_says=_dtype_says("inputs") if f32 else None,
+                            mistakes=_phong_mistakes(*(c64(x) for x in (n, v, l, lc, al, kd_, ks_, sh_))))],
                      hint, weight=weight)
 
     if public:
@@ -1275,8 +1299,17 @@ def _phong(rng, public):
         n = unit(rng, 12)
         v = unit(rng, 12); v = np.where((dot3(v, n) < 0)[:, None], -v, v)
         l = unit(rng, 12)
-        out.append(mk(f"random hits {k}", n, v, l, rng.uniform(0.2, 1, size=(12, 3)), rng.uniform(0, 1, size=(12, 3)),
-                      rng.uniform(0.2, 0.9, 12), rng.uniform(0, 0.6, 12), rng.uniform(2, 60, 12)))
+        args = [n, v, l, rng.uniform(0.2, 1, size=(12, 3)), rng.uniform(0, 1, size=(12, 3)),
+                rng.uniform(0.2, 0.9, 12), rng.uniform(0, 0.6, 12), rng.uniform(2, 60, 12)]
+        if not public and k == 1:  # a hidden float32 batch
+            args = [a.astype(F32) for a in args]
+        out.append(mk(f"random hits {k}" + (", float32" if args[0].dtype == F32 else ""), *args))
+    if public:  # after the other draws: float32 inputs give float32 colours
+        n = unit(rng, 8); v = unit(rng, 8); v = np.where((dot3(v, n) < 0)[:, None], -v, v); l = unit(rng, 8)
+        args = [n, v, l, rng.uniform(0.2, 1, size=(8, 3)), rng.uniform(0, 1, size=(8, 3)),
+                rng.uniform(0.2, 0.9, 8), rng.uniform(0, 0.6, 8), rng.uniform(2, 60, 8)]
+        out.append(mk("random hits, float32", *(a.astype(F32) for a in args),
+                      hint="float32 inputs give float32 colours: compute in the input dtype."))
     return out
 
 
@@ -1297,8 +1330,16 @@ def _offset_fixed_mistakes(p, n, eps):
 def _offset_fixed(rng, public):
     ex = "offset_fixed"
     out = []
-    for k in range(1 if public else LIMITS.hidden_cases):
+    for k in range(2 if public else LIMITS.hidden_cases):
         p = rng.normal(size=(6, 3)); n = unit(rng, 6)
+        if k == 1:  # a float32 scene stays float32 (the chapter: keep the dtype of points)
+            p, n = p.astype(F32), n.astype(F32)
+            p64, n64 = p.astype(F64), n.astype(F64)
+            out.append(_case(ex, "default eps, float32", [p, n],
+                             [close("points", p64 + 1e-3 * n64, 1e-6, 1e-7, dtype="float32",
+                                    mistakes=_offset_fixed_mistakes(p64, n64, 1e-3), dtype_says=_dtype_says("points"))],
+                             "Keep the dtype of points: a float32 scene stays float32."))
+            continue
         out.append(_case(ex, f"default eps {k}", [p, n], [close("points", p + 1e-3 * n, 1e-9, 1e-12,
                                                                 mistakes=_offset_fixed_mistakes(p, n, 1e-3))],
                          "points + eps * normals, eps = 0.001 by default."))
@@ -1332,6 +1373,34 @@ def _offset_robust(rng, public):
     d = normalised(tangent + (0.01 * np.where(np.arange(8) % 2, -1.0, 1.0))[:, None] * n)
     out.append(_case(ex, "grazing rays, float64", [p, n, d], [prop("points", "offset_robust", scale=0.0)],
                      hint + " Move along the normal: a ray that grazes the surface barely leaves it.", weight=2 if public else 1))
+    # directions exactly perpendicular to the normal: d = (n_y, -n_x, 0) and the like, so d.n
+    # is a*b - b*a + 0 = 0 in any order of summation; normals with no zero component; a control
+    # leaving on each side; axes permuted and flipped
+    T = IDENTITY if public else exact_transform(rng)
+    n0 = arr([(0.48, 0.64, 0.6), (0.36, -0.48, 0.8), (-0.6, 0.48, 0.64), (0.8, 0.36, -0.48), (0.48, 0.64, 0.6),
+              (0.36, -0.48, 0.8)])
+    d0 = np.stack([n0[:, 1], -n0[:, 0], 0 * n0[:, 0]], -1)
+    d0[2], d0[3] = (0, n0[2, 2], -n0[2, 1]), (n0[3, 2], 0, -n0[3, 0])
+    d0[4], d0[5] = n0[4], -n0[5]  # controls: straight out, straight in
+    n, d = t_dir(n0, T), t_dir(d0, T)
+    for dt in ((F64, F32) if public else ([F64, F32][int(rng.integers(2))],)):
+        p = (rng.uniform(0.5, 2, size=(6, 3)) * (1.0 if public else pow2(rng, -8, 8))).astype(dt)
+        out.append(_case(ex, f"directions perpendicular to the normal, {np.dtype(dt).name}",
+                         [p, n.astype(dt), d.astype(dt)], [prop("points", "offset_robust", scale=0.0)],
+                         hint + " dot(normals, directions) = 0 counts as the normal's side: move along +n.",
+                         weight=2 if public else 1))
+    # points with every coordinate negative (the size of the move is a magnitude)
+    p = -rng.uniform(0.5, 4, size=(8, 3)) * (1.0 if public else pow2(rng, -8, 8))
+    p[::2] *= arr([-1, 1, 1])  # and control points with one positive coordinate
+    n = unit(rng, 8); d = unit(rng, 8)
+    out.append(_case(ex, "points with every coordinate negative, float64", [p, n, d],
+                     [prop("points", "offset_robust", scale=0.0)], hint + " The size is max(|p|), a magnitude.",
+                     weight=2 if public else 1))
+    if not public:  # the scale argument, as in the public case: a small point on a big object
+        s = pow2(rng, 10, 16)
+        p = rng.normal(size=(8, 3)) * (s / 2 ** 20); n = unit(rng, 8); d = unit(rng, 8)
+        out.append(_case(ex, f"scene scale {s / 2 ** 20:.3g}, float64, object scale {s:g}", [p, n, d],
+                         [prop("points", "offset_robust", scale=s)], hint, kwargs={"scale": s}))
     return out
 
 
@@ -1361,11 +1430,16 @@ def _reflect_mistakes(d, n):
                          "twice, r = d - 2 (d.n) n"),
             (d - 4 * dn * n, "that is d - 4 (d.n) n: subtract the component along n twice, not four times"),
             (d - 2 * col[None] * n, "the dot product was summed over the rays (axis 0), not over x, y, z: d.n is a sum "
-                                    "over the last axis, np.sum(d * n, axis=-1, keepdims=True)")]
+                                    "over the last axis, np.sum(d * n, axis=-1, keepdims=True)"),
+            (d - 2 * (col[0] + col[1] + col[2]) * n,
+             "one number, d.n summed over every ray, was used for all rays (np.sum without axis): d.n is one "
+             "number per ray, np.sum(d * n, axis=-1, keepdims=True)")]
 
 
 def _reflect_field(exp, d, n, rtol=1e-5, atol=1e-6):
+    f32 = np.asarray(d).dtype == F32
     return close("directions", exp, rtol, atol, mistakes=_reflect_mistakes(d, n),
+                 dtype="float32" if f32 else None, dtype_says=_dtype_says("directions") if f32 else None,
                  negated="you returned -r = 2 (d.n) n - d, which heads back into the surface; r = d - 2 (d.n) n "
                          "(the component along n flips, the rest stays)")
 
@@ -1392,7 +1466,9 @@ def _refract_case(name, d, n, eta, hint, weight=1.0, either_margin=0.0):
     either = np.array([r[2] <= either_margin for r in rows])
     mis = _refract_mistakes(d, n, etas, dirs, tir)
     inv_tir = np.array([truth.refract(d[i], n[i], 1 / F64(etas[i]))[1] for i in range(len(d))])
-    fd = close("directions", dirs, 1e-4, 1e-5, mistakes=mis, negated=_REFRACT_NEG)
+    f32 = np.asarray(d).dtype == F32
+    fd = close("directions", dirs, 1e-4, 1e-5, mistakes=mis, negated=_REFRACT_NEG, dtype="float32" if f32 else None,
+               dtype_says=_dtype_says("directions") if f32 else None)
     if np.any(either):
         fd["where_not"] = either
     fd["decisive"] = True
@@ -1466,6 +1542,22 @@ def _refract(rng, public):
         out.append(_refract_case("glass to air on both sides of the critical angle", d, n, 1.5,
                                  "Below the critical angle (41.8 degrees for glass to air) the ray refracts, tir False; "
                                  "beyond it k < 0: tir True and the mirror direction."))
+    # d and n only nearly unit length (the function normalises them): lengths 1 +- 2^-7, exact
+    T = IDENTITY if public else exact_transform(rng)
+    d0 = arr([truth.incidence_dir(a) for a in (0, 30, 60, 30, 60)]); n0 = arr([(0, 1, 0)] * 5)
+    dl, nl = arr([1 + 2 ** -7, 1 - 2 ** -7, 1 + 2 ** -7, 1, 1 - 2 ** -7]), arr([1 - 2 ** -7, 1, 1 + 2 ** -7, 1 + 2 ** -7, 1])
+    d, n = t_dir(d0, T) * dl[:, None], t_dir(n0, T) * nl[:, None]
+    etas = arr([1 / 1.5, 1 / 1.5, 1 / 1.5, 1.5, 1.5])
+    rows = [truth.refract_normalising(d[i], n[i], etas[i]) for i in range(5)]
+    dirs, tir = np.array([r[0] for r in rows]), np.array([r[1] for r in rows])
+    says = ("d or n is not unit length here, and the answer is the formula's with d, n or both as given: normalise "
+            "both d and n first (a computed normal is only nearly unit length)")
+    raw = [np.array([truth.refract_normalising(d[i], n[i], etas[i], r, u)[0] for i in range(5)])
+           for r in (True, "d", "n") for u in (False, True)]
+    out.append(_case("refract", "d and n only nearly unit length", [d, n, etas],
+                     [close("directions", dirs, 1e-4, 1e-5, decisive=True, mistakes=[(m, says) for m in raw]),
+                      equal("tir", tir, decisive=True)],
+                     "refract normalises d and n itself: a caller may pass vectors that are only close to unit length."))
     for k in range(1 if public else LIMITS.hidden_cases):
         dt = [F64, F32][k % 2]
         d, n = _optics_dirs(rng, 16, dt)
@@ -1487,7 +1579,11 @@ _FRESNEL_MORE = [
                "totally reflected, R = 1"),
     ("rs_only", _FRESNEL_ONE), ("rp_only", _FRESNEL_ONE),
     ("sum", "Rs + Rp is twice the reflectance: R = (Rs + Rp) / 2"),
-    ("tir_zero", "0 under total internal reflection: all the light is reflected there, R = 1")]
+    ("tir_zero", "0 under total internal reflection: all the light is reflected there, R = 1"),
+    ("sin_is_cos", "sin_t^2 was computed from cos_i^2: Snell's law gives sin_t^2 = (n1 / n2)^2 sin_i^2 = "
+                   "(n1 / n2)^2 (1 - cos_i^2)"),
+    ("clamp_only", "NaN at grazing incidence past the critical angle (cos_i = cos_t = 0 gives 0 / 0): mask total "
+                   "internal reflection, R = 1 where sin_t^2 >= 1, rather than rely on clamping cos_t to 0")]
 _SCHLICK_R0 = "R0 is not squared: R0 = ((n1 - n2) / (n1 + n2))^2"
 _SCHLICK_MORE = [
     ("cos_not_complemented", "cos^5 in place of (1 - cos)^5: R = R0 + (1 - R0) (1 - cos)^5"),
@@ -1498,7 +1594,9 @@ _SCHLICK_MORE = [
     ("r0_not_squared", _SCHLICK_R0), ("r0_signed", _SCHLICK_R0),
     ("r0_times", "that is R0 + R0 (1 - cos)^5: the weight is 1 - R0, R = R0 + (1 - R0) (1 - cos)^5"),
     ("transmitted_always", "the transmitted cosine was used entering glass too: use it only leaving glass "
-                           "(n1 > n2); entering, use cos_i")]
+                           "(n1 > n2); entering, use cos_i"),
+    ("sin_is_cos", "sin_t^2 was computed from cos_i^2: Snell's law gives sin_t^2 = (n1 / n2)^2 sin_i^2 = "
+                   "(n1 / n2)^2 (1 - cos_i^2)")]
 
 
 def _fresnel_like(ex, fn, rng, public):
@@ -1510,6 +1608,15 @@ def _fresnel_like(ex, fn, rng, public):
             "transmitted angle, and return 1 under total internal reflection.")
 
     def mk(name, cos_i, n1, n2, weight=1.0):
+        if np.ndim(n1) or np.ndim(n2):  # per-element indices (fresnel_dielectric: arrays that broadcast)
+            rows = list(zip(*(np.broadcast_to(x, np.shape(cos_i)).tolist() for x in (cos_i, n1, n2))))
+            exp = [fn(c, a, b)[0] for c, a, b in rows]
+            mis = [([fn(c, b, a)[0] for c, a, b in rows], "that is the reflectance with n1 and n2 swapped: n1 is the "
+                                                         "medium the ray comes from, n2 the one it enters")]
+            mis += [([truth.fresnel_mistake(c, a, b, v) for c, a, b in rows], says) for v, says in _FRESNEL_MORE]
+            return _case(ex, name, [arr(cos_i), arr(n1), arr(n2)], [close("reflectance", exp, 1e-5, 1e-6, mistakes=mis)],
+                         hint + " n1 and n2 may be arrays (one per element): compute elementwise, no Python if.",
+                         weight=weight)
         exp = [fn(c, n1, n2)[0] for c in cos_i]
         mis = [([fn(c, n2, n1)[0] for c in cos_i], "that is the reflectance with n1 and n2 swapped: n1 is the "
                                                   "medium the ray comes from, n2 the one it enters")]
@@ -1534,11 +1641,23 @@ def _fresnel_like(ex, fn, rng, public):
         out.append(mk("inside glass, below the critical angle", [1.0, 0.95, 0.85, crit_cos + 0.01], 1.5, 1.0, weight=3))
         out.append(mk("inside glass, beyond the critical angle", [crit_cos - 0.01, 0.5, 0.2, 0.0, 1.0], 1.5, 1.0, weight=3))
     for k in range(1 if public else LIMITS.hidden_cases):
-        n1, n2 = [(1.0, 1.5), (1.33, 1.0), (1.0, 2.4), (1.5, 1.33)][int(rng.integers(4))]
+        # hidden: the first batch leaves the denser medium (the transmitted cosine, total internal reflection)
+        pairs = [(1.0, 1.5), (1.33, 1.0), (1.0, 2.4), (1.5, 1.33)] if public or k else [(1.33, 1.0), (1.5, 1.33)]
+        n1, n2 = pairs[int(rng.integers(len(pairs)))]
         cos_i = rng.uniform(0, 1, 12)
         crit = math.sqrt(max(0.0, 1 - (n2 / n1) ** 2)) if n1 > n2 else -1
         cos_i = cos_i[np.abs(cos_i - crit) > 1e-3]
+        if not public and n1 > n2:
+            cos_i = np.r_[cos_i, 0.0]  # and grazing incidence, beyond the critical angle
         out.append(mk(f"random angles, n1={n1}, n2={n2}", cos_i, n1, n2))
+    if ex == "fresnel_dielectric":  # the spec: n1 and n2 are numbers or arrays that broadcast
+        pairs = arr([(1.0, 1.5), (1.5, 1.0), (1.0, 2.4), (1.33, 1.0), (1.5, 1.33), (1.5, 1.0)])
+        if not public:
+            pairs = pairs[rng.permutation(len(pairs))]
+        cos_i = arr([0.9, 0.95, 0.5, 0.3, 0.7, 0.0]) if public else rng.uniform(0.05, 1, 6)
+        crit = np.sqrt(np.maximum(0.0, 1 - (pairs[:, 1] / pairs[:, 0]) ** 2))
+        cos_i = np.where(np.abs(cos_i - crit) > 1e-3, cos_i, cos_i + 0.01)
+        out.append(mk("n1 and n2 per element (arrays)", cos_i, pairs[:, 0], pairs[:, 1]))
     return out
 
 
@@ -1595,9 +1714,13 @@ def _safe_inverse(rng, public):
         dd = unit(rng, 8)
         dd[rng.random((8, 3)) < 0.3] = 0.0
         dd[rng.random((8, 3)) < 0.15] = -0.0
-        exp = np.array([[truth.inverse(x, F64) for x in row] for row in dd])
-        out.append(_case(ex, f"random directions with zeros {k}", [dd], [close("inverse", exp, 1e-6, 0, mistakes=_inverse_mistakes(dd, exp, F64),
-                                                                               negated=_INVERSE_NEGATED)], hint))
+        dt = F32 if not public and k == 1 else F64  # a hidden float32 batch: the dtype is kept there too
+        dd = dd.astype(dt)
+        exp = np.array([[truth.inverse(x, dt) for x in row] for row in dd])
+        extra = {"dtype": "float32", "dtype_says": _INVERSE_DTYPE} if dt == F32 else {}
+        out.append(_case(ex, f"random directions with zeros {k}" + (", float32" if dt == F32 else ""), [dd],
+                         [close("inverse", exp, 1e-6, 0, mistakes=_inverse_mistakes(dd, exp, dt),
+                                negated=_INVERSE_NEGATED, **extra)], hint))
     return out
 
 
@@ -1635,6 +1758,8 @@ _AABB = {
     "no_t_max": "t_max was ignored (a box beyond t_max is no hit): hit = max(enter, t_min) <= min(exit, t_max)",
     "strict": "a ray that starts inside the box (enter < t_min) was missed: clamp enter first, "
               "hit = max(enter, t_min) <= min(exit, t_max)",
+    "lt": "a ray that only touches the box (max(enter, t_min) equal to min(exit, t_max)) was missed: boundaries "
+          "count, hit = max(enter, t_min) <= min(exit, t_max), with <=",
     "no_ize": "these rays graze the box edge and rounding makes exit a hair smaller than enter: scale exit by "
               "1 + 2 gamma(3) (Ize 2013) so they are not missed"}
 
@@ -1657,7 +1782,8 @@ def _aabb_mistakes(o, inv, lo, hi, t_min, t_max, dtype):
             hit = {"ref": np.maximum(te, tmin) <= np.minimum(tx, tmax), "range": te <= tx,
                    "no_t_max": np.maximum(te, tmin) <= tx,
                    "strict": (te > tmin) & (te <= np.minimum(tx, tmax)),
-                   "strict_eq": (te >= tmin) & (te <= np.minimum(tx, tmax))}[rule]
+                   "strict_eq": (te >= tmin) & (te <= np.minimum(tx, tmax)),
+                   "lt": np.maximum(te, tmin) < np.minimum(tx, tmax)}[rule]
             return hit, te.astype(F64), tx.astype(F64)
 
         d0, d1 = (lo - o) / inv, (hi - o) / inv
@@ -1667,7 +1793,7 @@ def _aabb_mistakes(o, inv, lo, hi, t_min, t_max, dtype):
                 ("nan", run(near, far, np.maximum, np.minimum)), ("range", run(near, far, rule="range")),
                 ("no_t_max", run(near, far, rule="no_t_max")),
                 ("strict", run(near, far, rule="strict")), ("strict", run(near, far, rule="strict_eq")),
-                ("no_ize", run(near, far, scale=False))]
+                ("no_ize", run(near, far, scale=False)), ("lt", run(near, far, rule="lt"))]
     return ([(r[0], _AABB[k]) for k, r in runs], [(r[1], _AABB[k]) for k, r in runs], [(r[2], _AABB[k]) for k, r in runs])
 
 
@@ -1716,10 +1842,15 @@ def _intersect_aabb(rng, public):
          "-0.0 gives inv_d = -inf; 0 * -inf = NaN again; the box is still hit."),
         ("t_max before the box", (0, 0, 0), (0, 0, -1), {"t_max": 3.0}, "enter > t_max: a miss."),
         ("t_min beyond the box", (0, 0, 0), (0, 0, -1), {"t_min": 7.0}, "exit < t_min: a miss."),
+        # touching rays: max(enter, t_min) == min(exit, t_max) exactly, so only <= counts them
+        ("leaving from a face of the box (enter = exit = 0)", (1, 0, -5), (1, 0, 0), {},
+         "The ray starts on the box's face and leaves at once: max(enter, t_min) = exit = 0, still a hit (<=)."),
+        ("t_max exactly at the entry", (0, 0, 0), (0, 0, -1), {"t_max": 4.0},
+         "enter = t_max: the box is touched at t_max, a hit (boundaries count, <=)."),
     ]
     for name, o, d, kw, h in edges:
         # control rays, one hit and one miss: a constant answer never passes a case
-        ctrl = {3.0: ((0, 0, -3), (0, 0, -1)), 7.0: ((0, 0, 5), (0, 0, -1))}.get(
+        ctrl = {3.0: ((0, 0, -3), (0, 0, -1)), 4.0: ((0, 0, -3), (0, 0, -1)), 7.0: ((0, 0, 5), (0, 0, -1))}.get(
             kw.get("t_max", kw.get("t_min")), ((0, 0, 0), (0, 0, -1))), ((0, 3, 0), (0, 0, -1))
         assert [truth.slab(*c, lo[0], hi[0], kw.get("t_min", 0.0), kw.get("t_max", INF))[0] for c in ctrl] == [True, False]
         if "t_max" in kw:  # and a box behind the ray: a test that ignores t_min as well as t_max is told apart
@@ -1730,8 +1861,8 @@ def _intersect_aabb(rng, public):
         rays_o, rays_d = t_point([o, *(c[0] for c in ctrl)], T), t_dir([d, *(c[1] for c in ctrl)], T)
         kw = {key: v * T[2] for key, v in kw.items()}
         out.append(_aabb_case(name, rays_o, rays_d, np.minimum(a, b), np.maximum(a, b), h, kw, weight=2 if public else 1))
-    if public:
-        for dt in (F64, F32):
+    for dt in ((F64, F32) if public else (F32,)):  # hidden too: grazing rays are the chapter's point
+        if True:
             found, glo, ghi = _graze_rays(rng, 8, dt)
             if found:
                 found.append((arr((5, 5, 5), dt), arr((1, 0, 0), dt)))  # and a miss
@@ -1740,7 +1871,8 @@ def _intersect_aabb(rng, public):
                 out.append(_aabb_case(f"{len(found)} rays grazing an edge, {np.dtype(dt).name}", o, d, glo[None], ghi[None],
                                       "These rays touch the box edge exactly; rounding makes exit a hair smaller than "
                                       "enter. Scale exit by 1 + 2 gamma(3) (Ize 2013) so they are not missed.",
-                                      weight=3, dtype=dt))
+                                      weight=3 if public else 1, dtype=dt))
+    if public:
         o = arr([(0, 0, 0), (0.5, 0.5, 0)]); d = arr([(0, 0, -1), (0.1, -0.2, -1)])
         blo = arr([(-1, -1, -6), (0, 0, -3), (5, 5, -5)]); bhi = blo + 1.5
         out.append(_aabb_case("2 rays x 3 boxes (broadcast)", o[:, None], d[:, None], blo[None], bhi[None],
@@ -1820,7 +1952,29 @@ def _build_bvh(rng, public):
                          [prop("bvh", "bvh_valid", prim_min=a, prim_max=b, leaf_size=leaf, method="median")],
                          "A node with at most leaf_size primitives is a leaf; a node with more is split, by count when "
                          "its centroids are all equal.", kwargs={"method": "median", "leaf_size": leaf}, weight=2))
+    # a bad argument: the chapter promises a ValueError for an unknown method. Hidden only (a
+    # public case's reference answer is its return value), and the error must name the method
+    # or its value (so that any ValueError, "not in my table" say, does not pass). leaf_size < 1
+    # is not graded: a builder that does not check it splits forever, and its time-out would
+    # cost the learner every case after it.
+    if not public:
+        a, b = _boxes(rng, 8)
+        bad = str(rng.choice(["middle", "surface", "sweep", "object"]))
+        out.append(_raises(_case(ex, "an unknown method", [a, b], [],
+                                 "A method other than 'sah' or 'median' is a ValueError (check it before building).",
+                                 kwargs={"method": bad, "leaf_size": 4}), "ValueError",
+                           "the method was not checked: raise ValueError for a method other than 'sah' or 'median', "
+                           "before building", match=["method", bad]))
     return out
+
+
+def _raises(case, exc, says, match=None):
+    """``case`` expecting the call to raise ``exc`` whose message has one of the words ``match``
+    (see :func:`autograder.compare.compare_raises`)."""
+    case["raises"], case["raises_says"] = exc, says
+    if match:
+        case["raises_match"] = list(match)
+    return case
 
 
 def _layers(rng, per_layer=30, layers=10):
@@ -1886,8 +2040,9 @@ _NO_PRUNE = ("the counts are those of a walk that never prunes by the best t: te
 _WALK_COUNTS = {
     "closest_hit": {
         "no_prune": ({"prune": False}, _NO_PRUNE),
-        "unordered": ({"ordered": False}, "the counts are those of a walk that always visits the left child first: visit "
-                                          "the nearer child first, so the best t shrinks early and prunes the rest"),
+        "unordered": ({"ordered": False}, "the counts are those of a walk that does not visit the nearer child first "
+                                          "(always the left one first, or the farther one, cost about the same): "
+                                          "visit the nearer child first, so the best t shrinks early and prunes the rest"),
         "no_prune_unordered": ({"prune": False, "ordered": False}, _NO_PRUNE)},
     "any_hit": {
         "no_stop": ({"prune": False, "ordered": False}, "the counts are those of a walk that does not stop at the first "
@@ -1895,7 +2050,10 @@ _WALK_COUNTS = {
                                                         "(t_min, t_max), leave the loop there"),
         "no_stop_ordered": ({"prune": False}, "the counts are those of a walk that does not stop at the first hit: a "
                                               "shadow ray is done as soon as one primitive is hit in (t_min, t_max), "
-                                              "leave the loop there")}}
+                                              "leave the loop there"),
+        "no_stop_pruned": ({}, "the counts are those of a walk that does not stop at the first hit: a "
+                               "shadow ray is done as soon as one primitive is hit in (t_min, t_max), "
+                               "leave the loop there")}}
 
 
 def _walk_counts(ex, bvh, o, d, tt, t_min, t_max):
@@ -1916,6 +2074,9 @@ _CLOSEST = {
     "near_only": "only the nearer child was visited: push both children (the nearer one last, so it is popped first)",
     "range": "t_min and t_max were ignored: keep only hits with t_min < t < t_max",
     "keeps_t_max": "a ray that hits nothing in (t_min, t_max) must return t = inf, not t_max",
+    "no_t_min": "hits at t <= t_min were kept: keep only hits with t_min < t < t_max",
+    "no_t_max": "hits at t >= t_max were kept: start each ray's search from its own t_max, keep only hits with "
+                "t_min < t < t_max",
     "slot": "prim is the slot in order, not the primitive: report bvh.order[slot]"}
 
 
@@ -1938,6 +2099,15 @@ def _closest_mistakes(bvh, tris, o, d, tt, t_min, t_max, t, prim):
         near = np.where(tt > 0, tt, INF)
         pv = np.where(np.isfinite(near.min(axis=1)), np.argmin(near, axis=1), -1)
         add(near.min(axis=1), pv, "range")
+        tmc = tm[:, None]
+        for key, ok in (("no_t_min", (tt > 0) & (tt < tmc)), ("no_t_max", tt > t_min)):
+            sel = np.where(ok, tt, INF)
+            pv = np.where(np.isfinite(sel.min(axis=1)), np.argmin(sel, axis=1), -1)
+            add(sel.min(axis=1), pv, key)
+        tv, pv, _, _ = _walks(bvh, o, d, tt, t_min, t_max, accept_min=0.0)  # boxes from t_min, hits from 0
+        add(np.where(pv >= 0, tv, INF), pv, "no_t_min")
+        tv, pv, _, _ = _walks(bvh, o, d, tt, t_min, None)  # the search from inf
+        add(np.where(pv >= 0, tv, INF), pv, "no_t_max")
         ts.append((np.where(prim >= 0, t, tm), _CLOSEST["keeps_t_max"]))
     slot = np.argsort(np.asarray(bvh["order"]))
     ps.append((np.where(prim >= 0, slot[np.maximum(prim, 0)], -1), _CLOSEST["slot"]))
@@ -1950,7 +2120,7 @@ def _closest_hit(rng, public):
     hint = ("Walk the tree with a per-ray stack, nearer child first: skip nodes whose box the ray misses or enters "
             "beyond the current closest t, test the primitives order[first:first + count] of leaves, keep the nearest t in (t_min, t_max); "
             "report prim = order[...] (the primitive index), and count the work.")
-    for k in ((0, 1) if public else (1,)):  # hidden: one mesh per seed (loop traversals are slow)
+    for k in (0, 1):  # hidden too: the full-range case tells a farther-first walk by its counts
         bvh, tris, o, d, tt, uu, vv = _traversal_setup(rng)
         tt_all = tt
         kw = {} if k == 0 else {"t_min": 0.65, "t_max": _short_t_max(rng, len(o))}
@@ -1976,6 +2146,9 @@ def _closest_hit(rng, public):
     return out
 
 
+_ANY_NONE = ("every ray was reported as a miss, though some hit in (t_min, t_max): no hit was accepted at all, as "
+             "when the range is empty for every ray (t_max passed where t_min goes, or one t_max for all rays) or a "
+             "box test never passes; check that t_min and each ray's own t_max reach the tests in their places")
 _ANY = {
     "leaf_box": "a leaf whose box the ray hits was taken for a hit: test its primitives, a hit is a primitive hit "
                 "in (t_min, t_max)",
@@ -2003,6 +2176,23 @@ def _any_mistakes(bvh, o, d, tt, t_min, t_max):
     return out
 
 
+def _overlapping(rng, n_tris=64, n_rays=16):
+    """Big triangles at random depths and tilts that every ray (but a few misses beside them)
+    crosses, their boxes all overlapping in depth: a closest-hit walk cannot prune (every box
+    starts before the nearest hit), an any-hit walk is done at its first leaf."""
+    z = rng.uniform(-14, -2, size=(n_tris, 3))
+    xy = arr([(-6, -6), (6, -6), (0, 6)]) + rng.uniform(-0.5, 0.5, size=(n_tris, 3, 2))
+    t = np.concatenate([xy, z[..., None]], axis=-1)
+    v0, v1, v2 = t[:, 0], t[:, 1], t[:, 2]
+    pmin = np.minimum(np.minimum(v0, v1), v2); pmax = np.maximum(np.maximum(v0, v1), v2)
+    bvh = truth.median_bvh(pmin, pmax, 4)
+    o = np.c_[rng.uniform(-1, 1, (n_rays, 2)), np.full(n_rays, 1.0)]
+    o[::7, :2] = 20.0  # beside the triangles: misses
+    d = np.c_[rng.uniform(-0.05, 0.05, (n_rays, 2)), np.full(n_rays, -1.0)]
+    tt = truth.triangles_hit_np(o[:, None], d[:, None], v0[None], v1[None], v2[None])[0]
+    return bvh, (v0, v1, v2), o, d, tt
+
+
 def _any_hit(rng, public):
     ex = "any_hit"
     out = []
@@ -2019,10 +2209,26 @@ def _any_hit(rng, public):
         mis = _any_mistakes(bvh, o, d, tt, t_min, tmx) if public else []
         walks = _walk_counts(ex, bvh, o, d, tt, t_min, tmx) if public else {}
         out.append(_case(ex, name, [{"__bvh__": bvh}, o, d, {"__tri_intersector__": {"v0": tris[0], "v1": tris[1], "v2": tris[2]}}],
-                         [equal("hit", hit, decisive=True, mistakes=mis),  # any hit may be found first: a looser limit
+                         [equal("hit", hit, decisive=True, mistakes=mis, none_says=_ANY_NONE),  # any hit may be found first: a looser limit
                           prop("stats", "traversal_counts", factor=3.0, ref_nodes=float(ref[:, 0].mean()), ref_prims=float(ref[:, 1].mean()),
                                n_prims=len(tris[0]), n_nodes=len(bvh["left"]), n_rays=len(o), walks=walks)],
                          hint, kwargs=kw, weight=3))
+    # after the layered cases (their draws stay those of the public cases)
+    bvh, tris, o, d, tt = _overlapping(rng)
+    hit = np.any(np.isfinite(tt) & (tt > 0), axis=1)
+    ref = _ref_counts(bvh, tris, o, d, True)
+    # a walk may test a leaf's primitives all at once: the limits allow a whole leaf per ray
+    _, _, lnv, lpt = _walks(bvh, o, d, tt, 0.0, None, stop="leaf_hit")
+    ref = np.maximum(ref, np.c_[lnv, lpt])
+    walks = _walk_counts(ex, bvh, o, d, tt, 0.0, None) if public else {}
+    out.append(_case(ex, f"{len(tris[0])} overlapping triangles, {len(o)} rays (stop at the first hit)",
+                     [{"__bvh__": bvh}, o, d, {"__tri_intersector__": {"v0": tris[0], "v1": tris[1], "v2": tris[2]}}],
+                     [equal("hit", hit, decisive=True, none_says=_ANY_NONE),
+                      prop("stats", "traversal_counts", factor=3.0, ref_nodes=float(ref[:, 0].mean()),
+                           ref_prims=float(ref[:, 1].mean()), n_prims=len(tris[0]), n_nodes=len(bvh["left"]),
+                           n_rays=len(o), walks=walks)],
+                     hint + " Here every box overlaps the others in depth: only stopping at the first hit saves work.",
+                     weight=2))
     return out
 
 

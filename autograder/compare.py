@@ -134,9 +134,8 @@ def check_close(spec, got, fields, expected_all) -> tuple[bool, str]:
     msg = _check_shape(name, got, exp)
     if msg:
         return False, msg
-    if spec.get("dtype") and got.dtype != np.dtype(spec["dtype"]):
-        return False, (f"{name}: dtype {got.dtype}, expected {spec['dtype']} (compute in the input dtype)"
-                       + _said(spec.get("dtype_says", "")))   # its words must hold for any other dtype
+    if spec.get("dtype") and not spec.get("dtype_last") and got.dtype != np.dtype(spec["dtype"]):
+        return False, _dtype_message(spec, got)
     g = got.astype(np.float64)
     mask = _compared(spec, expected_all)
     if "where_not" in spec:
@@ -154,6 +153,8 @@ def check_close(spec, got, fields, expected_all) -> tuple[bool, str]:
     ok |= either & np.isposinf(g)
     bad = mask & ~ok
     if not np.any(bad):
+        if spec.get("dtype") and spec.get("dtype_last") and got.dtype != np.dtype(spec["dtype"]):
+            return False, _dtype_message(spec, got)  # the values are right: only the dtype is wrong
         return _zero_on_miss(spec, g, fields, expected_all)
     idx = tuple(np.argwhere(bad)[0])
     n, m = int(bad.sum()), int(mask.sum())
@@ -176,6 +177,15 @@ def _zero_on_miss(spec, g, fields, expected_all) -> tuple[bool, str]:
     idx = tuple(np.argwhere(bad)[0])
     return False, (f"{spec['field']}: {int(bad.sum())} of {int(miss.sum())} misses have {spec['field']} != 0{_where(idx)}: "
                    f"got {fmt(g[idx])}, expected 0" + _said(spec["zero_on_miss"]))
+
+
+def _dtype_message(spec, got) -> str:
+    """A close field's wrong dtype, with its ``dtype_says`` (words about a float64 answer only for one).
+    With ``dtype_last`` the dtype is checked after the values, so a wrong answer is told its values."""
+    says = spec.get("dtype_says", "")
+    if says.startswith("the result is float64") and got.dtype != np.float64:
+        says = ""  # those words are about a float64 answer only
+    return f"{spec['field']}: dtype {got.dtype}, expected {spec['dtype']} (compute in the input dtype)" + _said(says)
 
 
 DIAGNOSIS_SEP = " — "
@@ -285,6 +295,8 @@ def diagnose_equal(spec, g, exp, bad) -> str:
         return said
     if exp.dtype.kind == "b" and exp.size >= 4 and np.all(bad) and exp.any() and not exp.all():
         return "every answer is the opposite of the expected one (the test is inverted)"
+    if exp.dtype.kind == "b" and spec.get("none_says") and exp.any() and not g.any():
+        return spec["none_says"]  # the field's words for an answer with no True at all
     return ""
 
 
@@ -546,17 +558,23 @@ def _offset_points(got, p, case):
     mag = np.maximum(np.abs(pts.astype(float)).max(axis=-1), float(p.get("scale") or 0.0))
     delta = got.astype(float) - pts.astype(float)
     along = np.sum(delta * n.astype(float), axis=-1)
-    side = np.sign(np.sum(d.astype(float) * n.astype(float), axis=-1))
+    dn = np.sum(d.astype(float) * n.astype(float), axis=-1)
+    side = np.where(dn < 0, -1.0, 1.0)  # dot = 0 counts as the normal's side (the spec: outward when >= 0)
     dist = np.linalg.norm(delta, axis=-1)
     for i in range(len(pts)):
+        if not np.all(np.isfinite(got[i])):
+            return False, f"point {i}: {fmt(got[i])}, not a finite point"
         if np.all(got[i] == pts[i]):
-            return False, f"point {i}: the offset point equals the hit point in {dt} (the move was rounded away)"
+            return False, (f"point {i}: the offset point equals the hit point in {dt} (the move was rounded away)"
+                           + _said(_offset_perpendicular_cause(got, pts, dn, p, case)))
         if np.sign(along[i]) != side[i]:
             moved = np.sign(along)[dist > 0]
+            wrong = (np.sign(along) != side) & (dist > 0)
             cause = ("every point moved along +n: move along -n where the ray goes through the surface "
                      "(dot(directions, normals) < 0)" if np.all(moved > 0) else
                      "every point moved to the side the ray does not leave on: the sign is reversed, move along "
-                     "sign(dot(directions, normals)) * normals" if np.all(moved == -side[dist > 0]) else "")
+                     "sign(dot(directions, normals)) * normals" if np.all(moved == -side[dist > 0]) else
+                     _offset_negative_size_cause(wrong, pts, along, dist) or _offset_perpendicular_side_cause(wrong, dn, along, dist))
             return False, (f"point {i}: moved to the {'front' if along[i] > 0 else 'back'} of the surface, but the ray "
                            f"leaves on the {'front' if side[i] > 0 else 'back'}" + _said(cause))
         if abs(along[i]) < u * mag[i]:
@@ -567,6 +585,46 @@ def _offset_points(got, p, case):
                            f"max(|p|, scale) = {mag[i]:.3g}; thin objects would leak light"
                            + _said(_offset_big_cause(dist, u, mag)))
     return True, ""
+
+
+@_safe
+def _offset_perpendicular_cause(got, pts, dn, p, case):
+    """The points that did not move are exactly those whose direction is perpendicular to the
+    normal (dot = 0), and every other point is right."""
+    still = np.all(got == pts, axis=-1)
+    if not np.array_equal(still, dn == 0):
+        return ""
+    rest = ~still
+    if rest.any():
+        sub = {**case, "args": [np.asarray(a)[rest] for a in case["args"][:3]] + list(case["args"][3:])}
+        ok, _ = _offset_points(got[rest], p, sub)
+        if not ok:
+            return ""
+    return ("the points whose direction is perpendicular to the normal (dot = 0) did not move, and only those: "
+            "dot = 0 counts as the normal's side (outward when dot(normals, directions) >= 0); np.sign(0) is 0, "
+            "np.where(dot < 0, -1, 1) is not")
+
+
+@_safe
+def _offset_perpendicular_side_cause(wrong, dn, along, dist):
+    """The points moved to the wrong side are exactly those whose direction is perpendicular
+    to the normal, and they moved along the normal (-n)."""
+    if (dn == 0).any() and np.array_equal(wrong, dn == 0) and np.all(np.abs(along[wrong]) > 0.9 * dist[wrong]):
+        return ("the points whose direction is perpendicular to the normal (dot = 0) moved along -n, and only those: "
+                "dot = 0 counts as the normal's side (outward when dot(normals, directions) >= 0), so move along "
+                "+n there: np.where(dot < 0, -1, 1)")
+    return ""
+
+
+@_safe
+def _offset_negative_size_cause(wrong, pts, along, dist):
+    """The points moved to the wrong side are exactly those whose coordinates are all negative,
+    and they moved along the normal."""
+    neg = np.all(pts.astype(float) < 0, axis=-1)
+    if neg.any() and np.array_equal(wrong, neg) and np.all(np.abs(along[wrong]) > 0.9 * dist[wrong]):
+        return ("the points that moved to the wrong side are exactly those whose coordinates are all negative: the "
+                "size of the move went negative there; size it by the magnitude, np.max(np.abs(points), axis=-1)")
+    return ""
 
 
 @_safe
@@ -658,7 +716,7 @@ def validate_bvh(b, pmin, pmax, leaf_size, method):
             slots[first[k]:first[k] + count[k]] += 1
             if count[k] > leaf_size:
                 return (f"leaf {k} holds {count[k]} primitives, more than leaf_size = {leaf_size}"
-                        + _said(_bvh_big_leaf_cause(k, prims, pmin, pmax, leaf_size)))
+                        + _said(_bvh_big_leaf_cause(k, prims, pmin, pmax, leaf_size, b)))
             if len(prims) and (np.any(lo[k] > pmin[prims].min(0)) or np.any(hi[k] < pmax[prims].max(0))):
                 return f"leaf {k}: its box does not contain its primitives" + _said(_bvh_box_cause(b, k, prims, pmin, pmax))
             continue
@@ -699,17 +757,45 @@ def _bvh_repeat_cause(b):
     return ""
 
 
+def _bvh_sizes(b):
+    """Primitives under each node (leaves' counts summed up the tree)."""
+    left, count = np.asarray(b["left"]), np.asarray(b["count"])
+    return {k: int(sum(count[j] for j in _subtree(left, count, k) if count[j] > 0 or left[j] < 0))
+            for k in range(len(left))}
+
+
+def _one_bin(cent, lo, hi, bins=16):
+    """Whether centroids ``cent`` all fall in one of ``bins`` bins along the widest axis of the box."""
+    ax = int(np.argmax(hi - lo))
+    length = hi[ax] - lo[ax]
+    if length <= 0:
+        return True
+    idx = np.minimum(((cent[:, ax] - lo[ax]) * (bins / length)).astype(int), bins - 1)
+    return bool(np.all(idx == idx[0]))
+
+
 @_safe
-def _bvh_big_leaf_cause(k, prims, pmin, pmax, leaf_size):
+def _bvh_big_leaf_cause(k, prims, pmin, pmax, leaf_size, b=None):
     cent = (pmin[prims] + pmax[prims]) / 2
     equal = bool(np.all(cent == cent[:1]))
     plus1 = len(prims) == leaf_size + 1
     if k == 0 and len(prims) == len(pmin):  # one leaf of everything: a tree that never splits looks the same
         return "" if equal or plus1 else ("the root was never split: split every node with more than leaf_size "
                                           "primitives in two, along the widest centroid axis")
-    if plus1 and not equal:
-        return ("a node with leaf_size + 1 primitives must be split: make a leaf only when it holds at most "
-                "leaf_size (count <= leaf_size)")
+    if not equal and b is not None:
+        sizes = _bvh_sizes(b)
+        leaves = set(_bvh_leaves(b))
+        big = [sizes[j] for j in leaves if sizes[j] > leaf_size]
+        split_plus1 = any(sizes[j] == leaf_size + 1 for j in sizes if j not in leaves)
+        # the leaf rule off by one: every leaf too big holds leaf_size + 1, and no node of leaf_size + 1 is split
+        if plus1 and all(x == leaf_size + 1 for x in big) and not split_plus1:
+            return ("a node with leaf_size + 1 primitives must be split: make a leaf only when it holds at most "
+                    "leaf_size (count <= leaf_size)")
+        box_lo, box_hi = pmin[prims].min(0), pmax[prims].max(0)
+        if _one_bin(cent, box_lo, box_hi):
+            return ("its centroids all fall in one of 16 bins along the widest axis, so no cut between bins "
+                    "separates them, and it was made a leaf: split such a node by count (half and half)")
+        return ""
     if equal and not plus1:
         return ("their centroids are all equal, so no axis separates them: split such a node by count (half and "
                 "half), as the chapter says")
@@ -889,9 +975,33 @@ PROPS = {
 
 # ---------------------------------------------------------------- one case
 
+def compare_raises(case: dict, fields: dict[str, Any] | None, error: str | None) -> dict | None:
+    """A case that expects an exception (``"raises": "ValueError"``, the spec's promise for bad
+    arguments, ``"raises_says"`` the words when none is raised, ``"raises_match"`` words of which
+    the error must name one, case-insensitive): it passes when the call raised that exception
+    type. None for any other case."""
+    want = case.get("raises")
+    if not want:
+        return None
+    words = [w.lower() for w in case.get("raises_match", ())]
+    if error is not None and (error == want or error.startswith(want + ":") or error.startswith(want + " ")):
+        if not words or any(w in error.lower() for w in words):
+            return {"score": 1.0, "ok": True, "messages": [], "info": []}
+        return {"score": 0.0, "ok": False, "info": [],
+                "messages": [f"expected a {want} that names the bad argument, got {error}"]}
+    if error is not None:
+        msg = f"expected a {want}, got {error}"
+    else:
+        msg = f"expected a {want}, but the call returned a result" + _said(case.get("raises_says", ""))
+    return {"score": 0.0, "ok": False, "messages": [msg], "info": []}
+
+
 def compare_case(case: dict, fields: dict[str, Any] | None, error: str | None = None,
                  notes: list[str] | None = None) -> dict:
     """Score one case: ``{"score": 0..1, "ok": bool, "messages": [...], "info": [...]}``."""
+    raised = compare_raises(case, fields, error)
+    if raised is not None:
+        return raised
     if error is not None:
         return {"score": 0.0, "ok": False, "messages": [error + _said(_crash_cause(case, error))], "info": []}
     partial = EXERCISES[case["exercise"]].partial
