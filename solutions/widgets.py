@@ -32,8 +32,9 @@ RenderFn = Callable[..., "NDArray | HeatMap"]
 #: Fractions of the full width and height a preview may drop to when it is over budget.
 SCALES = (1.0, 0.75, 0.5, 0.375, 0.25)
 #: Share of the budget the kernel may spend (render + PNG); the rest is the trip to the browser
-#: and back (measured there at about 50 ms on a 2-core machine).
-KERNEL_SHARE = 0.5
+#: and back (measured there at about 50 ms on a quiet 2-core machine, more with another job
+#: running, where the budgets must still hold: chapter 05 took 114 ms with half of 100 ms).
+KERNEL_SHARE = 0.4
 #: Frames within budget before a lowered resolution goes up one step again.
 CALM_FRAMES = 3
 
