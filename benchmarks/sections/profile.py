@@ -4,8 +4,10 @@ The SAH traversal of the largest default mesh is timed on one thread, and the tw
 kernels it is made of are timed alone on large contiguous arrays: the slab test (per box)
 and the watertight triangle test (per ray-triangle pair). The nodes visited and triangles
 tested per ray, times those costs, give what the arithmetic alone takes; the remainder is
-the bookkeeping of a numpy traversal (stacks, gathers, compaction). The kernels-only time
-is a ceiling for any numpy traversal doing this work with these kernels.
+the bookkeeping of a numpy traversal (stacks, gathers, compaction). The kernels are those
+of the binary float64 walk; the library's wave tests four child boxes per gather in float32
+with a float32 pre-test of the triangles, so for it this model is not a ceiling (it measures
+above it) but a price list of the float64 kernels.
 """
 from __future__ import annotations
 
@@ -86,15 +88,14 @@ def run(sec, ctx):
     else:
         sec.figure(f"thread speed-up ({threads} threads)", f"{speedup:.2f}×")
     ceiling = n / (box_total + tri_total) * speedup
-    sec.figure("kernels-only ceiling (no bookkeeping, all threads)", f"{ceiling / 1e3:,.0f}k rays/s")
+    sec.figure("float64 kernels alone (binary-walk model, all threads)", f"{ceiling / 1e3:,.0f}k rays/s")
     if "embree" in timed:
         embree = timed["embree"].rate(n)
-        sec.figure("kernels-only ceiling vs Embree", f"{ceiling / embree:.3f}×", "≥ 0.333× needed for the target",
-                   ceiling / embree >= 1 / 3)
+        sec.figure("float64 kernels alone vs Embree", f"{ceiling / embree:.3f}×")
         sec.note(f"Embree in the same run: {embree / 1e6:.2f}M rays/s (one thread). Even with no "
                  f"bookkeeping at all, the numpy kernels for the nodes and triangles a ray visits "
                  f"cost {1e9 * (box_total + tri_total) / n:,.0f} ns per ray on one thread.")
-    bars = {"ours (SAH BVH)": n / timed[f"{threads} threads"].median, "kernels-only ceiling": ceiling}
+    bars = {"ours (SAH BVH)": n / timed[f"{threads} threads"].median, "float64 kernels alone": ceiling}
     if "embree" in timed:
         bars["Embree (1 thread)"] = timed["embree"].rate(n)
     split = {"slab tests": box_total, "triangle tests": tri_total, "stacks, gathers, compaction": rest}
