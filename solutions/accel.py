@@ -286,6 +286,7 @@ def wide_hits(wide: WideBVH, frame: WideFrame, origins: NDArray, directions: NDA
 
     def maybe_hit(ray, pos):
         """Indices of the pairs float32 Moller-Trumbore cannot rule out."""
+        # answer 03_triangles: return np.arange(len(ray))  # a release: every pair goes to the exact test
         tri = np.take(frame.tris, pos, axis=1)
         d = np.take(d32, ray, axis=1)
         v0, e1, e2 = tri[0:3], tri[3:6], tri[6:9]
@@ -306,6 +307,7 @@ def wide_hits(wide: WideBVH, frame: WideFrame, origins: NDArray, directions: NDA
             ok &= (t * (1 + m) > t_min32) & (t * (1 - m) < np.take(best32, ray))
         ok |= abs_det <= _GRAZING * d_len_k * tri[9]
         return np.flatnonzero(ok)
+        # end answer
 
     def step(ray, code):
         """Rays at child ``code``: test the leaves now, return the rays at nodes and their nodes."""

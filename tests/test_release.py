@@ -17,6 +17,7 @@ import pytest
 
 from autograder import grade as G
 from autograder.config import CHAPTERS, EXERCISES
+from autograder.public import public_cases
 from tools import notebooks as nbt
 from tools import release as R
 
@@ -67,6 +68,22 @@ def test_release_has_no_graded_reference_code_and_keeps_the_others(release):
     others = [n for n in EXERCISES if n not in graded]
     kept = {f.split(": ", 2)[1].split()[-1] for f in R.find_reference_code(release / "solutions", others)}
     assert kept == set(others)
+
+
+def test_library_code_working_out_a_graded_answer_is_left_out(release):
+    """The traversal's float32 Moller-Trumbore pre-test (an answer of chapter 03) is not in a
+    release grading chapter 03: every pair goes to the exact test, the learner's own. With
+    chapter 03 not graded it stays, without its region markers."""
+    course = (ROOT / "solutions" / "accel.py").read_text()
+    assert "# answer 03_triangles:" in course and "det = e1[0] * p[0]" in course
+    released = (release / "solutions" / "accel.py").read_text()
+    assert "det = e1[0] * p[0]" not in released and "# answer" not in released
+    assert "return np.arange(len(ray))" in released
+    kept = R.strip_answers(course, ("01_rays",), "accel.py")
+    assert "det = e1[0] * p[0]" in kept and "# answer" not in kept and "# end answer" not in kept
+    for bad in ("# answer 03_triangles: x\n", "# end answer\n", "# answer 09_x: y\nz\n# end answer\n"):
+        with pytest.raises(R.ReleaseError):
+            R.strip_answers(bad, GRADED, "x.py")
 
 
 def test_graded_exercises_are_stubs_that_keep_signature_and_docstring(release):
@@ -153,8 +170,9 @@ def test_traversal_self_checks_run_on_recorded_pair_hits(release):
                         "check('closest_hit', off)\n")
     assert r.returncode == 0, r.stderr
     heads = [line for line in r.stdout.splitlines() if line[:1] in "✓✗"]
-    assert heads == ["✓ closest_hit: all 2 public cases pass", "✓ any_hit: all 2 public cases pass",
-                     "✗ closest_hit: 2 of 2 public cases fail"]
+    n = {ex: len(public_cases(ex)) for ex in ("closest_hit", "any_hit")}
+    assert heads == [f"✓ closest_hit: all {n['closest_hit']} public cases pass", f"✓ any_hit: all {n['any_hit']} public cases pass",
+                     f"✗ closest_hit: {n['closest_hit']} of {n['closest_hit']} public cases fail"]
 
 
 def test_a_graded_exercise_says_which_and_uses_the_learners_saved_work(release, tmp_path):

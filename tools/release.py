@@ -100,6 +100,40 @@ def stub_module(path: Path, names: list[str]) -> str:
     return "\n".join(lines) + "\n"
 
 
+ANSWER_START = re.compile(r"^(\s*)# answer (\w+): (.+)$")
+ANSWER_END = re.compile(r"^\s*# end answer$")
+
+
+def strip_answers(text: str, graded: tuple[str, ...], where: str) -> str:
+    """Library code that works out a graded chapter's answer in its own way (a fast pre-test
+    that is an exercise's formula) sits between ``# answer CHAPTER: REPLACEMENT`` and
+    ``# end answer``: where CHAPTER is graded the region becomes REPLACEMENT (at the marker's
+    indentation), elsewhere only the two marker lines go."""
+    out, region = [], None
+    for k, line in enumerate(text.splitlines(), 1):
+        start = ANSWER_START.match(line)
+        if start:
+            if region is not None:
+                raise ReleaseError(f"{where}:{k}: an answer region inside another")
+            indent, chapter, replacement = start.groups()
+            if chapter not in CHAPTERS:
+                raise ReleaseError(f"{where}:{k}: unknown chapter {chapter!r} in an answer region")
+            region = chapter
+            if chapter in graded:
+                out.append(indent + replacement)
+            continue
+        if ANSWER_END.match(line):
+            if region is None:
+                raise ReleaseError(f"{where}:{k}: '# end answer' without its start")
+            region = None
+            continue
+        if region is None or region not in graded:
+            out.append(line)
+    if region is not None:
+        raise ReleaseError(f"{where}: an answer region is not closed")
+    return "\n".join(out) + "\n"
+
+
 def release_solutions(out: Path, graded: tuple[str, ...]) -> None:
     src = ROOT / "solutions"
     (out / "solutions").mkdir(parents=True)
@@ -108,6 +142,7 @@ def release_solutions(out: Path, graded: tuple[str, ...]) -> None:
         by_module.setdefault(EXERCISES[name].module, []).append(name)
     for path in sorted(src.glob("*.py")) + [src / "py.typed"]:
         text = stub_module(path, by_module[path.stem]) if path.stem in by_module else path.read_text(encoding="utf-8")
+        text = strip_answers(text, graded, f"solutions/{path.name}")
         if path.name == "written.py":
             text, n = re.subn(r"^GRADED: tuple\[str, \.\.\.\] = \(\)", f"GRADED: tuple[str, ...] = {graded!r}",
                               text, flags=re.M)
