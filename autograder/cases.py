@@ -690,7 +690,6 @@ def _nearest_sphere(rng, public):
 
 _SN_OFF = ("these points are only near their spheres (|p - c| is not exactly r, as for a computed hit point), so "
            "(p - c) / r is not unit length: normalise the result, normalize((p - c) / r)")
-_SN_DTYPE = "float32 points give float32 normals: compute in the input dtype (or cast the result back)"
 
 
 def _normals_field(exp, p, c, r, rtol=1e-5, atol=1e-6, dtype=None):
@@ -698,7 +697,9 @@ def _normals_field(exp, p, c, r, rtol=1e-5, atol=1e-6, dtype=None):
     p, c = np.broadcast_arrays(np.asarray(p, F64), np.asarray(c, F64))
     r = np.broadcast_to(np.asarray(r, F64), p.shape[:-1])[..., None]
     pc = p - c  # correctly rounded elementwise: the same on any CPU
-    return close("normals", exp, rtol, atol, dtype=dtype, dtype_says=_SN_DTYPE if dtype else None,
+    dtype = dtype or ("float32" if dt == F32 else None)  # float32 points give float32 normals
+    return close("normals", exp, rtol, atol, dtype=dtype, dtype_says=_dtype_says("points") if dtype else None,
+                 dtype_last=bool(dtype),
                  mistakes=[(pc / r, _SN_OFF),
                            (p / r, "the centre was not subtracted: the normal is (p - c) / r, not p / r"),
                            (truth.unit_rows(p), "the centre was not subtracted: the normal is (p - c) / r, not normalize(p)"),
@@ -1058,6 +1059,7 @@ def _cross_rows(a, b, y_sign=1.0):
 
 
 def _tri_normals_field(exp, v0, v1, v2, rtol, atol, dtype=None):
+    dtype = dtype or ("float32" if np.asarray(v0).dtype == F32 else None)  # float32 vertices, float32 normals
     e1, e2 = np.asarray(v1, F64) - v0, np.asarray(v2, F64) - v0
     mis = [(truth.unit_rows(e1), "that is the direction of the edge v1 - v0, not the normal: take the cross product "
                                  "of the two edges, normalize((v1 - v0) x (v2 - v0))"),
@@ -1069,8 +1071,8 @@ def _tri_normals_field(exp, v0, v1, v2, rtol, atol, dtype=None):
            (truth.unit_rows(_cross_rows(e1, e2, -1.0)), "the y component of the cross product has its sign flipped: "
                                                         "(a x b)_y = a_z b_x - a_x b_z")]
     return close("normals", exp, rtol, atol, mistakes=mis, negated=_TRI_FLIPPED, unnormalised=_TRI_UNNORM,
-                 nan_where_zero=_TRI_NAN, dtype=dtype,
-                 dtype_says="float32 vertices give float32 normals: compute in the input dtype (or cast back)" if dtype else None)
+                 nan_where_zero=_TRI_NAN, dtype=dtype, dtype_last=bool(dtype),
+                 dtype_says=_dtype_says("vertices") if dtype else None)
 
 
 def _triangle_normals(rng, public):
@@ -1109,6 +1111,7 @@ _INTERP_SAYS = {
 def _interp_field(exp, n0, n1, n2, u, v, rtol=1e-5, atol=1e-6, dtype=None):
     """Typical mistakes: the weights on the wrong normals (any other order), equal weights, n0
     weighed 1 - u, the nearest vertex's normal, the norm over axis 0."""
+    dtype = dtype or ("float32" if all(np.asarray(x).dtype == F32 for x in (n0, n1, n2, u, v)) else None)
     n0, n1, n2, u, v = (np.asarray(x, F64) for x in (n0, n1, n2, u, v))
     rows = range(len(u))
     blend = lambda a, b, c, uu, vv: np.array([truth.interpolate_normal(a[i], b[i], c[i], uu[i], vv[i]) for i in rows])
@@ -1121,9 +1124,8 @@ def _interp_field(exp, n0, n1, n2, u, v, rtol=1e-5, atol=1e-6, dtype=None):
     k = np.argmax(np.stack([w, u, v], -1), axis=-1)
     mis.append((np.stack([n0, n1, n2])[k, np.arange(len(k))], _INTERP_SAYS["nearest"]))
     mis.append((truth.unit_rows(w[:, None] * n0 + u[:, None] * n1 + v[:, None] * n2, axis=0), _INTERP_SAYS["axis0"]))
-    return close("normals", exp, rtol, atol, mistakes=mis, dtype=dtype,
-                 dtype_says="float32 normals and barycentrics give float32 normals: compute in the input dtype "
-                            "(or cast back)" if dtype else None,
+    return close("normals", exp, rtol, atol, mistakes=mis, dtype=dtype, dtype_last=bool(dtype),
+                 dtype_says=_dtype_says("normals and barycentrics") if dtype else None,
                  unnormalised="normalise the blend: a mix of unit vectors is shorter than 1")
 
 
