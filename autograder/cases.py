@@ -401,8 +401,8 @@ SPHERE_EDGES = [
       "The nearer root is the visible hit: the smaller of q/a and c/q, q = -(b' + sign(b') sqrt(b'^2 - a c)).")),
     ("clear miss", (0, 0, 0), (0, 0, -1), (0, 3, -5), 1, {}, INF, False,
      "D < 0 means no intersection: return inf."),
-    ("tangent ray", (0, 0, 0), (0, 0, -1), (0, 1, -5), 1, {}, 5.0, True,
-     "D = 0 touches the sphere once (a miss is accepted too)."),
+    ("tangent ray", (0, 0, 0), (0, 0, -1), (0, 1, -5), 1, {}, 5.0, False,
+     "D = 0 (exactly, here) touches the sphere once: a hit (only D < 0 is a miss)."),
     ("origin inside (at the centre, and off it)", ((0, 0, -5), (0.3, 0, -4.5)), ((0, 0, -1), (0, 0, -1)), (0, 0, -5), 1, {},
      (1.0, None), False,
      "Inside the sphere the near root is negative: the hit is the far root (the exit)."),
@@ -484,13 +484,19 @@ _SPHERE_SAYS = {
 _SPHERE_SAYS["no_disc_mask"] = ("a ray that misses (discriminant < 0) got a hit: np.sqrt(np.maximum(disc, 0)) is 0 "
                                  "there, so the roots are numbers; mask those rays, np.where(disc >= 0, t, inf)")
 _SPHERE_SAYS["no_disc_mask_stable"] = _SPHERE_SAYS["no_disc_mask"]
+_SPHERE_SAYS["abs_disc"] = ("a ray that misses (discriminant < 0) got a hit: the square root of |disc| (np.abs, or -disc) "
+                            "makes roots for it; take np.sqrt(np.maximum(disc, 0)) and mask those rays, "
+                            "np.where(disc >= 0, t, inf)")
+_SPHERE_SAYS["abs_disc_stable"] = _SPHERE_SAYS["abs_disc"]
+_TANGENT = ("the tangent ray (discriminant exactly 0) got a miss: D = 0 touches the sphere once and is a hit; only "
+            "D < 0 is a miss (disc >= 0, not disc > 0)")
 _SPHERE_SAYS["t_gt_0"] = _SPHERE_SAYS["t_ge_0"]
 _SPHERE_SAYS["unit_a_perp"] = _SPHERE_SAYS["unit_a"]
 _SPHERE_VARIANTS = {
     False: ("oc_reversed", "unit_a", "r_linear", "r_times_two", "double", "half", "abs_near", "t_ge_0", "t_gt_0", "no_t_max",
-            "no_disc_mask"),
+            "no_disc_mask", "abs_disc"),
     True: ("oc_reversed", "unit_a", "unit_a_perp", "perp_no_a", "c_r_linear", "copysign_swapped", "abs_near",
-           "t_ge_0", "t_gt_0", "no_t_max", "no_disc_mask_stable"),
+           "t_ge_0", "t_gt_0", "no_t_max", "no_disc_mask_stable", "abs_disc_stable"),
 }
 
 
@@ -535,6 +541,9 @@ def _spheres_common(ex, rng, public, robust):
         if "exactly at" in name:  # the root at the limit counted: what each such mistake returns
             lim = "t_min" if "t_min" in name else "t_max"
             mis = [(np.where(np.arange(k) == 0, kw[lim], ts), _AT_LIMIT[lim])]
+        if name == "tangent ray":  # exactly tangent (exact inputs, exact transform): D = 0 is a hit
+            assert np.isfinite(ts[0]), ts
+            mis = mis + [(np.where(np.arange(k) == 0, INF, ts), _TANGENT)]
         if "default t_min" in name:  # the near root counted: t_min 0 (a default of 0, or t > 0)
             near = truth.sphere_hit(*(a[0] for a in args), 0.0, t_max)[0]
             mis = [(np.where(np.arange(k) == 0, near, ts), _AT_LIMIT["default"])]

@@ -120,7 +120,8 @@ def sphere_variant(o, d, c, r, t_min, t_max, variant):
     c of t1 = c/q unsquared), ``copysign_swapped`` (q = -(b' + |b'|)), ``double`` / ``half``
     (roots times 2 or 1/2), ``abs_near`` (|near root|), ``t_ge_0`` / ``t_gt_0`` (t >= 0 or t > 0
     instead of t > t_min), ``no_t_max``, ``no_disc_mask`` / ``no_disc_mask_stable`` (a negative
-    discriminant clamped to 0 and not masked: the textbook double root -b'/a, or the stable pair)."""
+    discriminant clamped to 0 and not masked: the textbook double root -b'/a, or the stable pair),
+    ``abs_disc`` / ``abs_disc_stable`` (the square root of |disc| and the miss not masked)."""
     o, d, c, r = _v(o), _v(d), _v(c), _m(r)
     oc = _sub(c, o) if variant == "oc_reversed" else _sub(o, c)
     a = mp.mpf(1) if variant in ("unit_a", "unit_a_perp") else _dot(d, d)
@@ -134,6 +135,19 @@ def sphere_variant(o, d, c, r, t_min, t_max, variant):
         disc = b * b - a * cc
     if variant == "c_r_linear":
         cc = _dot(oc, oc) - r
+    if disc < 0 and variant in ("abs_disc", "abs_disc_stable"):  # sqrt(|disc|), the miss not masked
+        s = mp.sqrt(-disc)
+        if variant == "abs_disc":  # the textbook pair (-b' -+ s) / a
+            near, far = sorted(((-b - s) / a, (-b + s) / a))
+        else:
+            q = -(b + (s if b >= 0 else -s))
+            if q == 0:
+                return INF
+            near, far = sorted((q / a, cc / q))
+        for t in (near, far):
+            if t > _m(t_min) and t < _m(t_max):
+                return float(t)
+        return INF
     if disc < 0 and variant not in ("no_disc_mask", "no_disc_mask_stable"):
         return INF
     if disc < 0:  # no_disc_mask(_stable): the discriminant clamped to 0 and the miss not masked
