@@ -618,6 +618,8 @@ _NEAREST_SAYS = {
                  "to intersect_sphere)",
     "tmax_scalar": "t_max here is an array, one value per ray (shape (N,)), not one number: compare it elementwise, "
                    "with the sphere axis, t_max[:, None]",
+    "axis0": "the nearest hit was taken over the rays (axis 0), one value per sphere: take np.min / np.argmin over "
+             "the spheres, axis=1 (axis=-1), one value per ray",
     "zero_is_miss": "index 0 (the first sphere) is marked as a miss: mark misses by t = inf (np.isfinite(t)), not "
                     "by index > 0",
 }
@@ -645,20 +647,26 @@ def _nearest_sphere(rng, public):
     def mk(name, o, d, c, r, kw=None, weight=1.0, dtype=None):
         tm = (kw or {}).get("t_max", INF)
         tmax = np.broadcast_to(arr(tm), (len(o),))
+        t_min = (kw or {}).get("t_min", 1e-3)
         hits = lambda t_min, limit: np.array([[truth.sphere_hit(o[i], d[i], c[j], r[j], t_min, limit(i, j))[0]
                                                for j in range(len(c))] for i in range(len(o))]).reshape(len(o), len(c))
-        tt = hits(1e-3, lambda i, j: tmax[i])
+        tt = hits(t_min, lambda i, j: tmax[i])
         t, idx = _nearest_of(tt, "nearest")
         tmis, imis = [], []
         for pick, tt_, key in [("first", tt, "first"), ("last", tt, "last"), ("farthest", tt, "farthest"),
-                               ("nearest", hits(1e-3, lambda i, j: INF), "no_t_max"),
+                               ("nearest", hits(t_min, lambda i, j: INF), "no_t_max"),
                                ("nearest", hits(0.0, lambda i, j: tmax[i]), "no_t_min")] + (
-                [("nearest", hits(1e-3, lambda i, j: tmax[j]), "no_t_max")] if len(c) <= len(o) else []):
+                [("nearest", hits(t_min, lambda i, j: tmax[j]), "no_t_max")] if len(c) <= len(o) else []) + (
+                [("nearest", hits(1e-3, lambda i, j: tmax[i]), "no_t_min")] if t_min > 1e-3 else []):
             tv, iv = _nearest_of(tt_, pick)
             tmis.append((tv, _NEAREST_SAYS[key]))
             imis.append((iv, _NEAREST_SAYS[key]))
         if len(c):
             tmis.append((np.full(len(o), tt.min()), _NEAREST_SAYS["over_rays"]))
+        if len(c) == len(o):  # the reduction over the rays (axis 0) gives the right shape, wrong values
+            t0 = tt.min(axis=0)
+            tmis.append((t0, _NEAREST_SAYS["axis0"]))
+            imis.append((np.where(np.isfinite(t0), np.argmin(tt, axis=0), -1), _NEAREST_SAYS["axis0"]))
         given = {"given": {"field": "t", "value": t, "rtol": 1e-5, "atol": 1e-6}}  # index mistakes with t right
         imis += [(np.where(np.isfinite(t), idx, 0), _NEAREST_SAYS["miss_zero"], given),
                  (np.where(idx == 0, -1, idx), _NEAREST_SAYS["zero_is_miss"], given)]
@@ -666,6 +674,8 @@ def _nearest_sphere(rng, public):
             "float32 rays and spheres give a float32 t: keep intersect_sphere's dtype (np.full(..., np.inf) and "
             "np.empty are float64 unless given dtype=t.dtype)") if dtype else None), equal("index", idx, mistakes=imis)],
                      hint, kwargs=kw, weight=weight)
+        if len(c) != len(o):  # the reduction over the rays (axis 0): one value per sphere
+            case["expect"][0]["shape_says"] = [{"shape": [len(c)], "says": _NEAREST_SAYS["axis0"]}]
         if np.ndim(tm) == 1:  # a per-ray t_max met the (N, M) hits without its own axis, or was taken for one number
             n, m = len(o), len(c)
             case["crash_says"] = [{"match": [f"shapes ({n},{m}) ({n},)", "t_max"], "says": _NEAREST_SAYS["tmax_axis"]},
@@ -689,6 +699,17 @@ def _nearest_sphere(rng, public):
         out.append(mk("every ray but one misses", *place(arr([(0, 0, 0), (0, 0, 0), (0, -0.25, 0)]),
                                                          arr([(0, 1, 0), (0, 0, 1), (0, 0, -1)]), c, r), weight=2 * w))
         out.append(mk("a single sphere", *place(o[:3], d[:3], c[:1], r[:1]), weight=w))
+        # t_min passed on: hits closer than t_min = 0.5 (but farther than the default 1e-3) do not count
+        out.append(mk("t_min = 0.5", *place(arr([(4, 0, -3.8), (0, -0.5, 0), (4, 0, -5.8)]), arr([(0, 0, -1)] * 3), c, r,
+                                            {"t_min": 0.5}), weight=w))
+    if not public:  # the chapter promises a ValueError for an unknown method (hidden: a public case's answer is a result)
+        o, d = arr([(0, 0, 0), (0, 0.5, 0)]), arr([(0, 0, -1), (0, 0, -1)])
+        bad = str(rng.choice(["fast", "stable", "textbook", "exact"]))
+        out.append(_raises(_case(ex, "an unknown method", [o, d, arr([(0, 0, -5)]), arr([1.0])], [],
+                                 "method='naive' uses intersect_sphere_naive, 'robust' intersect_sphere; anything else "
+                                 "is a ValueError.", kwargs={"method": bad}, weight=0.5), "ValueError",
+                           "the method was not checked: raise ValueError for a method other than 'robust' or 'naive'",
+                           match=["method", bad]))
     for k in range(1 if public else LIMITS.hidden_cases):
         dt = F64 if k % 2 == 0 else F32
         args, _ = _sphere_batch(rng, 10, 1.0, dt)

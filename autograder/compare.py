@@ -114,6 +114,17 @@ def _check_shape(name, got, exp):
     return None
 
 
+def _check_shape_said(spec, name, got, exp):
+    """:func:`_check_shape`, with the words of ``shape_says`` (``[{"shape": [...], "says": ...}]``)
+    where the answer has that wrong shape (a mistake's signature, e.g. a reduction over the wrong axis)."""
+    msg = _check_shape(name, got, exp)
+    if msg:
+        for entry in spec.get("shape_says", ()):
+            if list(got.shape) == list(entry["shape"]):
+                return msg + _said(entry["says"])
+    return msg
+
+
 def _compared(spec, expected_all) -> np.ndarray:
     """Where a close field is compared: everywhere, or where its ``where`` field's expected
     value is a hit (finite t, hit True): decided from the expected values alone, never from
@@ -131,7 +142,7 @@ def check_close(spec, got, fields, expected_all) -> tuple[bool, str]:
         got = got.reshape(())  # a single ray given as (3,): () and (1,) are both fine
     if got.dtype.kind == "b":
         return False, f"{name}: got booleans, expected numbers"
-    msg = _check_shape(name, got, exp)
+    msg = _check_shape_said(spec, name, got, exp)
     if msg:
         return False, msg
     if spec.get("dtype") and not spec.get("dtype_last") and got.dtype != np.dtype(spec["dtype"]):
@@ -323,7 +334,7 @@ def diagnose_swap(case, fields, failed) -> str:
 
 def check_equal(spec, got, fields, expected_all) -> tuple[bool, str]:
     name, exp = spec["field"], np.asarray(spec["value"])
-    msg = _check_shape(name, got, exp)
+    msg = _check_shape_said(spec, name, got, exp)
     if msg:
         return False, msg
     if exp.dtype.kind == "b":
