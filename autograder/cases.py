@@ -301,6 +301,8 @@ _RAYS_SAYS = {
     "mirror_x": "the image is mirrored left to right: x grows to the right, so s_x = (2x/W - 1) tan(fov/2) aspect",
     "origins": "every ray starts at the world origin: the rays start at the camera, origins = camera.position for each ray",
     "dtype": "return the requested dtype: cast origins and directions with .astype(dtype)",
+    "one_per_pixel": "one ray per pixel came back, not spp per pixel: pass spp (and pattern and seed) on to "
+                     "pixel_samples, each of its samples gives one ray",
     "aspect_ignored": "camera.aspect was not used: when it is set it is the aspect ratio (W / H only when "
                       "camera.aspect is None)",
 }
@@ -357,15 +359,16 @@ def _primary_rays(rng, public):
     w, h, spp = 2, 2, 4
     xy = truth.pixel_centre_grid(w, h, spp)
     dirs = np.array([truth.camera_direction(cam, w, h, x, y) for x, y in xy])
+    one = [{"shape": [w * h, 3], "says": _RAYS_SAYS["one_per_pixel"]}]
     out.append(_case(ex, "grid spp=4", [{"__camera__": cam}, w, h, spp, "grid"], [
-        close("origins", np.broadcast_to(cam["position"], dirs.shape), 0, 1e-6),
+        close("origins", np.broadcast_to(cam["position"], dirs.shape), 0, 1e-6, shape_says=one),
         prop("directions", "per_pixel_set", value=dirs, spp=spp, decisive=True)],
         "Each pixel's spp rays go through its n x n sub-grid points, ordered pixel by pixel."))
     # pattern (and seed) are passed on to pixel_samples: the rays go through jittered samples (the
     # learner's own pixel_samples may be graded with it, so a property, not the reference's draws)
     seed = 7 if public else int(rng.integers(1000, 2000))
     out.append(_case(ex, f"jittered spp=4, seed={seed}", [{"__camera__": cam}, w, h, spp, "jittered", seed], [
-        close("origins", np.broadcast_to(cam["position"], (w * h * spp, 3)), 0, 1e-6),
+        close("origins", np.broadcast_to(cam["position"], (w * h * spp, 3)), 0, 1e-6, shape_says=one),
         prop("directions", "rays_jittered", camera=cam, width=w, height=h, spp=spp, decisive=True)],
         "Pass spp, pattern and seed on to pixel_samples: the rays go through its samples, in its order.",
         repeat=True))
