@@ -844,12 +844,20 @@ def _tri_mistakes(args, t_min, t_max, watertight):
 
 
 _TRI_DTYPE = "float32 inputs give float32 t, u and v: compute in the inputs' dtype (or cast the results back)"
+_TRI_MISS_ZERO = "a miss returned t = 0: a miss is t = inf (and u = v = 0), np.where(hit, t, np.inf)"
+_TRI_EDGE_STRICT = {False: "the ray through an edge (u = 0 exactly) missed: the tests are inclusive, u >= 0, v >= 0, "
+                           "u + v <= 1 (a strict > or < loses the edges)",
+                    True: "a watertight test needs inclusive edge tests: the ray through an edge (an edge function "
+                          "exactly 0) missed; U, V, W all >= 0 or all <= 0 (a strict > or < loses the edges)"}
+_TRI_RANGE_UNSCALED = ("t_min < t < t_max was tested on T before dividing by det (T = t det): compare T with t_min det "
+                       "and t_max det (det made positive), or divide first")
 _TRI_ZERO_UV = ("on a miss u = v = 0 as well as t = inf: mask u and v with the hit test too, np.where(hit, u, 0)")
 
 
 def _tri_fields(t, u, v, either=None, rtol=1e-5, atol=1e-6, dtype=None, mistakes=()):
     dts = dict(dtype=dtype, dtype_says=_TRI_DTYPE if dtype else None)
-    return [close("t", t, rtol, atol, either=either, decisive=True, mistakes=[(m[0], m[3]) for m in mistakes], **dts),
+    return [close("t", t, rtol, atol, either=either, decisive=True, mistakes=[(m[0], m[3]) for m in mistakes],
+                  miss_zero=_TRI_MISS_ZERO, **dts),
             close("u", u, 1e-4, 1e-5, where="t", mistakes=[(m[1], m[3]) for m in mistakes],
                   swapped="u and v are swapped: u is the weight of v1 and v the weight of v2 "
                           "(hit = (1-u-v) v0 + u v1 + v v2)", zero_on_miss=_TRI_ZERO_UV, **dts),
@@ -966,6 +974,29 @@ def _triangles_common(ex, rng, public, watertight):
             extra = [((lambda tuv, at=kw[lim] * T[2]: row0(tuv, at, 0.25, 0.25)), _TRI_AT_LIMIT[lim])]
         out.append(tri_case(name, [(o, d), control, ((1, 1, 0), (0, 0, -1))], [TRI], kw,
                             [either, False, False], hint, T, 2 if public else 1, extra=extra))
+    # through an edge, exactly (u = 0 and v = 0 are exact for these inputs, in every exact transform): the
+    # inclusive tests of the chapter hit it
+    T = IDENTITY if public else exact_transform(rng)
+    edge = np.arange(4) < 2
+    c = tri_case("through the edges v0-v2 and v0-v1", [((0, 0.5, 0), (0, 0, -1)), ((0.5, 0, 0), (0, 0, -1)),
+                                                       ((0.2, 0.3, -2), (0, 0, -1)), ((1, 1, 0), (0, 0, -1))],
+                 [TRI], {}, None, "u >= 0, v >= 0, u + v <= 1, inclusive: a ray through an edge hits.", T, 2 if public else 1,
+                 extra=[(lambda tuv: (np.where(edge, INF, tuv[:, 0]), np.where(edge, 0, tuv[:, 1]),
+                                      np.where(edge, 0, tuv[:, 2])), _TRI_EDGE_STRICT[watertight])])
+    assert np.all(np.isfinite(c["expect"][0]["value"][:2])), c["expect"][0]["value"]
+    out.append(c)
+    # the range test on T = t det (watertight): a big triangle (det 16) hit before t_max, a small one (det 1/16) beyond it
+    T = IDENTITY if public else exact_transform(rng)
+    big, small = [(0, 0, -5), (4, 0, -5), (0, 4, -5)], [(0, 0, -5), (0.25, 0, -5), (0, 0.25, -5)]
+    out.append(c := tri_case("t_max with a big and a small triangle", [((0.25, 0.25, 0), (0, 0, -2)), ((0.05, 0.05, 0), (0, 0, -2)),
+                                                                   ((1, 1, 0), (0, 0, -2))],
+                        [big, small, TRI], {"t_max": arr([10.0, 2.0, 10.0])}, None,
+                        "Only t_min < t < t_max is a hit, with t = T / det: for a big triangle T is much larger than t, "
+                        "for a small one much smaller.", T, 1,
+                        extra=[((lambda tuv: (np.array([INF, 2.5 * T[2], INF]), np.array([0, 0.2, 0]), np.array([0, 0.2, 0]))),
+                                _TRI_RANGE_UNSCALED)] if watertight else ()))
+    for f in c["expect"][1:] if watertight else ():  # u and v are compared on row 0 only, where any miss gives 0: t names it
+        f.pop("mistakes", None)
     T = IDENTITY if public else exact_transform(rng)
     dv = [(0, 0, -5), (1, 1, -5), (2, 2, -5)]
     out.append(tri_case("degenerate triangle", [((0.5, 0.5, 0), (0, 0, -1)), ((0.2, 0.3, 0), (0, 0, -1)), ((1, 1, 0), (0, 0, -1))],

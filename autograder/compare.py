@@ -284,6 +284,8 @@ def diagnose_close(spec, g, exp, bad, compared=None) -> str:
     said = _matches_mistake(spec, g, compared, lambda a, b: _close_to(a, b, spec))
     if said:
         return said
+    if spec.get("miss_zero") and np.all(np.isposinf(exp[bad])) and np.all(g[bad] == 0):
+        return spec["miss_zero"]  # every wrong value is a miss (inf) answered 0
     with np.errstate(invalid="ignore", over="ignore"):
         if np.all(exp[bad] != 0) and np.all(_close_to(g, -exp, spec)[compared]):  # the whole answer, not just the wrong values
             return spec.get("negated", "every wrong value is the expected one with its sign flipped")
