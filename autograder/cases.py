@@ -1165,6 +1165,8 @@ _INTERP_SAYS = {
     "perm": "the weights sit on the wrong normals: 1 - u - v weighs n0, u weighs n1, v weighs n2",
     "equal": "the three normals got equal weights: weigh them by the barycentrics, (1 - u - v) n0 + u n1 + v n2",
     "forgets_v": "the weight of n0 is 1 - u - v, not 1 - u: the three weights sum to 1",
+    "w_sign_v": "the weight of n0 is 1 - u - v, not 1 - u + v (a sign slip): the three weights sum to 1",
+    "w_sign_u": "the weight of n0 is 1 - u - v, not 1 + u - v (a sign slip): the three weights sum to 1",
     "nearest": "that is the normal of the vertex with the largest weight: blend all three, "
                "normalize((1 - u - v) n0 + u n1 + v n2)",
     "axis0": "each component was divided by the length of that column over all hits (axis 0): normalise each blend "
@@ -1185,6 +1187,8 @@ def _interp_field(exp, n0, n1, n2, u, v, rtol=1e-5, atol=1e-6, dtype=None):
     mis.append((blend(n0, n1, n2, third, third), _INTERP_SAYS["equal"]))
     w = 1 - u - v
     mis.append((truth.unit_rows((1 - u)[:, None] * n0 + u[:, None] * n1 + v[:, None] * n2), _INTERP_SAYS["forgets_v"]))
+    mis.append((truth.unit_rows((1 - u + v)[:, None] * n0 + u[:, None] * n1 + v[:, None] * n2), _INTERP_SAYS["w_sign_v"]))
+    mis.append((truth.unit_rows((1 + u - v)[:, None] * n0 + u[:, None] * n1 + v[:, None] * n2), _INTERP_SAYS["w_sign_u"]))
     k = np.argmax(np.stack([w, u, v], -1), axis=-1)
     mis.append((np.stack([n0, n1, n2])[k, np.arange(len(k))], _INTERP_SAYS["nearest"]))
     mis.append((truth.unit_rows(w[:, None] * n0 + u[:, None] * n1 + v[:, None] * n2, axis=0), _INTERP_SAYS["axis0"]))
