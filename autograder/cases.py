@@ -301,6 +301,8 @@ _RAYS_SAYS = {
     "mirror_x": "the image is mirrored left to right: x grows to the right, so s_x = (2x/W - 1) tan(fov/2) aspect",
     "origins": "every ray starts at the world origin: the rays start at the camera, origins = camera.position for each ray",
     "dtype": "return the requested dtype: cast origins and directions with .astype(dtype)",
+    "one_per_pixel": "one ray per pixel came back, not spp per pixel: pass spp (and pattern and seed) on to "
+                     "pixel_samples, each of its samples gives one ray",
     "aspect_ignored": "camera.aspect was not used: when it is set it is the aspect ratio (W / H only when "
                       "camera.aspect is None)",
 }
@@ -357,15 +359,16 @@ def _primary_rays(rng, public):
     w, h, spp = 2, 2, 4
     xy = truth.pixel_centre_grid(w, h, spp)
     dirs = np.array([truth.camera_direction(cam, w, h, x, y) for x, y in xy])
+    one = [{"shape": [w * h, 3], "says": _RAYS_SAYS["one_per_pixel"]}]
     out.append(_case(ex, "grid spp=4", [{"__camera__": cam}, w, h, spp, "grid"], [
-        close("origins", np.broadcast_to(cam["position"], dirs.shape), 0, 1e-6),
+        close("origins", np.broadcast_to(cam["position"], dirs.shape), 0, 1e-6, shape_says=one),
         prop("directions", "per_pixel_set", value=dirs, spp=spp, decisive=True)],
         "Each pixel's spp rays go through its n x n sub-grid points, ordered pixel by pixel."))
     # pattern (and seed) are passed on to pixel_samples: the rays go through jittered samples (the
     # learner's own pixel_samples may be graded with it, so a property, not the reference's draws)
     seed = 7 if public else int(rng.integers(1000, 2000))
     out.append(_case(ex, f"jittered spp=4, seed={seed}", [{"__camera__": cam}, w, h, spp, "jittered", seed], [
-        close("origins", np.broadcast_to(cam["position"], (w * h * spp, 3)), 0, 1e-6),
+        close("origins", np.broadcast_to(cam["position"], (w * h * spp, 3)), 0, 1e-6, shape_says=one),
         prop("directions", "rays_jittered", camera=cam, width=w, height=h, spp=spp, decisive=True)],
         "Pass spp, pattern and seed on to pixel_samples: the rays go through its samples, in its order.",
         repeat=True))
@@ -401,8 +404,8 @@ SPHERE_EDGES = [
       "The nearer root is the visible hit: the smaller of q/a and c/q, q = -(b' + sign(b') sqrt(b'^2 - a c)).")),
     ("clear miss", (0, 0, 0), (0, 0, -1), (0, 3, -5), 1, {}, INF, False,
      "D < 0 means no intersection: return inf."),
-    ("tangent ray", (0, 0, 0), (0, 0, -1), (0, 1, -5), 1, {}, 5.0, True,
-     "D = 0 touches the sphere once (a miss is accepted too)."),
+    ("tangent ray", (0, 0, 0), (0, 0, -1), (0, 1, -5), 1, {}, 5.0, False,
+     "D = 0 (exactly, here) touches the sphere once: a hit (only D < 0 is a miss)."),
     ("origin inside (at the centre, and off it)", ((0, 0, -5), (0.3, 0, -4.5)), ((0, 0, -1), (0, 0, -1)), (0, 0, -5), 1, {},
      (1.0, None), False,
      "Inside the sphere the near root is negative: the hit is the far root (the exit)."),
@@ -484,13 +487,19 @@ _SPHERE_SAYS = {
 _SPHERE_SAYS["no_disc_mask"] = ("a ray that misses (discriminant < 0) got a hit: np.sqrt(np.maximum(disc, 0)) is 0 "
                                  "there, so the roots are numbers; mask those rays, np.where(disc >= 0, t, inf)")
 _SPHERE_SAYS["no_disc_mask_stable"] = _SPHERE_SAYS["no_disc_mask"]
+_SPHERE_SAYS["abs_disc"] = ("a ray that misses (discriminant < 0) got a hit: the square root of |disc| (np.abs, or -disc) "
+                            "makes roots for it; take np.sqrt(np.maximum(disc, 0)) and mask those rays, "
+                            "np.where(disc >= 0, t, inf)")
+_SPHERE_SAYS["abs_disc_stable"] = _SPHERE_SAYS["abs_disc"]
+_TANGENT = ("the tangent ray (discriminant exactly 0) got a miss: D = 0 touches the sphere once and is a hit; only "
+            "D < 0 is a miss (disc >= 0, not disc > 0)")
 _SPHERE_SAYS["t_gt_0"] = _SPHERE_SAYS["t_ge_0"]
 _SPHERE_SAYS["unit_a_perp"] = _SPHERE_SAYS["unit_a"]
 _SPHERE_VARIANTS = {
     False: ("oc_reversed", "unit_a", "r_linear", "r_times_two", "double", "half", "abs_near", "t_ge_0", "t_gt_0", "no_t_max",
-            "no_disc_mask"),
+            "no_disc_mask", "abs_disc"),
     True: ("oc_reversed", "unit_a", "unit_a_perp", "perp_no_a", "c_r_linear", "copysign_swapped", "abs_near",
-           "t_ge_0", "t_gt_0", "no_t_max", "no_disc_mask_stable"),
+           "t_ge_0", "t_gt_0", "no_t_max", "no_disc_mask_stable", "abs_disc_stable"),
 }
 
 
@@ -535,6 +544,9 @@ def _spheres_common(ex, rng, public, robust):
         if "exactly at" in name:  # the root at the limit counted: what each such mistake returns
             lim = "t_min" if "t_min" in name else "t_max"
             mis = [(np.where(np.arange(k) == 0, kw[lim], ts), _AT_LIMIT[lim])]
+        if name == "tangent ray":  # exactly tangent (exact inputs, exact transform): D = 0 is a hit
+            assert np.isfinite(ts[0]), ts
+            mis = mis + [(np.where(np.arange(k) == 0, INF, ts), _TANGENT)]
         if "default t_min" in name:  # the near root counted: t_min 0 (a default of 0, or t > 0)
             near = truth.sphere_hit(*(a[0] for a in args), 0.0, t_max)[0]
             mis = [(np.where(np.arange(k) == 0, near, ts), _AT_LIMIT["default"])]
@@ -609,6 +621,8 @@ _NEAREST_SAYS = {
                  "to intersect_sphere)",
     "tmax_scalar": "t_max here is an array, one value per ray (shape (N,)), not one number: compare it elementwise, "
                    "with the sphere axis, t_max[:, None]",
+    "axis0": "the nearest hit was taken over the rays (axis 0), one value per sphere: take np.min / np.argmin over "
+             "the spheres, axis=1 (axis=-1), one value per ray",
     "zero_is_miss": "index 0 (the first sphere) is marked as a miss: mark misses by t = inf (np.isfinite(t)), not "
                     "by index > 0",
 }
@@ -636,20 +650,26 @@ def _nearest_sphere(rng, public):
     def mk(name, o, d, c, r, kw=None, weight=1.0, dtype=None):
         tm = (kw or {}).get("t_max", INF)
         tmax = np.broadcast_to(arr(tm), (len(o),))
+        t_min = (kw or {}).get("t_min", 1e-3)
         hits = lambda t_min, limit: np.array([[truth.sphere_hit(o[i], d[i], c[j], r[j], t_min, limit(i, j))[0]
                                                for j in range(len(c))] for i in range(len(o))]).reshape(len(o), len(c))
-        tt = hits(1e-3, lambda i, j: tmax[i])
+        tt = hits(t_min, lambda i, j: tmax[i])
         t, idx = _nearest_of(tt, "nearest")
         tmis, imis = [], []
         for pick, tt_, key in [("first", tt, "first"), ("last", tt, "last"), ("farthest", tt, "farthest"),
-                               ("nearest", hits(1e-3, lambda i, j: INF), "no_t_max"),
+                               ("nearest", hits(t_min, lambda i, j: INF), "no_t_max"),
                                ("nearest", hits(0.0, lambda i, j: tmax[i]), "no_t_min")] + (
-                [("nearest", hits(1e-3, lambda i, j: tmax[j]), "no_t_max")] if len(c) <= len(o) else []):
+                [("nearest", hits(t_min, lambda i, j: tmax[j]), "no_t_max")] if len(c) <= len(o) else []) + (
+                [("nearest", hits(1e-3, lambda i, j: tmax[i]), "no_t_min")] if t_min > 1e-3 else []):
             tv, iv = _nearest_of(tt_, pick)
             tmis.append((tv, _NEAREST_SAYS[key]))
             imis.append((iv, _NEAREST_SAYS[key]))
         if len(c):
             tmis.append((np.full(len(o), tt.min()), _NEAREST_SAYS["over_rays"]))
+        if len(c) == len(o):  # the reduction over the rays (axis 0) gives the right shape, wrong values
+            t0 = tt.min(axis=0)
+            tmis.append((t0, _NEAREST_SAYS["axis0"]))
+            imis.append((np.where(np.isfinite(t0), np.argmin(tt, axis=0), -1), _NEAREST_SAYS["axis0"]))
         given = {"given": {"field": "t", "value": t, "rtol": 1e-5, "atol": 1e-6}}  # index mistakes with t right
         imis += [(np.where(np.isfinite(t), idx, 0), _NEAREST_SAYS["miss_zero"], given),
                  (np.where(idx == 0, -1, idx), _NEAREST_SAYS["zero_is_miss"], given)]
@@ -657,6 +677,8 @@ def _nearest_sphere(rng, public):
             "float32 rays and spheres give a float32 t: keep intersect_sphere's dtype (np.full(..., np.inf) and "
             "np.empty are float64 unless given dtype=t.dtype)") if dtype else None), equal("index", idx, mistakes=imis)],
                      hint, kwargs=kw, weight=weight)
+        if len(c) != len(o):  # the reduction over the rays (axis 0): one value per sphere
+            case["expect"][0]["shape_says"] = [{"shape": [len(c)], "says": _NEAREST_SAYS["axis0"]}]
         if np.ndim(tm) == 1:  # a per-ray t_max met the (N, M) hits without its own axis, or was taken for one number
             n, m = len(o), len(c)
             case["crash_says"] = [{"match": [f"shapes ({n},{m}) ({n},)", "t_max"], "says": _NEAREST_SAYS["tmax_axis"]},
@@ -680,6 +702,17 @@ def _nearest_sphere(rng, public):
         out.append(mk("every ray but one misses", *place(arr([(0, 0, 0), (0, 0, 0), (0, -0.25, 0)]),
                                                          arr([(0, 1, 0), (0, 0, 1), (0, 0, -1)]), c, r), weight=2 * w))
         out.append(mk("a single sphere", *place(o[:3], d[:3], c[:1], r[:1]), weight=w))
+        # t_min passed on: hits closer than t_min = 0.5 (but farther than the default 1e-3) do not count
+        out.append(mk("t_min = 0.5", *place(arr([(4, 0, -3.8), (0, -0.5, 0), (4, 0, -5.8)]), arr([(0, 0, -1)] * 3), c, r,
+                                            {"t_min": 0.5}), weight=w))
+    if not public:  # the chapter promises a ValueError for an unknown method (hidden: a public case's answer is a result)
+        o, d = arr([(0, 0, 0), (0, 0.5, 0)]), arr([(0, 0, -1), (0, 0, -1)])
+        bad = str(rng.choice(["fast", "stable", "textbook", "exact"]))
+        out.append(_raises(_case(ex, "an unknown method", [o, d, arr([(0, 0, -5)]), arr([1.0])], [],
+                                 "method='naive' uses intersect_sphere_naive, 'robust' intersect_sphere; anything else "
+                                 "is a ValueError.", kwargs={"method": bad}, weight=0.5), "ValueError",
+                           "the method was not checked: raise ValueError for a method other than 'robust' or 'naive'",
+                           match=["method", bad]))
     for k in range(1 if public else LIMITS.hidden_cases):
         dt = F64 if k % 2 == 0 else F32
         args, _ = _sphere_batch(rng, 10, 1.0, dt)
@@ -690,7 +723,6 @@ def _nearest_sphere(rng, public):
 
 _SN_OFF = ("these points are only near their spheres (|p - c| is not exactly r, as for a computed hit point), so "
            "(p - c) / r is not unit length: normalise the result, normalize((p - c) / r)")
-_SN_DTYPE = "float32 points give float32 normals: compute in the input dtype (or cast the result back)"
 
 
 def _normals_field(exp, p, c, r, rtol=1e-5, atol=1e-6, dtype=None):
@@ -698,7 +730,9 @@ def _normals_field(exp, p, c, r, rtol=1e-5, atol=1e-6, dtype=None):
     p, c = np.broadcast_arrays(np.asarray(p, F64), np.asarray(c, F64))
     r = np.broadcast_to(np.asarray(r, F64), p.shape[:-1])[..., None]
     pc = p - c  # correctly rounded elementwise: the same on any CPU
-    return close("normals", exp, rtol, atol, dtype=dtype, dtype_says=_SN_DTYPE if dtype else None,
+    dtype = dtype or ("float32" if dt == F32 else None)  # float32 points give float32 normals
+    return close("normals", exp, rtol, atol, dtype=dtype, dtype_says=_dtype_says("points") if dtype else None,
+                 dtype_last=bool(dtype),
                  mistakes=[(pc / r, _SN_OFF),
                            (p / r, "the centre was not subtracted: the normal is (p - c) / r, not p / r"),
                            (truth.unit_rows(p), "the centre was not subtracted: the normal is (p - c) / r, not normalize(p)"),
@@ -810,12 +844,20 @@ def _tri_mistakes(args, t_min, t_max, watertight):
 
 
 _TRI_DTYPE = "float32 inputs give float32 t, u and v: compute in the inputs' dtype (or cast the results back)"
+_TRI_MISS_ZERO = "a miss returned t = 0: a miss is t = inf (and u = v = 0), np.where(hit, t, np.inf)"
+_TRI_EDGE_STRICT = {False: "the ray through an edge (u = 0 exactly) missed: the tests are inclusive, u >= 0, v >= 0, "
+                           "u + v <= 1 (a strict > or < loses the edges)",
+                    True: "a watertight test needs inclusive edge tests: the ray through an edge (an edge function "
+                          "exactly 0) missed; U, V, W all >= 0 or all <= 0 (a strict > or < loses the edges)"}
+_TRI_RANGE_UNSCALED = ("t_min < t < t_max was tested on T before dividing by det (T = t det): compare T with t_min det "
+                       "and t_max det (det made positive), or divide first")
 _TRI_ZERO_UV = ("on a miss u = v = 0 as well as t = inf: mask u and v with the hit test too, np.where(hit, u, 0)")
 
 
 def _tri_fields(t, u, v, either=None, rtol=1e-5, atol=1e-6, dtype=None, mistakes=()):
     dts = dict(dtype=dtype, dtype_says=_TRI_DTYPE if dtype else None)
-    return [close("t", t, rtol, atol, either=either, decisive=True, mistakes=[(m[0], m[3]) for m in mistakes], **dts),
+    return [close("t", t, rtol, atol, either=either, decisive=True, mistakes=[(m[0], m[3]) for m in mistakes],
+                  miss_zero=_TRI_MISS_ZERO, **dts),
             close("u", u, 1e-4, 1e-5, where="t", mistakes=[(m[1], m[3]) for m in mistakes],
                   swapped="u and v are swapped: u is the weight of v1 and v the weight of v2 "
                           "(hit = (1-u-v) v0 + u v1 + v v2)", zero_on_miss=_TRI_ZERO_UV, **dts),
@@ -932,6 +974,29 @@ def _triangles_common(ex, rng, public, watertight):
             extra = [((lambda tuv, at=kw[lim] * T[2]: row0(tuv, at, 0.25, 0.25)), _TRI_AT_LIMIT[lim])]
         out.append(tri_case(name, [(o, d), control, ((1, 1, 0), (0, 0, -1))], [TRI], kw,
                             [either, False, False], hint, T, 2 if public else 1, extra=extra))
+    # through an edge, exactly (u = 0 and v = 0 are exact for these inputs, in every exact transform): the
+    # inclusive tests of the chapter hit it
+    T = IDENTITY if public else exact_transform(rng)
+    edge = np.arange(4) < 2
+    c = tri_case("through the edges v0-v2 and v0-v1", [((0, 0.5, 0), (0, 0, -1)), ((0.5, 0, 0), (0, 0, -1)),
+                                                       ((0.2, 0.3, -2), (0, 0, -1)), ((1, 1, 0), (0, 0, -1))],
+                 [TRI], {}, None, "u >= 0, v >= 0, u + v <= 1, inclusive: a ray through an edge hits.", T, 2 if public else 1,
+                 extra=[(lambda tuv: (np.where(edge, INF, tuv[:, 0]), np.where(edge, 0, tuv[:, 1]),
+                                      np.where(edge, 0, tuv[:, 2])), _TRI_EDGE_STRICT[watertight])])
+    assert np.all(np.isfinite(c["expect"][0]["value"][:2])), c["expect"][0]["value"]
+    out.append(c)
+    # the range test on T = t det (watertight): a big triangle (det 16) hit before t_max, a small one (det 1/16) beyond it
+    T = IDENTITY if public else exact_transform(rng)
+    big, small = [(0, 0, -5), (4, 0, -5), (0, 4, -5)], [(0, 0, -5), (0.25, 0, -5), (0, 0.25, -5)]
+    out.append(c := tri_case("t_max with a big and a small triangle", [((0.25, 0.25, 0), (0, 0, -2)), ((0.05, 0.05, 0), (0, 0, -2)),
+                                                                   ((1, 1, 0), (0, 0, -2))],
+                        [big, small, TRI], {"t_max": arr([10.0, 2.0, 10.0])}, None,
+                        "Only t_min < t < t_max is a hit, with t = T / det: for a big triangle T is much larger than t, "
+                        "for a small one much smaller.", T, 1,
+                        extra=[((lambda tuv: (np.array([INF, 2.5 * T[2], INF]), np.array([0, 0.2, 0]), np.array([0, 0.2, 0]))),
+                                _TRI_RANGE_UNSCALED)] if watertight else ()))
+    for f in c["expect"][1:] if watertight else ():  # u and v are compared on row 0 only, where any miss gives 0: t names it
+        f.pop("mistakes", None)
     T = IDENTITY if public else exact_transform(rng)
     dv = [(0, 0, -5), (1, 1, -5), (2, 2, -5)]
     out.append(tri_case("degenerate triangle", [((0.5, 0.5, 0), (0, 0, -1)), ((0.2, 0.3, 0), (0, 0, -1)), ((1, 1, 0), (0, 0, -1))],
@@ -1058,6 +1123,7 @@ def _cross_rows(a, b, y_sign=1.0):
 
 
 def _tri_normals_field(exp, v0, v1, v2, rtol, atol, dtype=None):
+    dtype = dtype or ("float32" if np.asarray(v0).dtype == F32 else None)  # float32 vertices, float32 normals
     e1, e2 = np.asarray(v1, F64) - v0, np.asarray(v2, F64) - v0
     mis = [(truth.unit_rows(e1), "that is the direction of the edge v1 - v0, not the normal: take the cross product "
                                  "of the two edges, normalize((v1 - v0) x (v2 - v0))"),
@@ -1069,8 +1135,8 @@ def _tri_normals_field(exp, v0, v1, v2, rtol, atol, dtype=None):
            (truth.unit_rows(_cross_rows(e1, e2, -1.0)), "the y component of the cross product has its sign flipped: "
                                                         "(a x b)_y = a_z b_x - a_x b_z")]
     return close("normals", exp, rtol, atol, mistakes=mis, negated=_TRI_FLIPPED, unnormalised=_TRI_UNNORM,
-                 nan_where_zero=_TRI_NAN, dtype=dtype,
-                 dtype_says="float32 vertices give float32 normals: compute in the input dtype (or cast back)" if dtype else None)
+                 nan_where_zero=_TRI_NAN, dtype=dtype, dtype_last=bool(dtype),
+                 dtype_says=_dtype_says("vertices") if dtype else None)
 
 
 def _triangle_normals(rng, public):
@@ -1099,6 +1165,8 @@ _INTERP_SAYS = {
     "perm": "the weights sit on the wrong normals: 1 - u - v weighs n0, u weighs n1, v weighs n2",
     "equal": "the three normals got equal weights: weigh them by the barycentrics, (1 - u - v) n0 + u n1 + v n2",
     "forgets_v": "the weight of n0 is 1 - u - v, not 1 - u: the three weights sum to 1",
+    "w_sign_v": "the weight of n0 is 1 - u - v, not 1 - u + v (a sign slip): the three weights sum to 1",
+    "w_sign_u": "the weight of n0 is 1 - u - v, not 1 + u - v (a sign slip): the three weights sum to 1",
     "nearest": "that is the normal of the vertex with the largest weight: blend all three, "
                "normalize((1 - u - v) n0 + u n1 + v n2)",
     "axis0": "each component was divided by the length of that column over all hits (axis 0): normalise each blend "
@@ -1109,6 +1177,7 @@ _INTERP_SAYS = {
 def _interp_field(exp, n0, n1, n2, u, v, rtol=1e-5, atol=1e-6, dtype=None):
     """Typical mistakes: the weights on the wrong normals (any other order), equal weights, n0
     weighed 1 - u, the nearest vertex's normal, the norm over axis 0."""
+    dtype = dtype or ("float32" if all(np.asarray(x).dtype == F32 for x in (n0, n1, n2, u, v)) else None)
     n0, n1, n2, u, v = (np.asarray(x, F64) for x in (n0, n1, n2, u, v))
     rows = range(len(u))
     blend = lambda a, b, c, uu, vv: np.array([truth.interpolate_normal(a[i], b[i], c[i], uu[i], vv[i]) for i in rows])
@@ -1118,12 +1187,13 @@ def _interp_field(exp, n0, n1, n2, u, v, rtol=1e-5, atol=1e-6, dtype=None):
     mis.append((blend(n0, n1, n2, third, third), _INTERP_SAYS["equal"]))
     w = 1 - u - v
     mis.append((truth.unit_rows((1 - u)[:, None] * n0 + u[:, None] * n1 + v[:, None] * n2), _INTERP_SAYS["forgets_v"]))
+    mis.append((truth.unit_rows((1 - u + v)[:, None] * n0 + u[:, None] * n1 + v[:, None] * n2), _INTERP_SAYS["w_sign_v"]))
+    mis.append((truth.unit_rows((1 + u - v)[:, None] * n0 + u[:, None] * n1 + v[:, None] * n2), _INTERP_SAYS["w_sign_u"]))
     k = np.argmax(np.stack([w, u, v], -1), axis=-1)
     mis.append((np.stack([n0, n1, n2])[k, np.arange(len(k))], _INTERP_SAYS["nearest"]))
     mis.append((truth.unit_rows(w[:, None] * n0 + u[:, None] * n1 + v[:, None] * n2, axis=0), _INTERP_SAYS["axis0"]))
-    return close("normals", exp, rtol, atol, mistakes=mis, dtype=dtype,
-                 dtype_says="float32 normals and barycentrics give float32 normals: compute in the input dtype "
-                            "(or cast back)" if dtype else None,
+    return close("normals", exp, rtol, atol, mistakes=mis, dtype=dtype, dtype_last=bool(dtype),
+                 dtype_says=_dtype_says("normals and barycentrics") if dtype else None,
                  unnormalised="normalise the blend: a mix of unit vectors is shorter than 1")
 
 
