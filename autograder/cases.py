@@ -1492,6 +1492,31 @@ _REFRACT_MORE = {
               "direction reflect(d, n), with tir = True"}
 
 
+_REFRACT_CRIT = ("at the critical angle itself (k = 0 exactly, sin^2 theta_t = 1) there is no transmitted ray: "
+                 "flag total internal reflection where k <= 0 (sin^2 theta_t >= 1), not only where k < 0")
+
+
+def _refract_critical_case(rng, public):
+    """Exactly at the critical angle: grazing rays (d.n = 0) with eta = 1 give k = 1 - 1 (1 - 0) = 0
+    and sin^2 theta_t = 1 exactly in any order of operations, which the chapter counts as total
+    internal reflection ("at and past the critical angle"); the direction is d either way. Controls:
+    head-on with eta = 1, grazing with eta 1.5 (k < 0) and 1 / 1.5 (k > 0), 30 degrees into glass."""
+    T = IDENTITY if public else exact_transform(rng)
+    d0 = arr([(1, 0, 0), (0, 0, -1), (0, -1, 0), (-1, 0, 0), (0, 0, 1), truth.incidence_dir(30)])
+    n0 = arr([(0, 1, 0)] * 6)
+    etas = arr([1.0, 1.0, 1.0, 1.5, 1 / 1.5, 1 / 1.5])
+    d, n = t_dir(d0, T), t_dir(n0, T)
+    rows = [truth.refract(d[i], n[i], etas[i]) for i in range(len(d))]
+    dirs = np.array([r[0] for r in rows])
+    strict = np.array([r[1] for r in rows])
+    k_zero = np.array([True, True, False, False, False, False])
+    tir = strict | k_zero
+    return _case("refract", "exactly at the critical angle: grazing rays with eta = 1 (k = 0)", [d, n, etas],
+                 [close("directions", dirs, 1e-4, 1e-5, decisive=True),
+                  equal("tir", tir, decisive=True, mistakes=[(strict, _REFRACT_CRIT)])],
+                 "At and past the critical angle (sin^2 theta_t >= 1, k <= 0) there is no transmitted ray: tir is True.")
+
+
 def _angle(a, b):
     """Degrees between a and b."""
     return truth.angle_deg(a, b)
@@ -1558,6 +1583,7 @@ def _refract(rng, public):
                      [close("directions", dirs, 1e-4, 1e-5, decisive=True, mistakes=[(m, says) for m in raw]),
                       equal("tir", tir, decisive=True)],
                      "refract normalises d and n itself: a caller may pass vectors that are only close to unit length."))
+    out.append(_refract_critical_case(rng, public))
     for k in range(1 if public else LIMITS.hidden_cases):
         dt = [F64, F32][k % 2]
         d, n = _optics_dirs(rng, 16, dt)
