@@ -1396,6 +1396,24 @@ def _offset_robust(rng, public):
     out.append(_case(ex, "points with every coordinate negative, float64", [p, n, d],
                      [prop("points", "offset_robust", scale=0.0)], hint + " The size is max(|p|), a magnitude.",
                      weight=2 if public else 1))
+    # normals along the axes, points whose largest coordinate is a power of two and whose coordinate
+    # along the normal is a quarter of it (so p + k eps m n is exact: the move is k eps m, nothing
+    # rounded) or tiny (2^-30 m: a move of a few float64 eps survives in float32): a bound of a
+    # single eps (k = 1) is told apart from a few, and float64's eps on float32 points shows
+    T = IDENTITY if public else exact_transform(rng, offset=False)
+    m = 1.0 if public else pow2(rng, -8, 8)
+    p0 = arr([(1, 0.5, 0.25), (-1, 0.5, -0.25), (0.5, 1, 2 ** -30), (0.75, -1, -(2 ** -30)), (1, -0.5, 0.25),
+              (-0.5, 0.75, 1)]) * m
+    n0 = arr([(0, 0, 1), (0, 0, -1), (0, 0, 1), (0, 0, -1), (0, 0, 1), (1, 0, 0)])
+    d0 = arr([(0.6, 0, 0.8), (0, 0.6, 0.8), (0, 0.8, -0.6), (0.8, 0, 0.6), (0, -0.8, -0.6), (-0.6, 0.8, 0)])
+    n, d = t_dir(n0, T), t_dir(d0, T)
+    pe = t_dir(p0, T)
+    for dt in ((F64, F32) if public else ([F64, F32][int(rng.integers(2))], F32)):
+        out.append(_case(ex, f"axis-aligned normals, exact moves, {np.dtype(dt).name}",
+                         [pe.astype(dt), n.astype(dt), d.astype(dt)],
+                         [prop("points", "offset_robust", scale=0.0, min_eps=1.5)],
+                         hint + " A single eps of max(|p|, scale) is not enough: take k around 8 to 64.",
+                         weight=2 if public else 1))
     if not public:  # the scale argument, as in the public case: a small point on a big object
         s = pow2(rng, 10, 16)
         p = rng.normal(size=(8, 3)) * (s / 2 ** 20); n = unit(rng, 8); d = unit(rng, 8)

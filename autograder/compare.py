@@ -566,7 +566,7 @@ def _offset_points(got, p, case):
             return False, f"point {i}: {fmt(got[i])}, not a finite point"
         if np.all(got[i] == pts[i]):
             return False, (f"point {i}: the offset point equals the hit point in {dt} (the move was rounded away)"
-                           + _said(_offset_perpendicular_cause(got, pts, dn, p, case)))
+                           + _said(_offset_perpendicular_cause(got, pts, dn, p, case) or _offset_f64_eps_cause(got, pts, mag)))
         if np.sign(along[i]) != side[i]:
             moved = np.sign(along)[dist > 0]
             wrong = (np.sign(along) != side) & (dist > 0)
@@ -577,6 +577,10 @@ def _offset_points(got, p, case):
                      _offset_negative_size_cause(wrong, pts, along, dist) or _offset_perpendicular_side_cause(wrong, dn, along, dist))
             return False, (f"point {i}: moved to the {'front' if along[i] > 0 else 'back'} of the surface, but the ray "
                            f"leaves on the {'front' if side[i] > 0 else 'back'}" + _said(cause))
+        if abs(along[i]) < 2 * u * float(p.get("min_eps") or 0.0) * mag[i]:
+            return False, (f"point {i}: moved by {abs(along[i]):.3g} = {abs(along[i]) / (2 * u * mag[i]):.3g} eps of "
+                           f"max(|p|, scale) = {mag[i]:.3g}, less than the {p['min_eps']:g} eps this case asks for"
+                           + _said(_offset_one_eps_cause(along, u, mag)))
         if abs(along[i]) < u * mag[i]:
             return False, (f"point {i}: moved by {abs(along[i]):.3g}, less than the rounding error bound {u * mag[i]:.3g} "
                            "of the hit point" + _said(_offset_small_cause(delta, along, dist, d, pts, u, mag, p)))
@@ -603,6 +607,31 @@ def _offset_perpendicular_cause(got, pts, dn, p, case):
     return ("the points whose direction is perpendicular to the normal (dot = 0) did not move, and only those: "
             "dot = 0 counts as the normal's side (outward when dot(normals, directions) >= 0); np.sign(0) is 0, "
             "np.where(dot < 0, -1, 1) is not")
+
+
+@_safe
+def _offset_one_eps_cause(along, u, mag):
+    """Every point moved by one eps of max(|p|, scale), to within a tenth: a bound with k = 1."""
+    ratio = np.abs(along) / (2 * u * mag)
+    if np.all((ratio > 0.9) & (ratio < 1.1)):
+        return ("every point moved by a single eps of max(|p|, scale) (k = 1): that does not cover the hit point's "
+                "own rounding error; move by k eps with k around 8 to 64 (say 16)")
+    return ""
+
+
+@_safe
+def _offset_f64_eps_cause(got, pts, mag):
+    """float32 points of which some did not move and every one that did moved by a few float64 eps
+    of max(|p|, scale): eps taken from float64 (a move float32 rounds away where p is not tiny)."""
+    if pts.dtype != np.float32:
+        return ""
+    dist = np.linalg.norm(got.astype(float) - pts.astype(float), axis=-1)
+    moved = dist > 0
+    ratio = dist[moved] / (np.finfo(np.float64).eps * mag[moved])
+    if moved.any() and not moved.all() and np.all((ratio >= 0.5) & (ratio <= 4096)):
+        return ("the points that moved moved by a few float64 eps, and float32 rounds such a move away elsewhere: "
+                "take eps from the points' dtype, np.finfo(points.dtype).eps")
+    return ""
 
 
 @_safe
