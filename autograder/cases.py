@@ -1169,6 +1169,13 @@ def _ambient_mistakes(albedo, ka):
            (k * k * albedo, "ka is squared: the ambient term is ka * albedo, with ka once")]
     if np.ndim(ka) == 1 and len(albedo) >= 3:
         out.append((arr(ka)[:3][None, :] * albedo, _AMBIENT_AXIS))
+    if np.ndim(ka) == 1 and len(ka) > 1:
+        kk = arr(ka)
+        mean = kk[0]
+        for x in kk[1:]:
+            mean = mean + x
+        out.append((mean / len(kk) * albedo, "every hit got the same ka, the mean of ka over the hits: ka holds one "
+                                             "value per hit, so hit i is ka[i] * albedo[i], ka[..., None] * albedo"))
     return out
 
 
@@ -1224,7 +1231,9 @@ _PHONG_MORE = [
     ("no_light_spec", "the specular term is not multiplied by the light colour: ks max(R.V, 0)^shininess light"),
     ("times_shininess", "the specular term is multiplied by shininess, not raised to its power: "
                         "max(R.V, 0) ** shininess"),
-    ("kd_ks_swapped", "kd and ks are swapped: kd weighs the diffuse term, ks the specular one")]
+    ("kd_ks_swapped", "kd and ks are swapped: kd weighs the diffuse term, ks the specular one"),
+    ("r_clamped", "R was built from the clamped max(N.L, 0), so R = -L for a light behind the surface: "
+                  "R = 2 (N.L) N - L takes N.L itself (clamp it only in the diffuse term)")]
 
 
 def _phong_mistakes(n, v, l, light, albedo, kd, ks, sh):
@@ -1327,6 +1336,17 @@ def _offset_fixed_mistakes(p, n, eps):
     return out
 
 
+def _F32_SAYS(what):
+    """Words for a float32 answer to float64 inputs (a field's ``dtype_says``)."""
+    return (f"the result is float32 for float64 {what}: keep the input dtype (a float64 scene stays float64); a cast "
+            "to float32 (.astype(np.float32), np.float32(...)) loses precision")
+
+
+_OUTER_SAYS = ("the result has an extra axis: an (N, 1, 3) array (x[:, None]) or an (N, 1) one met an (N, 3) one and "
+               "broadcast every row against every row; keep (N, 3) arrays (N, 3) and give only per-point numbers "
+               "the trailing axis, [..., None]")
+
+
 def _offset_fixed(rng, public):
     ex = "offset_fixed"
     out = []
@@ -1336,16 +1356,18 @@ def _offset_fixed(rng, public):
             p, n = p.astype(F32), n.astype(F32)
             p64, n64 = p.astype(F64), n.astype(F64)
             out.append(_case(ex, "default eps, float32", [p, n],
-                             [close("points", p64 + 1e-3 * n64, 1e-6, 1e-7, dtype="float32",
+                             [close("points", p64 + 1e-3 * n64, 1e-6, 1e-7, dtype="float32", outer_says=_OUTER_SAYS,
                                     mistakes=_offset_fixed_mistakes(p64, n64, 1e-3), dtype_says=_dtype_says("points"))],
                              "Keep the dtype of points: a float32 scene stays float32."))
             continue
-        out.append(_case(ex, f"default eps {k}", [p, n], [close("points", p + 1e-3 * n, 1e-9, 1e-12,
-                                                                mistakes=_offset_fixed_mistakes(p, n, 1e-3))],
+        out.append(_case(ex, f"default eps {k}", [p, n], [close("points", p + 1e-3 * n, 1e-9, 1e-12, dtype="float64",
+                                                                mistakes=_offset_fixed_mistakes(p, n, 1e-3),
+                                                                dtype_says=_F32_SAYS("points"), outer_says=_OUTER_SAYS)],
                          "points + eps * normals, eps = 0.001 by default."))
     if public:
         p = arr([(0, 0, 0), (1, 2, 3)]); n = arr([(0, 1, 0), (0, 0, -1)])
-        out.append(_case(ex, "eps given", [p, n], [close("points", p + 0.5 * n, 1e-9, 1e-12, mistakes=_offset_fixed_mistakes(p, n, 0.5))],
+        out.append(_case(ex, "eps given", [p, n], [close("points", p + 0.5 * n, 1e-9, 1e-12, outer_says=_OUTER_SAYS,
+                                                         mistakes=_offset_fixed_mistakes(p, n, 0.5))],
                          "Use the eps argument.", kwargs={"eps": 0.5}))
     return out
 
@@ -1442,6 +1464,8 @@ def _reflect_mistakes(d, n):
     for i in range(1, len(d)):
         col = col + d[i] * n[i]  # d.n summed over the rays, one number per coordinate
     return [(d + 2 * dn * n, "the component along n doubled instead of flipping: subtract it twice, r = d - 2 (d.n) n"),
+            (n - 2 * dn * d, "that is n - 2 (d.n) d: the roles of d and n are swapped; reflect d about n, "
+                             "r = d - 2 (d.n) n"),
             (d - 2 * cr, "that is d - 2 (d x n): the reflection takes the dot product d.n, a number, r = d - 2 (d.n) n"),
             (-d, "you returned -d, straight back along the ray: only the component along n flips, r = d - 2 (d.n) n"),
             (d - dn * n, "only the component along n was removed (d - (d.n) n lies in the surface): subtract it "
@@ -1562,6 +1586,8 @@ def _refract_mistakes(d, n, etas, dirs, tir):
     more = [(np.array([truth.refract_mistake(d[i], n[i], etas[i], v, unit_)[0] for i in range(len(d))]), says)
             for v, says in _REFRACT_MORE.items() for unit_ in (False, True)]
     return [(inv, eta_text),
+            (np.where(tir[:, None], 0.0, dirs), "under total internal reflection you returned a zero direction: "
+                                                "return the mirror direction reflect(d, n) there (and tir = True)"),
             (np.where(tir[:, None], d64, dirs), "under total internal reflection you returned the incoming direction d: "
                                                  "return the mirror direction reflect(d, n) there (and tir = True)"),
             *more]
@@ -1622,6 +1648,8 @@ _FRESNEL_MORE = [
     ("no_tir", "NaN past the critical angle (the square root of a negative 1 - sin_t^2): there the light is "
                "totally reflected, R = 1"),
     ("rs_only", _FRESNEL_ONE), ("rp_only", _FRESNEL_ONE),
+    ("rp_numerator_copied", "r_p's numerator is r_s's (n1 cos_i - n2 cos_t): r_p = (n1 cos_t - n2 cos_i) / "
+                            "(n1 cos_t + n2 cos_i), the cosines swapped against r_s"),
     ("sum", "Rs + Rp is twice the reflectance: R = (Rs + Rp) / 2"),
     ("tir_zero", "0 under total internal reflection: all the light is reflected there, R = 1"),
     ("sin_is_cos", "sin_t^2 was computed from cos_i^2: Snell's law gives sin_t^2 = (n1 / n2)^2 sin_i^2 = "
@@ -1635,6 +1663,10 @@ _SCHLICK_MORE = [
                            "cos_t = sqrt(1 - (n1 / n2)^2 (1 - cos_i^2))"),
     ("incident_tir", None),
     ("power_four", "(1 - cos)^4: Schlick's power is 5, R = R0 + (1 - R0) (1 - cos)^5"),
+    ("cos_t_no_sqrt", "leaving glass you used cos^2 of the transmitted angle, 1 - sin_t^2, as its cosine: "
+                      "cos_t = sqrt(1 - sin_t^2)"),
+    ("no_tir", "NaN past the critical angle (the square root of a negative 1 - sin_t^2): under total internal "
+               "reflection there is no transmitted ray and R = 1"),
     ("r0_not_squared", _SCHLICK_R0), ("r0_signed", _SCHLICK_R0),
     ("r0_times", "that is R0 + R0 (1 - cos)^5: the weight is 1 - R0, R = R0 + (1 - R0) (1 - cos)^5"),
     ("transmitted_always", "the transmitted cosine was used entering glass too: use it only leaving glass "
@@ -1753,7 +1785,8 @@ def _safe_inverse(rng, public):
             exp = np.array([[truth.inverse(x, dt) for x in row] for row in dd])
             out.append(_case(ex, f"zeros of both signs, {np.dtype(dt).name}", [dd],
                              [close("inverse", exp, 1e-6, 0, dtype=np.dtype(dt).name, mistakes=_inverse_mistakes(dd, exp, dt),
-                                    negated=_INVERSE_NEGATED, dtype_says=_INVERSE_DTYPE)], hint, weight=2))
+                                    negated=_INVERSE_NEGATED, dtype_says=_INVERSE_DTYPE if dt == F32 else _F32_SAYS("directions"))],
+                             hint, weight=2))
     for k in range(1 if public else LIMITS.hidden_cases):
         dd = unit(rng, 8)
         dd[rng.random((8, 3)) < 0.3] = 0.0
@@ -1761,7 +1794,8 @@ def _safe_inverse(rng, public):
         dt = F32 if not public and k == 1 else F64  # a hidden float32 batch: the dtype is kept there too
         dd = dd.astype(dt)
         exp = np.array([[truth.inverse(x, dt) for x in row] for row in dd])
-        extra = {"dtype": "float32", "dtype_says": _INVERSE_DTYPE} if dt == F32 else {}
+        extra = ({"dtype": "float32", "dtype_says": _INVERSE_DTYPE} if dt == F32 else
+                 {"dtype": "float64", "dtype_says": _F32_SAYS("directions")})
         out.append(_case(ex, f"random directions with zeros {k}" + (", float32" if dt == F32 else ""), [dd],
                          [close("inverse", exp, 1e-6, 0, mistakes=_inverse_mistakes(dd, exp, dt),
                                 negated=_INVERSE_NEGATED, **extra)], hint))
@@ -2203,6 +2237,10 @@ _ANY = {
     "t_max_min": "every ray used the smallest t_max: t_max is per ray, compare each ray's hits with its own t_max[i]"}
 
 
+_ANY_INDEX = ("hit holds integers that are -1 exactly where the rays miss, primitive indices: return a boolean mask, "
+              "True where a ray is blocked (prim >= 0)")
+
+
 def _any_mistakes(bvh, o, d, tt, t_min, t_max):
     """Hit answers of typical any-hit mistakes (walks that stop too early, ranges mishandled)."""
     out = []
@@ -2253,7 +2291,7 @@ def _any_hit(rng, public):
         mis = _any_mistakes(bvh, o, d, tt, t_min, tmx) if public else []
         walks = _walk_counts(ex, bvh, o, d, tt, t_min, tmx) if public else {}
         out.append(_case(ex, name, [{"__bvh__": bvh}, o, d, {"__tri_intersector__": {"v0": tris[0], "v1": tris[1], "v2": tris[2]}}],
-                         [equal("hit", hit, decisive=True, mistakes=mis, none_says=_ANY_NONE),  # any hit may be found first: a looser limit
+                         [equal("hit", hit, decisive=True, mistakes=mis, none_says=_ANY_NONE, index_says=_ANY_INDEX),  # any hit may be found first: a looser limit
                           prop("stats", "traversal_counts", factor=3.0, ref_nodes=float(ref[:, 0].mean()), ref_prims=float(ref[:, 1].mean()),
                                n_prims=len(tris[0]), n_nodes=len(bvh["left"]), n_rays=len(o), walks=walks)],
                          hint, kwargs=kw, weight=3))
@@ -2267,7 +2305,7 @@ def _any_hit(rng, public):
     walks = _walk_counts(ex, bvh, o, d, tt, 0.0, None) if public else {}
     out.append(_case(ex, f"{len(tris[0])} overlapping triangles, {len(o)} rays (stop at the first hit)",
                      [{"__bvh__": bvh}, o, d, {"__tri_intersector__": {"v0": tris[0], "v1": tris[1], "v2": tris[2]}}],
-                     [equal("hit", hit, decisive=True, none_says=_ANY_NONE),
+                     [equal("hit", hit, decisive=True, none_says=_ANY_NONE, index_says=_ANY_INDEX),
                       prop("stats", "traversal_counts", factor=3.0, ref_nodes=float(ref[:, 0].mean()),
                            ref_prims=float(ref[:, 1].mean()), n_prims=len(tris[0]), n_nodes=len(bvh["left"]),
                            n_rays=len(o), walks=walks)],

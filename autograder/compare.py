@@ -133,6 +133,8 @@ def check_close(spec, got, fields, expected_all) -> tuple[bool, str]:
         return False, f"{name}: got booleans, expected numbers"
     msg = _check_shape(name, got, exp)
     if msg:
+        if spec.get("outer_says") and exp.ndim >= 1 and exp.shape[0] > 1 and got.shape == exp.shape[:1] + exp.shape:
+            msg += _said(spec["outer_says"])  # (N, N, 3) for (N, 3): rows broadcast against rows
         return False, msg
     if spec.get("dtype") and not spec.get("dtype_last") and got.dtype != np.dtype(spec["dtype"]):
         return False, _dtype_message(spec, got)
@@ -185,6 +187,8 @@ def _dtype_message(spec, got) -> str:
     says = spec.get("dtype_says", "")
     if says.startswith("the result is float64") and got.dtype != np.float64:
         says = ""  # those words are about a float64 answer only
+    if says.startswith("the result is float32") and got.dtype != np.float32:
+        says = ""  # and those about a float32 one
     return f"{spec['field']}: dtype {got.dtype}, expected {spec['dtype']} (compute in the input dtype)" + _said(says)
 
 
@@ -321,6 +325,31 @@ def diagnose_swap(case, fields, failed) -> str:
     return ""
 
 
+@_safe
+def diagnose_order(case, fields, checked, expected_all) -> str:
+    """The outputs returned in another order: some reordering of the returned values passes every
+    value check of the case (exercises of at most four plain array outputs)."""
+    import itertools
+    names = list(EXERCISES[case["exercise"]].outputs)
+    if not fields or len(names) < 2 or len(names) > 4 or any(n in RECORD_FIELDS for n in names):
+        return ""
+    specs = [s for s in checked if s["kind"] in ("close", "equal") and s["field"] in names]
+    if not specs or any(not isinstance(fields.get(n), np.ndarray) for n in names):
+        return ""
+    for perm in itertools.permutations(range(len(names))):
+        if perm == tuple(range(len(names))):
+            continue
+        re_fields = {names[i]: fields[names[j]] for i, j in enumerate(perm)}  # output i read from slot j
+        if all((check_close if s["kind"] == "close" else check_equal)(s, np.asarray(re_fields[s["field"]]), re_fields,
+                                                                      expected_all)[0] for s in specs):
+            got = [None] * len(names)
+            for i, j in enumerate(perm):
+                got[j] = names[i]
+            return (f"the outputs are in the wrong order: yours are ({', '.join(got)}); return "
+                    f"({', '.join(names)})")
+    return ""
+
+
 def check_equal(spec, got, fields, expected_all) -> tuple[bool, str]:
     name, exp = spec["field"], np.asarray(spec["value"])
     msg = _check_shape(name, got, exp)
@@ -328,7 +357,11 @@ def check_equal(spec, got, fields, expected_all) -> tuple[bool, str]:
         return False, msg
     if exp.dtype.kind == "b":
         if got.dtype.kind != "b" and not np.all(np.isin(got, (0, 1))):
-            return False, f"{name}: expected booleans, got dtype {got.dtype}"
+            said = ""
+            if (spec.get("index_says") and got.dtype.kind in "iu" and np.all(got >= -1)
+                    and np.array_equal(got == -1, ~exp.astype(bool))):
+                said = spec["index_says"]  # -1 exactly on the misses: primitive indices
+            return False, f"{name}: expected booleans, got dtype {got.dtype}" + _said(said)
         g = got.astype(bool)
     else:
         if got.dtype.kind == "f" and not np.all(np.isfinite(got) & (got == np.round(got))):
@@ -737,7 +770,7 @@ def validate_bvh(b, pmin, pmax, leaf_size, method):
         visited.append(k)
         seen[k] += 1
         if seen[k] > 1:
-            return f"node {k} is reached twice: not a tree"
+            return f"node {k} is reached twice: not a tree" + _said(_bvh_preorder_cause(b, pmin, pmax, leaf_size, method))
         if count[k] > 0 or left[k] < 0:
             if not (0 <= first[k] and first[k] + count[k] <= len(order)):
                 return f"leaf {k}: slots {first[k]}..{first[k] + count[k]} outside order (length {len(order)})"
@@ -751,7 +784,8 @@ def validate_bvh(b, pmin, pmax, leaf_size, method):
             continue
         c = int(left[k])
         if not (0 < c and c + 1 < K):
-            return f"node {k}: children {c}, {c + 1} out of range (K = {K})"
+            return (f"node {k}: children {c}, {c + 1} out of range (K = {K})"
+                    + _said(_bvh_preorder_cause(b, pmin, pmax, leaf_size, method)))
         for j in (c, c + 1):
             if np.any(lo[k] > lo[j]) or np.any(hi[k] < hi[j]):
                 return f"node {k}: its box does not contain its child {j}'s box"
@@ -768,6 +802,58 @@ def validate_bvh(b, pmin, pmax, leaf_size, method):
                         + _said("a node with exactly leaf_size primitives is a leaf: split only when it holds more "
                                 "than leaf_size (count > leaf_size, not >=)" if size[k] == leaf_size else ""))
     return ""
+
+
+@_safe
+def _bvh_preorder_cause(b, pmin, pmax, leaf_size, method):
+    """Read with each right child right after its sibling's whole subtree (nodes numbered depth
+    first, only the left child stored), the arrays are a valid tree: renumbered with the pair
+    layout (right = left + 1) they pass :func:`validate_bvh`."""
+    if b.get("_reread"):
+        return ""
+    left, count = np.asarray(b["left"]), np.asarray(b["count"])
+    K = len(left)
+    leaf = lambda j: count[j] > 0 or left[j] < 0
+    size = {}
+    def nodes_under(k, depth=0):  # nodes of k's subtree in the depth-first numbering
+        if depth > 64 or not (0 <= k < K):
+            raise ValueError("not a depth-first layout")
+        if k not in size:
+            if leaf(k):
+                size[k] = 1
+            else:
+                c = int(left[k])
+                size[k] = 1 + nodes_under(c, depth + 1) + nodes_under(c + nodes_under(c, depth + 1), depth + 1)
+        return size[k]
+    if nodes_under(0) != K:
+        return ""
+    new_of, queue, pairs = {0: 0}, [0], {}
+    while queue:
+        k = queue.pop(0)
+        if leaf(k):
+            continue
+        c = int(left[k])
+        kids = (c, c + nodes_under(c))
+        base = len(new_of)
+        for i, j in enumerate(kids):
+            if j in new_of:
+                return ""
+            new_of[j] = base + i
+        pairs[k] = base
+        queue += list(kids)
+    if len(new_of) != K:
+        return ""
+    perm = np.empty(K, int)
+    for old, new in new_of.items():
+        perm[new] = old
+    nb = {key: np.asarray(b[key])[perm] for key in ("bounds_min", "bounds_max", "first", "count")}
+    nb["left"] = np.array([pairs.get(int(o), -1) if not leaf(int(o)) else left[int(o)] for o in perm], dtype=left.dtype)
+    nb["order"], nb["_reread"] = np.asarray(b["order"]), True
+    if validate_bvh(nb, pmin, pmax, leaf_size, method):
+        return ""
+    return ("the right child is not at left + 1: your nodes are numbered depth first (each right child after its "
+            "sibling's whole subtree), and read that way the tree is valid; store a node's two children next to "
+            "each other (append them as a pair), so the right child is left + 1")
 
 
 def _bvh_leaves(b):
@@ -971,10 +1057,22 @@ def prop_traversal_counts(got, p, fields, case):
     # times its primitives (twice its nodes: ways of counting them differ) leave room for ties
     # and other counting, none for a walk that does not prune or does not go nearer child first
     if mp > 0.5 * p["n_prims"] or mp > p.get("factor", 1.5) * p["ref_prims"] + 2:
-        return False, f"too many primitives tested: {info}" + _said(_walk_cause(nv, pt, p))
+        return False, f"too many primitives tested: {info}" + _said(_stats_swapped_cause(nv, pt, p, fields, case) or _walk_cause(nv, pt, p))
     if mn > 0.75 * p["n_nodes"] or mn > 2 * p["ref_nodes"] + 4:
-        return False, f"too many nodes visited: {info}" + _said(_walk_cause(nv, pt, p))
+        return False, f"too many nodes visited: {info}" + _said(_stats_swapped_cause(nv, pt, p, fields, case) or _walk_cause(nv, pt, p))
     return True, info
+
+
+@_safe
+def _stats_swapped_cause(nv, pt, p, fields, case):
+    """The counts pass with nodes_visited and prims_tested exchanged, and not as given."""
+    if np.array_equal(nv, pt):
+        return ""
+    ok, _ = prop_traversal_counts({"nodes_visited": pt, "prims_tested": nv}, p, fields, case)
+    if ok:
+        return ("nodes_visited and prims_tested are the other way round: exchanged, the counts pass; "
+                "TraversalStats takes (nodes_visited, prims_tested), in that order")
+    return ""
 
 
 @_safe
@@ -1073,12 +1171,15 @@ def compare_case(case: dict, fields: dict[str, Any] | None, error: str | None = 
         if msg:
             messages.append(msg)
     decisive_ok = all(ok for spec, ok in zip(checked, results) if spec.get("decisive"))
-    if len(failed) > 1 and decisive_ok:  # a swap is named only when the hits and misses are right
-        swap = diagnose_swap(case, fields, failed)
-        if swap:  # said once, after the first of the two fields' messages
-            k = next((i for i, m in enumerate(messages) if m.split(":")[0] in failed), None)
-            if k is not None:
-                messages[k] += f"{DIAGNOSIS_SEP}{swap}"
+    swap = diagnose_swap(case, fields, failed) if len(failed) > 1 and decisive_ok else ""  # only when the hits are right
+    if swap:  # said once, after the first of the two fields' messages
+        k = next((i for i, m in enumerate(messages) if m.split(":")[0] in failed), None)
+        if k is not None:
+            messages[k] += f"{DIAGNOSIS_SEP}{swap}"
+    elif len(failed) > 1:
+        order = diagnose_order(case, fields, checked, expected_all)
+        if order and messages:
+            messages[0] += f"{DIAGNOSIS_SEP}{order}"
     # decisive fields (t, hit) and whole-output checks ("*": no NaN anywhere) gate the case: a
     # wrong hit / miss answer earns nothing for it, whatever else is right; "*" checks earn nothing
     gates = [ok for spec, ok in zip(checked, results) if spec.get("decisive") or spec["field"] == "*"]

@@ -288,7 +288,7 @@ def phong_mistake(n, v, l, light, albedo, kd, ks, shininess, variant):
     if variant == "kd_ks_swapped":
         kd, ks = ks, kd
     nl = _dot(n, l)
-    rv = _dot([2 * nl * n[i] - l[i] for i in range(3)], v)
+    rv = _dot([2 * (max(nl, 0) if variant == "r_clamped" else nl) * n[i] - l[i] for i in range(3)], v)
     base = _dot(n, v) if variant == "n_dot_v" else rv
     p = max(base, 0)
     spec = p * sh if variant == "times_shininess" else (p ** sh if p > 0 else mp.mpf(0))
@@ -375,6 +375,8 @@ def fresnel_mistake(cos_i, n1, n2, variant):
     if ds == 0 or dp == 0:
         return math.nan
     rs, rp = (n1 * ci - n2 * ct) / ds, (n1 * ct - n2 * ci) / dp
+    if variant == "rp_numerator_copied":
+        rp = (n1 * ci - n2 * ct) / dp
     return float({"no_square": (abs(rs) + abs(rp)) / 2, "rs_plus_rp": (rs + rp) / 2, "rs_minus_rp": (rs - rp) / 2,
                   "rs_only": rs * rs, "rp_only": rp * rp, "sum": rs * rs + rp * rp}.get(variant, (rs * rs + rp * rp) / 2))
 
@@ -393,9 +395,13 @@ def schlick_mistake(cos_i, n1, n2, variant):
         r0 = (n1 - n2) / (n1 + n2)
     eta = n2 / n1 if variant == "cos_t_eta_inverted" else n1 / n2
     s2 = eta * eta * (ci * ci if variant == "sin_is_cos" else 1 - ci * ci)
+    if variant == "no_tir" and s2 > 1:
+        return math.nan
     if s2 >= 1:
         return 1.0
     c = mp.sqrt(1 - s2) if n1 > n2 or variant == "transmitted_always" else ci
+    if variant == "cos_t_no_sqrt" and n1 > n2:
+        c = 1 - s2
     if variant == "incident_tir":
         c = ci
     x = c if variant == "cos_not_complemented" else 1 - c
