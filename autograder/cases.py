@@ -1257,8 +1257,8 @@ def _phong_mistakes(n, v, l, light, albedo, kd, ks, sh):
                     "max(R.V, 0)^shininess with R = 2 (N.L) N - L"),
             (kd[:, None] * nl * albedo * light + spec, "the diffuse term goes negative where the light is behind "
                                                           "the surface: clamp it, kd max(N.L, 0)"),
-            (pow_first, "the power is taken before the clamp: a negative R.V raised to an even power turns positive "
-                        "(and to a fractional one gives NaN); clamp first, max(R.V, 0)^shininess"),
+            (pow_first, "R.V was raised to the power without being clamped first: a negative R.V raised to an even "
+                        "power turns positive (and to a fractional one gives NaN); clamp first, max(R.V, 0)^shininess"),
             (back_zeroed, "the specular term is missing where N.L < 0: the formula keeps ks max(R.V, 0)^shininess "
                           "light whatever the side of the light (skipping lights behind the surface is the renderer's "
                           "job, not this function's)"),
@@ -1639,7 +1639,10 @@ def _refract(rng, public):
 
 
 _FRESNEL_UNSQUARED = "the amplitude ratios were averaged without squaring them: R = (rs^2 + rp^2) / 2"
-_FRESNEL_ONE = "only one polarisation: the reflectance is the mean of both, R = (Rs + Rp) / 2"
+_FRESNEL_ONE = ("the answer is that of only one polarisation (Rs alone or Rp alone): either the other was left out, "
+                "or its formula was written so that it equals this one (check how n1, n2 and the two cosines pair up); "
+                "R = (Rs + Rp) / 2 with r_s = (n1 cos_i - n2 cos_t) / (n1 cos_i + n2 cos_t) and "
+                "r_p = (n1 cos_t - n2 cos_i) / (n1 cos_t + n2 cos_i)")
 _FRESNEL_MORE = [
     ("cos_t_is_cos_i", "cos_t = cos_i: the transmitted angle comes from Snell's law, "
                        "cos_t = sqrt(1 - (n1 / n2)^2 (1 - cos_i^2))"),
@@ -1834,6 +1837,8 @@ _AABB = {
            "pass NaN on, so the box is missed: use np.fmax / np.fmin, which ignore NaN (or replace the NaN)",
     "range": "t_min and t_max were ignored: hit = max(enter, t_min) <= min(exit, t_max)",
     "no_t_max": "t_max was ignored (a box beyond t_max is no hit): hit = max(enter, t_min) <= min(exit, t_max)",
+    "no_t_min": "t_min was ignored (enter is not clamped to it, so a box behind t_min counts): "
+                "hit = max(enter, t_min) <= min(exit, t_max)",
     "strict": "a ray that starts inside the box (enter < t_min) was missed: clamp enter first, "
               "hit = max(enter, t_min) <= min(exit, t_max)",
     "lt": "a ray that only touches the box (max(enter, t_min) equal to min(exit, t_max)) was missed: boundaries "
@@ -1858,7 +1863,7 @@ def _aabb_mistakes(o, inv, lo, hi, t_min, t_max, dtype):
             tx = leave(leave(fr[..., 0], fr[..., 1]), fr[..., 2])
             tx = tx * ize if scale else tx
             hit = {"ref": np.maximum(te, tmin) <= np.minimum(tx, tmax), "range": te <= tx,
-                   "no_t_max": np.maximum(te, tmin) <= tx,
+                   "no_t_max": np.maximum(te, tmin) <= tx, "no_t_min": te <= np.minimum(tx, tmax),
                    "strict": (te > tmin) & (te <= np.minimum(tx, tmax)),
                    "strict_eq": (te >= tmin) & (te <= np.minimum(tx, tmax)),
                    "lt": np.maximum(te, tmin) < np.minimum(tx, tmax)}[rule]
@@ -1869,7 +1874,7 @@ def _aabb_mistakes(o, inv, lo, hi, t_min, t_max, dtype):
                 ("divides", run(np.where(sb, d1, d0), np.where(sb, d0, d1))),
                 ("exit_max", run(near, far, leave=np.fmax)), ("exit_max", run(near, far, leave=np.maximum)),
                 ("nan", run(near, far, np.maximum, np.minimum)), ("range", run(near, far, rule="range")),
-                ("no_t_max", run(near, far, rule="no_t_max")),
+                ("no_t_max", run(near, far, rule="no_t_max")), ("no_t_min", run(near, far, rule="no_t_min")),
                 ("strict", run(near, far, rule="strict")), ("strict", run(near, far, rule="strict_eq")),
                 ("no_ize", run(near, far, scale=False)), ("lt", run(near, far, rule="lt"))]
     return ([(r[0], _AABB[k]) for k, r in runs], [(r[1], _AABB[k]) for k, r in runs], [(r[2], _AABB[k]) for k, r in runs])
