@@ -2023,6 +2023,19 @@ def _build_bvh(rng, public):
                          [prop("bvh", "bvh_valid", prim_min=a, prim_max=b, leaf_size=4, method="median")],
                          "The identical boxes end up in one node: split it by count, its centroids are all equal.",
                          kwargs={"method": "median", "leaf_size": 4}, weight=2))
+    # method="sah" by design: 150 small boxes in one unit cluster and 50 in another nine units away
+    # along one axis: every surface-area cut is in the gap, while a cut at the median count goes
+    # through the big cluster and leaves a child box that spans the gap (over 3 times the cost)
+    ax = 0 if public else int(rng.integers(3))
+    c = rng.uniform(0, 1, size=(200, 3))
+    c[150:, ax] += 9
+    e = rng.uniform(0.01, 0.04, size=(200, 3))
+    a, b = c - e, c + e
+    gap = _sah_cost(a[:150], b[:150]) + _sah_cost(a[150:], b[150:])
+    out.append(_case(ex, "two clusters of 150 and 50 boxes, sah", [a, b],
+                     [prop("bvh", "bvh_valid", prim_min=a, prim_max=b, leaf_size=4, method="sah", sah_root=1.5 * gap)],
+                     "method='sah' cuts where the surface area heuristic is least: here between the two clusters, "
+                     "not at the median count.", kwargs={"method": "sah", "leaf_size": 4}, weight=2))
     # the leaf rule at its boundary, by design: leaf_size boxes make one leaf, leaf_size + 1 must
     # split, and identical boxes are split by count
     leaf = 3 if public else int(rng.integers(1, 6))
@@ -2049,6 +2062,13 @@ def _build_bvh(rng, public):
                            "the method was not checked: raise ValueError for a method other than 'sah' or 'median', "
                            "before building", match=["method", bad]))
     return out
+
+
+def _sah_cost(pmin, pmax):
+    """Surface area of the boxes' bounding box times their count (elementwise, exact order)."""
+    lo, hi = pmin.min(axis=0), pmax.max(axis=0)
+    w = hi - lo
+    return float(2 * (w[0] * w[1] + w[1] * w[2] + w[2] * w[0]) * len(pmin))
 
 
 def _raises(case, exc, says, match=None):

@@ -856,6 +856,29 @@ def _bvh_preorder_cause(b, pmin, pmax, leaf_size, method):
             "each other (append them as a pair), so the right child is left + 1")
 
 
+def _bvh_sah_root(b, pmin, pmax, limit):
+    """The root's cut judged by the surface area heuristic: SA(child box) x primitives under it,
+    summed over the two children, at most ``limit`` (1.5 times the cost of the case's designed cut)."""
+    left, first, count, order = (np.asarray(b[k]) for k in ("left", "first", "count", "order"))
+    if count[0] > 0 or left[0] < 0:
+        return ""  # a root leaf is the leaf rule's failure, checked elsewhere
+    sizes, cost = [], 0.0
+    for j in (int(left[0]), int(left[0]) + 1):
+        prims = np.concatenate([order[first[i]:first[i] + count[i]] for i in _subtree(left, count, j)
+                                if count[i] > 0 or left[i] < 0] or [np.zeros(0, int)])
+        sizes.append(len(prims))
+        if len(prims):
+            w = pmax[prims].max(0) - pmin[prims].min(0)
+            cost += 2 * (w[0] * w[1] + w[1] * w[2] + w[2] * w[0]) * len(prims)
+    if cost <= limit:
+        return ""
+    # no cause is named: a median cut, a tree with loose boxes or one split along the wrong axis
+    # all cost this much here, and the builders that make one often make the others too
+    return (f"the root's cut costs {cost:.3g} by the surface area heuristic (SA of each child's box times its "
+            f"primitives: {sizes[0]} and {sizes[1]}), more than {limit:.3g}, 1.5 times that of the cut between the two "
+            "clusters; method='sah' cuts where SA(left) N(left) + SA(right) N(right) is least")
+
+
 def _bvh_leaves(b):
     return [k for k in range(len(b["left"])) if b["count"][k] > 0 or b["left"][k] < 0]
 
@@ -1022,6 +1045,10 @@ def prop_bvh_valid(got, p, fields, case):
     msg = validate_bvh(b, pmin, pmax, int(p["leaf_size"]), p["method"])
     if msg:
         return False, msg
+    if "sah_root" in p:
+        msg = _bvh_sah_root(b, pmin, pmax, float(p["sah_root"]))
+        if msg:
+            return False, msg
     if "rays_o" not in p:
         return True, ""
     if importlib.util.find_spec(f"{__package__}.truth") is None:    # a learner release has no ground truth
