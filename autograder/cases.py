@@ -1239,6 +1239,13 @@ def _ambient_mistakes(albedo, ka):
            (k * k * albedo, "ka is squared: the ambient term is ka * albedo, with ka once")]
     if np.ndim(ka) == 1 and len(albedo) >= 3:
         out.append((arr(ka)[:3][None, :] * albedo, _AMBIENT_AXIS))
+    if np.ndim(ka) == 1 and len(ka) > 1:
+        kk = arr(ka)
+        mean = kk[0]
+        for x in kk[1:]:
+            mean = mean + x
+        out.append((mean / len(kk) * albedo, "every hit got the same ka, the mean of ka over the hits: ka holds one "
+                                             "value per hit, so hit i is ka[i] * albedo[i], ka[..., None] * albedo"))
     return out
 
 
@@ -1294,7 +1301,9 @@ _PHONG_MORE = [
     ("no_light_spec", "the specular term is not multiplied by the light colour: ks max(R.V, 0)^shininess light"),
     ("times_shininess", "the specular term is multiplied by shininess, not raised to its power: "
                         "max(R.V, 0) ** shininess"),
-    ("kd_ks_swapped", "kd and ks are swapped: kd weighs the diffuse term, ks the specular one")]
+    ("kd_ks_swapped", "kd and ks are swapped: kd weighs the diffuse term, ks the specular one"),
+    ("r_clamped", "R was built from the clamped max(N.L, 0), so R = -L for a light behind the surface: "
+                  "R = 2 (N.L) N - L takes N.L itself (clamp it only in the diffuse term)")]
 
 
 def _phong_mistakes(n, v, l, light, albedo, kd, ks, sh):
@@ -1318,8 +1327,8 @@ def _phong_mistakes(n, v, l, light, albedo, kd, ks, sh):
                     "max(R.V, 0)^shininess with R = 2 (N.L) N - L"),
             (kd[:, None] * nl * albedo * light + spec, "the diffuse term goes negative where the light is behind "
                                                           "the surface: clamp it, kd max(N.L, 0)"),
-            (pow_first, "the power is taken before the clamp: a negative R.V raised to an even power turns positive "
-                        "(and to a fractional one gives NaN); clamp first, max(R.V, 0)^shininess"),
+            (pow_first, "R.V was raised to the power without being clamped first: a negative R.V raised to an even "
+                        "power turns positive (and to a fractional one gives NaN); clamp first, max(R.V, 0)^shininess"),
             (back_zeroed, "the specular term is missing where N.L < 0: the formula keeps ks max(R.V, 0)^shininess "
                           "light whatever the side of the light (skipping lights behind the surface is the renderer's "
                           "job, not this function's)"),
@@ -1397,6 +1406,17 @@ def _offset_fixed_mistakes(p, n, eps):
     return out
 
 
+def _F32_SAYS(what):
+    """Words for a float32 answer to float64 inputs (a field's ``dtype_says``)."""
+    return (f"the result is float32 for float64 {what}: keep the input dtype (a float64 scene stays float64); a cast "
+            "to float32 (.astype(np.float32), np.float32(...)) loses precision")
+
+
+_OUTER_SAYS = ("the result has an extra axis: an (N, 1, 3) array (x[:, None]) or an (N, 1) one met an (N, 3) one and "
+               "broadcast every row against every row; keep (N, 3) arrays (N, 3) and give only per-point numbers "
+               "the trailing axis, [..., None]")
+
+
 def _offset_fixed(rng, public):
     ex = "offset_fixed"
     out = []
@@ -1406,16 +1426,18 @@ def _offset_fixed(rng, public):
             p, n = p.astype(F32), n.astype(F32)
             p64, n64 = p.astype(F64), n.astype(F64)
             out.append(_case(ex, "default eps, float32", [p, n],
-                             [close("points", p64 + 1e-3 * n64, 1e-6, 1e-7, dtype="float32",
+                             [close("points", p64 + 1e-3 * n64, 1e-6, 1e-7, dtype="float32", outer_says=_OUTER_SAYS,
                                     mistakes=_offset_fixed_mistakes(p64, n64, 1e-3), dtype_says=_dtype_says("points"))],
                              "Keep the dtype of points: a float32 scene stays float32."))
             continue
-        out.append(_case(ex, f"default eps {k}", [p, n], [close("points", p + 1e-3 * n, 1e-9, 1e-12,
-                                                                mistakes=_offset_fixed_mistakes(p, n, 1e-3))],
+        out.append(_case(ex, f"default eps {k}", [p, n], [close("points", p + 1e-3 * n, 1e-9, 1e-12, dtype="float64",
+                                                                mistakes=_offset_fixed_mistakes(p, n, 1e-3),
+                                                                dtype_says=_F32_SAYS("points"), outer_says=_OUTER_SAYS)],
                          "points + eps * normals, eps = 0.001 by default."))
     if public:
         p = arr([(0, 0, 0), (1, 2, 3)]); n = arr([(0, 1, 0), (0, 0, -1)])
-        out.append(_case(ex, "eps given", [p, n], [close("points", p + 0.5 * n, 1e-9, 1e-12, mistakes=_offset_fixed_mistakes(p, n, 0.5))],
+        out.append(_case(ex, "eps given", [p, n], [close("points", p + 0.5 * n, 1e-9, 1e-12, outer_says=_OUTER_SAYS,
+                                                         mistakes=_offset_fixed_mistakes(p, n, 0.5))],
                          "Use the eps argument.", kwargs={"eps": 0.5}))
     return out
 
@@ -1466,6 +1488,24 @@ def _offset_robust(rng, public):
     out.append(_case(ex, "points with every coordinate negative, float64", [p, n, d],
                      [prop("points", "offset_robust", scale=0.0)], hint + " The size is max(|p|), a magnitude.",
                      weight=2 if public else 1))
+    # normals along the axes, points whose largest coordinate is a power of two and whose coordinate
+    # along the normal is a quarter of it (so p + k eps m n is exact: the move is k eps m, nothing
+    # rounded) or tiny (2^-30 m: a move of a few float64 eps survives in float32): a bound of a
+    # single eps (k = 1) is told apart from a few, and float64's eps on float32 points shows
+    T = IDENTITY if public else exact_transform(rng, offset=False)
+    m = 1.0 if public else pow2(rng, -8, 8)
+    p0 = arr([(1, 0.5, 0.25), (-1, 0.5, -0.25), (0.5, 1, 2 ** -30), (0.75, -1, -(2 ** -30)), (1, -0.5, 0.25),
+              (-0.5, 0.75, 1)]) * m
+    n0 = arr([(0, 0, 1), (0, 0, -1), (0, 0, 1), (0, 0, -1), (0, 0, 1), (1, 0, 0)])
+    d0 = arr([(0.6, 0, 0.8), (0, 0.6, 0.8), (0, 0.8, -0.6), (0.8, 0, 0.6), (0, -0.8, -0.6), (-0.6, 0.8, 0)])
+    n, d = t_dir(n0, T), t_dir(d0, T)
+    pe = t_dir(p0, T)
+    for dt in ((F64, F32) if public else ([F64, F32][int(rng.integers(2))], F32)):
+        out.append(_case(ex, f"axis-aligned normals, exact moves, {np.dtype(dt).name}",
+                         [pe.astype(dt), n.astype(dt), d.astype(dt)],
+                         [prop("points", "offset_robust", scale=0.0, min_eps=1.5)],
+                         hint + " A single eps of max(|p|, scale) is not enough: take k around 8 to 64.",
+                         weight=2 if public else 1))
     if not public:  # the scale argument, as in the public case: a small point on a big object
         s = pow2(rng, 10, 16)
         p = rng.normal(size=(8, 3)) * (s / 2 ** 20); n = unit(rng, 8); d = unit(rng, 8)
@@ -1494,6 +1534,8 @@ def _reflect_mistakes(d, n):
     for i in range(1, len(d)):
         col = col + d[i] * n[i]  # d.n summed over the rays, one number per coordinate
     return [(d + 2 * dn * n, "the component along n doubled instead of flipping: subtract it twice, r = d - 2 (d.n) n"),
+            (n - 2 * dn * d, "that is n - 2 (d.n) d: the roles of d and n are swapped; reflect d about n, "
+                             "r = d - 2 (d.n) n"),
             (d - 2 * cr, "that is d - 2 (d x n): the reflection takes the dot product d.n, a number, r = d - 2 (d.n) n"),
             (-d, "you returned -d, straight back along the ray: only the component along n flips, r = d - 2 (d.n) n"),
             (d - dn * n, "only the component along n was removed (d - (d.n) n lies in the surface): subtract it "
@@ -1562,6 +1604,31 @@ _REFRACT_MORE = {
               "direction reflect(d, n), with tir = True"}
 
 
+_REFRACT_CRIT = ("at the critical angle itself (k = 0 exactly, sin^2 theta_t = 1) there is no transmitted ray: "
+                 "flag total internal reflection where k <= 0 (sin^2 theta_t >= 1), not only where k < 0")
+
+
+def _refract_critical_case(rng, public):
+    """Exactly at the critical angle: grazing rays (d.n = 0) with eta = 1 give k = 1 - 1 (1 - 0) = 0
+    and sin^2 theta_t = 1 exactly in any order of operations, which the chapter counts as total
+    internal reflection ("at and past the critical angle"); the direction is d either way. Controls:
+    head-on with eta = 1, grazing with eta 1.5 (k < 0) and 1 / 1.5 (k > 0), 30 degrees into glass."""
+    T = IDENTITY if public else exact_transform(rng)
+    d0 = arr([(1, 0, 0), (0, 0, -1), (0, -1, 0), (-1, 0, 0), (0, 0, 1), truth.incidence_dir(30)])
+    n0 = arr([(0, 1, 0)] * 6)
+    etas = arr([1.0, 1.0, 1.0, 1.5, 1 / 1.5, 1 / 1.5])
+    d, n = t_dir(d0, T), t_dir(n0, T)
+    rows = [truth.refract(d[i], n[i], etas[i]) for i in range(len(d))]
+    dirs = np.array([r[0] for r in rows])
+    strict = np.array([r[1] for r in rows])
+    k_zero = np.array([True, True, False, False, False, False])
+    tir = strict | k_zero
+    return _case("refract", "exactly at the critical angle: grazing rays with eta = 1 (k = 0)", [d, n, etas],
+                 [close("directions", dirs, 1e-4, 1e-5, decisive=True),
+                  equal("tir", tir, decisive=True, mistakes=[(strict, _REFRACT_CRIT)])],
+                 "At and past the critical angle (sin^2 theta_t >= 1, k <= 0) there is no transmitted ray: tir is True.")
+
+
 def _angle(a, b):
     """Degrees between a and b."""
     return truth.angle_deg(a, b)
@@ -1589,6 +1656,8 @@ def _refract_mistakes(d, n, etas, dirs, tir):
     more = [(np.array([truth.refract_mistake(d[i], n[i], etas[i], v, unit_)[0] for i in range(len(d))]), says)
             for v, says in _REFRACT_MORE.items() for unit_ in (False, True)]
     return [(inv, eta_text),
+            (np.where(tir[:, None], 0.0, dirs), "under total internal reflection you returned a zero direction: "
+                                                "return the mirror direction reflect(d, n) there (and tir = True)"),
             (np.where(tir[:, None], d64, dirs), "under total internal reflection you returned the incoming direction d: "
                                                  "return the mirror direction reflect(d, n) there (and tir = True)"),
             *more]
@@ -1628,6 +1697,7 @@ def _refract(rng, public):
                      [close("directions", dirs, 1e-4, 1e-5, decisive=True, mistakes=[(m, says) for m in raw]),
                       equal("tir", tir, decisive=True)],
                      "refract normalises d and n itself: a caller may pass vectors that are only close to unit length."))
+    out.append(_refract_critical_case(rng, public))
     for k in range(1 if public else LIMITS.hidden_cases):
         dt = [F64, F32][k % 2]
         d, n = _optics_dirs(rng, 16, dt)
@@ -1639,7 +1709,10 @@ def _refract(rng, public):
 
 
 _FRESNEL_UNSQUARED = "the amplitude ratios were averaged without squaring them: R = (rs^2 + rp^2) / 2"
-_FRESNEL_ONE = "only one polarisation: the reflectance is the mean of both, R = (Rs + Rp) / 2"
+_FRESNEL_ONE = ("the answer is that of only one polarisation (Rs alone or Rp alone): either the other was left out, "
+                "or its formula was written so that it equals this one (check how n1, n2 and the two cosines pair up); "
+                "R = (Rs + Rp) / 2 with r_s = (n1 cos_i - n2 cos_t) / (n1 cos_i + n2 cos_t) and "
+                "r_p = (n1 cos_t - n2 cos_i) / (n1 cos_t + n2 cos_i)")
 _FRESNEL_MORE = [
     ("cos_t_is_cos_i", "cos_t = cos_i: the transmitted angle comes from Snell's law, "
                        "cos_t = sqrt(1 - (n1 / n2)^2 (1 - cos_i^2))"),
@@ -1648,6 +1721,8 @@ _FRESNEL_MORE = [
     ("no_tir", "NaN past the critical angle (the square root of a negative 1 - sin_t^2): there the light is "
                "totally reflected, R = 1"),
     ("rs_only", _FRESNEL_ONE), ("rp_only", _FRESNEL_ONE),
+    ("rp_numerator_copied", "r_p's numerator is r_s's (n1 cos_i - n2 cos_t): r_p = (n1 cos_t - n2 cos_i) / "
+                            "(n1 cos_t + n2 cos_i), the cosines swapped against r_s"),
     ("sum", "Rs + Rp is twice the reflectance: R = (Rs + Rp) / 2"),
     ("tir_zero", "0 under total internal reflection: all the light is reflected there, R = 1"),
     ("sin_is_cos", "sin_t^2 was computed from cos_i^2: Snell's law gives sin_t^2 = (n1 / n2)^2 sin_i^2 = "
@@ -1661,6 +1736,10 @@ _SCHLICK_MORE = [
                            "cos_t = sqrt(1 - (n1 / n2)^2 (1 - cos_i^2))"),
     ("incident_tir", None),
     ("power_four", "(1 - cos)^4: Schlick's power is 5, R = R0 + (1 - R0) (1 - cos)^5"),
+    ("cos_t_no_sqrt", "leaving glass you used cos^2 of the transmitted angle, 1 - sin_t^2, as its cosine: "
+                      "cos_t = sqrt(1 - sin_t^2)"),
+    ("no_tir", "NaN past the critical angle (the square root of a negative 1 - sin_t^2): under total internal "
+               "reflection there is no transmitted ray and R = 1"),
     ("r0_not_squared", _SCHLICK_R0), ("r0_signed", _SCHLICK_R0),
     ("r0_times", "that is R0 + R0 (1 - cos)^5: the weight is 1 - R0, R = R0 + (1 - R0) (1 - cos)^5"),
     ("transmitted_always", "the transmitted cosine was used entering glass too: use it only leaving glass "
@@ -1779,7 +1858,8 @@ def _safe_inverse(rng, public):
             exp = np.array([[truth.inverse(x, dt) for x in row] for row in dd])
             out.append(_case(ex, f"zeros of both signs, {np.dtype(dt).name}", [dd],
                              [close("inverse", exp, 1e-6, 0, dtype=np.dtype(dt).name, mistakes=_inverse_mistakes(dd, exp, dt),
-                                    negated=_INVERSE_NEGATED, dtype_says=_INVERSE_DTYPE)], hint, weight=2))
+                                    negated=_INVERSE_NEGATED, dtype_says=_INVERSE_DTYPE if dt == F32 else _F32_SAYS("directions"))],
+                             hint, weight=2))
     for k in range(1 if public else LIMITS.hidden_cases):
         dd = unit(rng, 8)
         dd[rng.random((8, 3)) < 0.3] = 0.0
@@ -1787,7 +1867,8 @@ def _safe_inverse(rng, public):
         dt = F32 if not public and k == 1 else F64  # a hidden float32 batch: the dtype is kept there too
         dd = dd.astype(dt)
         exp = np.array([[truth.inverse(x, dt) for x in row] for row in dd])
-        extra = {"dtype": "float32", "dtype_says": _INVERSE_DTYPE} if dt == F32 else {}
+        extra = ({"dtype": "float32", "dtype_says": _INVERSE_DTYPE} if dt == F32 else
+                 {"dtype": "float64", "dtype_says": _F32_SAYS("directions")})
         out.append(_case(ex, f"random directions with zeros {k}" + (", float32" if dt == F32 else ""), [dd],
                          [close("inverse", exp, 1e-6, 0, mistakes=_inverse_mistakes(dd, exp, dt),
                                 negated=_INVERSE_NEGATED, **extra)], hint))
@@ -1826,6 +1907,8 @@ _AABB = {
            "pass NaN on, so the box is missed: use np.fmax / np.fmin, which ignore NaN (or replace the NaN)",
     "range": "t_min and t_max were ignored: hit = max(enter, t_min) <= min(exit, t_max)",
     "no_t_max": "t_max was ignored (a box beyond t_max is no hit): hit = max(enter, t_min) <= min(exit, t_max)",
+    "no_t_min": "t_min was ignored (enter is not clamped to it, so a box behind t_min counts): "
+                "hit = max(enter, t_min) <= min(exit, t_max)",
     "strict": "a ray that starts inside the box (enter < t_min) was missed: clamp enter first, "
               "hit = max(enter, t_min) <= min(exit, t_max)",
     "lt": "a ray that only touches the box (max(enter, t_min) equal to min(exit, t_max)) was missed: boundaries "
@@ -1850,7 +1933,7 @@ def _aabb_mistakes(o, inv, lo, hi, t_min, t_max, dtype):
             tx = leave(leave(fr[..., 0], fr[..., 1]), fr[..., 2])
             tx = tx * ize if scale else tx
             hit = {"ref": np.maximum(te, tmin) <= np.minimum(tx, tmax), "range": te <= tx,
-                   "no_t_max": np.maximum(te, tmin) <= tx,
+                   "no_t_max": np.maximum(te, tmin) <= tx, "no_t_min": te <= np.minimum(tx, tmax),
                    "strict": (te > tmin) & (te <= np.minimum(tx, tmax)),
                    "strict_eq": (te >= tmin) & (te <= np.minimum(tx, tmax)),
                    "lt": np.maximum(te, tmin) < np.minimum(tx, tmax)}[rule]
@@ -1861,7 +1944,7 @@ def _aabb_mistakes(o, inv, lo, hi, t_min, t_max, dtype):
                 ("divides", run(np.where(sb, d1, d0), np.where(sb, d0, d1))),
                 ("exit_max", run(near, far, leave=np.fmax)), ("exit_max", run(near, far, leave=np.maximum)),
                 ("nan", run(near, far, np.maximum, np.minimum)), ("range", run(near, far, rule="range")),
-                ("no_t_max", run(near, far, rule="no_t_max")),
+                ("no_t_max", run(near, far, rule="no_t_max")), ("no_t_min", run(near, far, rule="no_t_min")),
                 ("strict", run(near, far, rule="strict")), ("strict", run(near, far, rule="strict_eq")),
                 ("no_ize", run(near, far, scale=False)), ("lt", run(near, far, rule="lt"))]
     return ([(r[0], _AABB[k]) for k, r in runs], [(r[1], _AABB[k]) for k, r in runs], [(r[2], _AABB[k]) for k, r in runs])
@@ -2010,6 +2093,19 @@ def _build_bvh(rng, public):
                          [prop("bvh", "bvh_valid", prim_min=a, prim_max=b, leaf_size=4, method="median")],
                          "The identical boxes end up in one node: split it by count, its centroids are all equal.",
                          kwargs={"method": "median", "leaf_size": 4}, weight=2))
+    # method="sah" by design: 150 small boxes in one unit cluster and 50 in another nine units away
+    # along one axis: every surface-area cut is in the gap, while a cut at the median count goes
+    # through the big cluster and leaves a child box that spans the gap (over 3 times the cost)
+    ax = 0 if public else int(rng.integers(3))
+    c = rng.uniform(0, 1, size=(200, 3))
+    c[150:, ax] += 9
+    e = rng.uniform(0.01, 0.04, size=(200, 3))
+    a, b = c - e, c + e
+    gap = _sah_cost(a[:150], b[:150]) + _sah_cost(a[150:], b[150:])
+    out.append(_case(ex, "two clusters of 150 and 50 boxes, sah", [a, b],
+                     [prop("bvh", "bvh_valid", prim_min=a, prim_max=b, leaf_size=4, method="sah", sah_root=1.5 * gap)],
+                     "method='sah' cuts where the surface area heuristic is least: here between the two clusters, "
+                     "not at the median count.", kwargs={"method": "sah", "leaf_size": 4}, weight=2))
     # the leaf rule at its boundary, by design: leaf_size boxes make one leaf, leaf_size + 1 must
     # split, and identical boxes are split by count
     leaf = 3 if public else int(rng.integers(1, 6))
@@ -2036,6 +2132,13 @@ def _build_bvh(rng, public):
                            "the method was not checked: raise ValueError for a method other than 'sah' or 'median', "
                            "before building", match=["method", bad]))
     return out
+
+
+def _sah_cost(pmin, pmax):
+    """Surface area of the boxes' bounding box times their count (elementwise, exact order)."""
+    lo, hi = pmin.min(axis=0), pmax.max(axis=0)
+    w = hi - lo
+    return float(2 * (w[0] * w[1] + w[1] * w[2] + w[2] * w[0]) * len(pmin))
 
 
 def _raises(case, exc, says, match=None):
@@ -2229,6 +2332,10 @@ _ANY = {
     "t_max_min": "every ray used the smallest t_max: t_max is per ray, compare each ray's hits with its own t_max[i]"}
 
 
+_ANY_INDEX = ("hit holds integers that are -1 exactly where the rays miss, primitive indices: return a boolean mask, "
+              "True where a ray is blocked (prim >= 0)")
+
+
 def _any_mistakes(bvh, o, d, tt, t_min, t_max):
     """Hit answers of typical any-hit mistakes (walks that stop too early, ranges mishandled)."""
     out = []
@@ -2279,7 +2386,7 @@ def _any_hit(rng, public):
         mis = _any_mistakes(bvh, o, d, tt, t_min, tmx) if public else []
         walks = _walk_counts(ex, bvh, o, d, tt, t_min, tmx) if public else {}
         out.append(_case(ex, name, [{"__bvh__": bvh}, o, d, {"__tri_intersector__": {"v0": tris[0], "v1": tris[1], "v2": tris[2]}}],
-                         [equal("hit", hit, decisive=True, mistakes=mis, none_says=_ANY_NONE),  # any hit may be found first: a looser limit
+                         [equal("hit", hit, decisive=True, mistakes=mis, none_says=_ANY_NONE, index_says=_ANY_INDEX),  # any hit may be found first: a looser limit
                           prop("stats", "traversal_counts", factor=3.0, ref_nodes=float(ref[:, 0].mean()), ref_prims=float(ref[:, 1].mean()),
                                n_prims=len(tris[0]), n_nodes=len(bvh["left"]), n_rays=len(o), walks=walks)],
                          hint, kwargs=kw, weight=3))
@@ -2293,7 +2400,7 @@ def _any_hit(rng, public):
     walks = _walk_counts(ex, bvh, o, d, tt, 0.0, None) if public else {}
     out.append(_case(ex, f"{len(tris[0])} overlapping triangles, {len(o)} rays (stop at the first hit)",
                      [{"__bvh__": bvh}, o, d, {"__tri_intersector__": {"v0": tris[0], "v1": tris[1], "v2": tris[2]}}],
-                     [equal("hit", hit, decisive=True, none_says=_ANY_NONE),
+                     [equal("hit", hit, decisive=True, none_says=_ANY_NONE, index_says=_ANY_INDEX),
                       prop("stats", "traversal_counts", factor=3.0, ref_nodes=float(ref[:, 0].mean()),
                            ref_prims=float(ref[:, 1].mean()), n_prims=len(tris[0]), n_nodes=len(bvh["left"]),
                            n_rays=len(o), walks=walks)],
