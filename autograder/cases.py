@@ -2419,7 +2419,8 @@ def _seed_for(seed: int, name: str) -> np.random.Generator:
 
 
 def generate(name: str, public: bool, seed: int) -> list[dict]:
-    cases = GENERATORS[name](_seed_for(seed, name), public)
+    with truth.precision():   # the same digits whatever a caller set mpmath to
+        cases = GENERATORS[name](_seed_for(seed, name), public)
     for i, c in enumerate(cases):
         c["id"] = f"{'public' if public else 'hidden'}-{i:02d}"
         c["public"] = public

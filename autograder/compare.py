@@ -20,8 +20,14 @@ class OutputError(Exception):
     """The returned value cannot be graded at all (wrong arity, not numbers ...)."""
 
 
+class Listed(np.ndarray):
+    """An answer returned as a list or tuple, converted for grading: it has no dtype of its own,
+    so a field's dtype is not checked on it (the note about lists says what to return)."""
+
+
 def _as_numeric(name: str, x: Any, notes: list[str]) -> np.ndarray:
-    if isinstance(x, (list, tuple)):
+    listed = isinstance(x, (list, tuple))
+    if listed:
         notes.append(f"{name}: returned a {type(x).__name__}; numpy arrays are expected (converted for grading)")
     try:
         a = np.asarray(x)
@@ -30,7 +36,7 @@ def _as_numeric(name: str, x: Any, notes: list[str]) -> np.ndarray:
     if a.dtype.kind not in "biuf":
         raise OutputError(f"{name}: expected an array of numbers, got dtype {a.dtype} "
                           f"(a {type(x).__name__})")
-    return a
+    return a.view(Listed) if listed else a
 
 
 def _record(name: str, x: Any, notes: list[str]) -> dict[str, np.ndarray]:
@@ -1202,7 +1208,8 @@ def compare_case(case: dict, fields: dict[str, Any] | None, error: str | None = 
                 if isinstance(got, dict) or got is None:
                     ok, msg = False, f"{name}: missing or not an array"
                 else:
-                    ok, msg = (check_close if kind == "close" else check_equal)(spec, np.asarray(got), fields, expected_all)
+                    checked_spec = {k: v for k, v in spec.items() if k != "dtype"} if isinstance(got, Listed) else spec
+                    ok, msg = (check_close if kind == "close" else check_equal)(checked_spec, np.asarray(got), fields, expected_all)
         except Exception as exc:  # a malformed output must never crash grading
             ok, msg = False, f"{name}: could not be checked ({type(exc).__name__}: {exc})"
         results.append(ok)

@@ -14,7 +14,14 @@ import numpy as np
 
 from .pairs import triangles_hit_np  # noqa: F401  (re-exported: expected values use it too)
 
-mp.mp.dps = 50
+DPS = 50
+mp.mp.dps = DPS
+
+
+def precision():
+    """A context with :data:`DPS` digits: case values must not depend on what another module
+    (a test, a notebook) set mpmath's global precision to."""
+    return mp.workdps(DPS)
 INF = float("inf")
 
 

@@ -122,3 +122,18 @@ def test_random_draws_are_dyadic():
         m, _ = np.frexp(x)
         assert np.all(np.ldexp(m, C.DYADIC_BITS) == np.round(np.ldexp(m, C.DYADIC_BITS)))
     assert isinstance(rng.uniform(0, 1), float)
+
+
+def test_cases_do_not_depend_on_mpmaths_global_precision():
+    """A test or a notebook that sets mpmath's precision (tests/test_optics.py sets 30 digits)
+    must not change the cases: the generators work at truth.DPS digits whatever is set."""
+    import mpmath as mp
+
+    committed = _committed()
+    saved = mp.mp.dps
+    try:
+        mp.mp.dps = 15
+        for ex in ("phong", "refract", "intersect_sphere"):
+            assert json.loads(json.dumps(C.encode(C.generate(ex, True, PUBLIC_SEED)))) == committed[ex], ex
+    finally:
+        mp.mp.dps = saved

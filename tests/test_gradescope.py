@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import shutil
 import stat
 import subprocess
@@ -93,7 +94,8 @@ def test_solved_gets_full_marks_and_shipped_zero(package, tmp_path, isolation):
     res = run(package, solved, isolation)
     valid(res)
     assert res["score"] == sum(t["max_score"] for t in res["tests"]) > 0, res
-    assert any("hidden cases: 3 of 3 pass" in t["output"] for t in res["tests"])   # graded with the seed
+    hidden = [m.groups() for t in res["tests"] for m in [re.search(r"hidden cases: (\d+) of (\d+) pass", t["output"])] if m]
+    assert hidden and all(a == b != "0" for a, b in hidden), res   # graded with the seed, all pass
     res = run(package, ROOT / "chapters" / "02_spheres" / "02_spheres.ipynb", isolation)
     valid(res)
     assert res["score"] == 0 and all("not implemented yet" in t["output"] for t in res["tests"])
