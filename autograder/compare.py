@@ -671,16 +671,21 @@ def _offset_one_eps_cause(along, u, mag):
     return ""
 
 
+def _f64_eps_moves(got, pts, mag):
+    """Per point: it moved by a few float64 eps (0.5 to 4096) of ``mag``, the size of a move
+    with eps taken from float64 instead of the points' dtype."""
+    ratio = np.linalg.norm(got.astype(float) - pts.astype(float), axis=-1) / (np.finfo(np.float64).eps * mag)
+    return (ratio >= 0.5) & (ratio <= 4096)
+
+
 @_safe
 def _offset_f64_eps_cause(got, pts, mag):
     """float32 points of which some did not move and every one that did moved by a few float64 eps
     of max(|p|, scale): eps taken from float64 (a move float32 rounds away where p is not tiny)."""
     if pts.dtype != np.float32:
         return ""
-    dist = np.linalg.norm(got.astype(float) - pts.astype(float), axis=-1)
-    moved = dist > 0
-    ratio = dist[moved] / (np.finfo(np.float64).eps * mag[moved])
-    if moved.any() and not moved.all() and np.all((ratio >= 0.5) & (ratio <= 4096)):
+    moved = np.linalg.norm(got.astype(float) - pts.astype(float), axis=-1) > 0
+    if moved.any() and not moved.all() and np.all(_f64_eps_moves(got, pts, mag)[moved]):
         return ("the points that moved moved by a few float64 eps, and float32 rounds such a move away elsewhere: "
                 "take eps from the points' dtype, np.finfo(points.dtype).eps")
     return ""
@@ -749,8 +754,7 @@ def _offset_dtype_cause(got, p, case):
         return ("the move is right, but the result was promoted to float64: an integer or float64 array in the "
                 "arithmetic (np.where(..., -1, 1) is int64) makes it so; keep every factor in points.dtype")
     mag = np.maximum(np.abs(pts.astype(float)).max(axis=-1), float(p.get("scale") or 0.0))
-    ratio = np.linalg.norm(got.astype(float) - pts.astype(float), axis=-1) / (np.finfo(np.float64).eps * mag)
-    if np.all((ratio >= 0.5) & (ratio <= 4096)):
+    if np.all(_f64_eps_moves(got, pts, mag)):
         return ("the move is a few float64 eps, which float32 rounds away: take eps from the points' dtype, "
                 "np.finfo(points.dtype).eps, and return float32")
     return ""

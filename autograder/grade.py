@@ -668,7 +668,7 @@ def feedback_md(report: dict) -> str:
     for name, im in report.get("images", {}).items():
         out += ["", f"## image `{name}`", "", im["message"]]
         if im.get("diff") is not None:
-            out += ["", f"| yours | expected | difference |", "|---|---|---|",
+            out += ["", "| yours | expected | difference |", "|---|---|---|",
                     f"| ![yours](image_{name}_got.png) | ![expected](image_{name}_expected.png) | ![diff](image_{name}_diff.png) |"]
     for name, e in report["exercises"].items():
         text = exercise_text(e)

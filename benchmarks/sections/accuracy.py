@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from .. import engines
-from ..timing import measure, time_once
+from ..timing import time_once
 
 KEY = "accuracy"
 TITLE = "6. Speed against accuracy, per chapter"

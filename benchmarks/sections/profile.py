@@ -18,7 +18,7 @@ from solutions.accel import THREADED_MIN_RAYS
 from solutions.triangle import intersect_triangle
 
 from .. import engines
-from ..timing import measure, time_once
+from ..timing import measure
 from ..workloads import DEFAULT_SOURCE, label
 
 KEY = "profile"
